@@ -1,0 +1,275 @@
+//! The frequency-domain commands: check, modes, frf, design-mount.
+
+use anyhow::Context;
+use serde_json::json;
+
+use mountsim::config::Config;
+use mountsim::design::CylindricalMount;
+use mountsim::linear::{frequency_grid, Frf, LinearModel};
+use mountsim::report::plot::{Curve, Figure};
+use mountsim::report::write_frf_csv;
+use mountsim::spectrum::{antiresonances, bands_below, peaks, DEFAULT_PROMINENCE_DB};
+
+use super::{DesignArgs, FrfArgs};
+
+pub fn check(config: &Config) -> anyhow::Result<()> {
+    let linear = LinearModel::new(config);
+    let model = &linear.model;
+    println!("model {}: valid", config.name);
+    if !config.description.is_empty() {
+        println!("  {}", config.description);
+    }
+    let du = &model.bodies[0];
+    println!(
+        "drive unit: {:.3} kg, inertia diag ({:.4}, {:.4}, {:.4}) kg·m², centre of mass ({:.3}, {:.3}, {:.3}) m",
+        du.mass,
+        du.inertia[(0, 0)],
+        du.inertia[(1, 1)],
+        du.inertia[(2, 2)],
+        du.center_of_mass.x,
+        du.center_of_mass.y,
+        du.center_of_mass.z
+    );
+    println!(
+        "mounts: {}, total mass {:.3} kg, {} coordinates, gravity ({:.3}, {:.3}, {:.3}) m/s²",
+        model.mounts.len(),
+        model.total_mass(),
+        linear.len(),
+        model.gravity.x,
+        model.gravity.y,
+        model.gravity.z
+    );
+    let statics = linear.static_equilibrium()?;
+    println!(
+        "\n{:<12} {:>22} {:>8}  {:>32}",
+        "mount", "position (m)", "mass kg", "static load on base Fx Fy Fz (N)"
+    );
+    for (mount, load) in model.mounts.iter().zip(&statics.mount_loads) {
+        let ring = &model.bodies[mount.ring];
+        println!(
+            "{:<12} ({:>6.3}, {:>6.3}, {:>6.3}) {:>8.3}  {:>10.2} {:>10.2} {:>10.2}",
+            mount.name,
+            mount.position.x,
+            mount.position.y,
+            mount.position.z,
+            ring.mass,
+            load.force[0],
+            load.force[1],
+            load.force[2]
+        );
+    }
+    println!();
+    print_modes(&linear)
+}
+
+fn print_modes(linear: &LinearModel) -> anyhow::Result<()> {
+    let modes = linear.modes()?;
+    println!(
+        "{:>4} {:>12}  {:<16} {:>8}",
+        "mode", "freq (Hz)", "moves most", "share"
+    );
+    for (i, mode) in modes.iter().enumerate() {
+        println!(
+            "{:>4} {:>12.3}  {:<16} {:>7.1}%",
+            i + 1,
+            mode.frequency_hz,
+            mode.label,
+            100.0 * mode.participation
+        );
+    }
+    Ok(())
+}
+
+pub fn modes(config: &Config, as_json: bool) -> anyhow::Result<()> {
+    let linear = LinearModel::new(config);
+    if as_json {
+        let modes = linear.modes()?;
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json!({ "model": config.name, "modes": modes }))?
+        );
+        Ok(())
+    } else {
+        println!("model {}", config.name);
+        print_modes(&linear)
+    }
+}
+
+fn extrema_json(frf: &Frf) -> serde_json::Value {
+    let magnitude = frf.magnitude();
+    json!({
+        "peaks": peaks(&frf.frequencies_hz, &magnitude, DEFAULT_PROMINENCE_DB),
+        "antiresonances": antiresonances(&frf.frequencies_hz, &magnitude, DEFAULT_PROMINENCE_DB),
+    })
+}
+
+pub fn frf(args: &FrfArgs) -> anyhow::Result<()> {
+    let config = super::load(args.config.as_deref())?;
+    let grid = frequency_grid(args.from, args.to, args.step);
+    anyhow::ensure!(
+        !grid.is_empty() && args.from >= 0.0,
+        "--from {} --to {} --step {}: need 0 ≤ from ≤ to and a positive step",
+        args.from,
+        args.to,
+        args.step
+    );
+    let compute = |config: &Config| {
+        LinearModel::new(config)
+            .frf(args.input, &args.output, &grid, args.damping)
+            .with_context(|| format!("model {}", config.name))
+    };
+    let frf = compute(&config)?;
+    let other = match &args.compare {
+        Some(spec) => {
+            let other = super::load(Some(spec))?;
+            let response = compute(&other)?;
+            Some((other, response))
+        }
+        None => None,
+    };
+    let bands = other
+        .as_ref()
+        .map(|(_, o)| bands_below(&grid, &o.magnitude(), &frf.magnitude()));
+
+    if let Some(path) = &args.csv {
+        write_frf_csv(path, &frf).with_context(|| format!("writing {}", path.display()))?;
+        if let Some((other, response)) = &other {
+            let path = path.with_file_name(format!(
+                "{}_{}.csv",
+                path.file_stem().and_then(|s| s.to_str()).unwrap_or("frf"),
+                other.name
+            ));
+            write_frf_csv(&path, response)
+                .with_context(|| format!("writing {}", path.display()))?;
+        }
+    }
+    if let Some(path) = &args.plot {
+        let mut curves = vec![Curve {
+            label: config.name.clone(),
+            frequencies_hz: grid.clone(),
+            magnitude_db: frf.magnitude_db(),
+            dashed: false,
+        }];
+        if let Some((other, response)) = &other {
+            curves.push(Curve {
+                label: other.name.clone(),
+                frequencies_hz: grid.clone(),
+                magnitude_db: response.magnitude_db(),
+                dashed: false,
+            });
+        }
+        let names: Vec<&str> = curves.iter().map(|c| c.label.as_str()).collect();
+        Figure {
+            title: format!(
+                "{} → {} ({}, {:?} damping)",
+                args.input,
+                args.output,
+                names.join(" vs "),
+                args.damping
+            ),
+            y_label: format!("|{} / {}| (dB re 1 {})", args.output, args.input, frf.unit),
+            curves,
+        }
+        .write(path)?;
+    }
+
+    if args.json {
+        let mut out = json!({
+            "model": config.name,
+            "input": args.input.to_string(),
+            "output": args.output.to_string(),
+            "damping": format!("{:?}", args.damping).to_lowercase(),
+            "unit": frf.unit,
+            "frequencies_hz": grid,
+            "magnitude": frf.magnitude(),
+            "phase_deg": frf.phase_deg(),
+        });
+        let extrema = extrema_json(&frf);
+        out["peaks"] = extrema["peaks"].clone();
+        out["antiresonances"] = extrema["antiresonances"].clone();
+        if let (Some((other, response)), Some(bands)) = (&other, &bands) {
+            out["compare"] = json!({
+                "model": other.name,
+                "magnitude": response.magnitude(),
+                "peaks": extrema_json(response)["peaks"],
+                "antiresonances": extrema_json(response)["antiresonances"],
+                "bands_below": bands,
+            });
+        }
+        println!("{}", serde_json::to_string_pretty(&out)?);
+        return Ok(());
+    }
+
+    println!(
+        "{}: {} → {} ({} points, {}–{} Hz, {:?} damping, {})",
+        config.name,
+        args.input,
+        args.output,
+        grid.len(),
+        args.from,
+        args.to,
+        args.damping,
+        frf.unit
+    );
+    print_extrema(&config.name, &frf);
+    if let (Some((other, response)), Some(bands)) = (&other, &bands) {
+        print_extrema(&other.name, response);
+        if bands.is_empty() {
+            println!(
+                "{} is nowhere below {} in this range",
+                other.name, config.name
+            );
+        }
+        for band in bands {
+            println!(
+                "{} below {} from {:.1} to {:.1} Hz ({:.1} Hz wide)",
+                other.name,
+                config.name,
+                band.from_hz,
+                band.to_hz,
+                band.width_hz()
+            );
+        }
+    }
+    Ok(())
+}
+
+fn print_extrema(name: &str, frf: &Frf) {
+    let magnitude = frf.magnitude();
+    for p in peaks(&frf.frequencies_hz, &magnitude, DEFAULT_PROMINENCE_DB) {
+        println!(
+            "  {name} peak            {:>9.2} Hz  {:>12.5e} {}",
+            p.frequency_hz, p.magnitude, frf.unit
+        );
+    }
+    for a in antiresonances(&frf.frequencies_hz, &magnitude, DEFAULT_PROMINENCE_DB) {
+        println!(
+            "  {name} anti-resonance  {:>9.2} Hz  {:>12.5e} {}",
+            a.frequency_hz, a.magnitude, frf.unit
+        );
+    }
+}
+
+pub fn design_mount(args: &DesignArgs) -> anyhow::Result<()> {
+    let mount = CylindricalMount {
+        stiffness: args.stiffness,
+        youngs_modulus: args.youngs_modulus,
+        density: args.density,
+        alpha: args.alpha,
+    };
+    let geometry = mount.design(args.target_hz)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&geometry)?);
+    } else {
+        println!(
+            "mount retuned to {:.2} Hz at k = {:.6e} N/m:",
+            geometry.resonance_hz, args.stiffness
+        );
+        println!("  mass ring       {:.6} kg", geometry.mass);
+        println!("  length          {:.6} m", geometry.length);
+        println!("  outer diameter  {:.6} m", geometry.outer_diameter);
+        println!("  inner diameter  {:.6} m", geometry.inner_diameter);
+        println!("  area            {:.6e} m²", geometry.area);
+    }
+    Ok(())
+}

@@ -1,0 +1,120 @@
+//! Command-line arguments and the commands they run.
+
+mod analysis;
+
+use clap::{Parser, Subcommand};
+
+use mountsim::config::{builtin_names, Component, Config, DEFAULT_MODEL};
+use mountsim::linear::Damping;
+use mountsim::sensor::Sensor;
+
+/// Drive unit on massive rubber mounts: modes, frequency responses and mount design.
+///
+/// CONFIG is a YAML file or the name of a built-in model (a0, a1, b0, b1, b2, c0, c1); without it the
+/// built-in default model (b0) is used.
+#[derive(Debug, Parser)]
+#[command(name = "mountsim", version, about, long_about = None)]
+pub struct Args {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Undamped natural frequencies, each labelled by what moves most.
+    Modes {
+        config: Option<String>,
+        /// Print `{"modes": [{"frequency_hz", "label", "participation"}, …]}`.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Frequency response from an excitation on the drive unit to a transmitted-force sensor.
+    Frf(FrfArgs),
+    /// Mass ring and cylinder geometry that move a mount's resonance at unchanged stiffness.
+    DesignMount(DesignArgs),
+    /// Validate a configuration and summarise it: masses, static load per mount, modes.
+    Check { config: Option<String> },
+    /// List the built-in models.
+    Models,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct FrfArgs {
+    config: Option<String>,
+    /// Excitation component at the drive unit's centre of mass: force|torque.x|y|z.
+    #[arg(long, default_value = "torque.x")]
+    input: Component,
+    /// Sensor: `total` or a mount name, then force|torque, then x|y|z.
+    #[arg(long, default_value = "total.force.z")]
+    output: Sensor,
+    /// First frequency, Hz.
+    #[arg(long, default_value_t = 1.0)]
+    from: f64,
+    /// Last frequency, Hz.
+    #[arg(long, default_value_t = 1000.0)]
+    to: f64,
+    /// Grid step, Hz.
+    #[arg(long, default_value_t = 0.1)]
+    step: f64,
+    #[arg(long, value_enum, default_value_t = Damping::Structural)]
+    damping: Damping,
+    /// Write `frequency_hz,magnitude,phase_deg` to this file.
+    #[arg(long)]
+    csv: Option<std::path::PathBuf>,
+    /// Plot the magnitude in dB to this .png or .svg file.
+    #[arg(long)]
+    plot: Option<std::path::PathBuf>,
+    /// Overlay a second model (file or built-in name) and report where it isolates better.
+    #[arg(long)]
+    compare: Option<String>,
+    /// Print the response, peaks and anti-resonances as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, clap::Args)]
+pub struct DesignArgs {
+    /// Stiffness of one element, kept unchanged, N/m.
+    #[arg(long)]
+    stiffness: f64,
+    /// Young's modulus of the rubber, Pa.
+    #[arg(long)]
+    youngs_modulus: f64,
+    /// Density of the rubber, kg/m³.
+    #[arg(long)]
+    density: f64,
+    /// Inner over outer diameter.
+    #[arg(long, default_value_t = 0.5)]
+    alpha: f64,
+    /// Desired mount resonance √(2k/m)/2π, Hz.
+    #[arg(long)]
+    target_hz: f64,
+    #[arg(long)]
+    json: bool,
+}
+
+fn load(spec: Option<&str>) -> anyhow::Result<Config> {
+    Ok(Config::resolve_or_default(spec)?)
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    match args.command {
+        None => analysis::check(&load(None)?),
+        Some(Command::Check { config }) => analysis::check(&load(config.as_deref())?),
+        Some(Command::Modes { config, json }) => analysis::modes(&load(config.as_deref())?, json),
+        Some(Command::Frf(frf)) => analysis::frf(&frf),
+        Some(Command::DesignMount(design)) => analysis::design_mount(&design),
+        Some(Command::Models) => {
+            for name in builtin_names() {
+                let config = load(Some(name))?;
+                let marker = if name == DEFAULT_MODEL {
+                    " (default)"
+                } else {
+                    ""
+                };
+                println!("{name}{marker}: {}", config.description);
+            }
+            Ok(())
+        }
+    }
+}

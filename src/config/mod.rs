@@ -1,0 +1,462 @@
+//! The run as data: the YAML schema of a mountsim configuration.
+//!
+//! Units are SI throughout (m, kg, kg·m², N/m, N·m/rad, N·s/m, N·m·s/rad, s, Hz).
+//! Frames:
+//! - **base**: the rigid sub-frame, fixed; its origin and axes are the world's. Positions are given in it.
+//! - **drive_unit**: origin at the drive unit's centre of mass, axes parallel to the base axes at the
+//!   operating point (body-fixed). Excitation wrenches act at its origin, in its axes.
+//! - **mount frame**: per mount, origin at the mount's position, axes rotated from the base axes by the
+//!   mount's `orientation_deg`. Bushing stiffness and damping and the ring's inertia are given in it.
+//!
+//! Loading is [`Config::from_yaml_str`] / [`Config::load`]; both validate (see [`validate`]), so a
+//! `Config` you hold has passed every check.
+
+mod builtin;
+mod validate;
+
+use std::fmt;
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+pub use builtin::{builtin, builtin_names, DEFAULT_MODEL};
+pub use validate::FieldError;
+
+/// A complete model of a drive unit on massive mounts plus the run's default excitation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Short identifier, e.g. `b0`.
+    pub name: String,
+    /// Free text: what the model is and where its numbers come from.
+    #[serde(default)]
+    pub description: String,
+    /// Gravity: `true` (9.80665 m/s² along −z of the base), `false`, or an acceleration vector in m/s².
+    #[serde(default)]
+    pub gravity: Gravity,
+    pub drive_unit: DriveUnit,
+    pub mounts: Vec<Mount>,
+    /// The run's default excitation: a sum of signals, each on one wrench component at the drive unit.
+    #[serde(default)]
+    pub excitation: Vec<Excitation>,
+}
+
+/// Gravity switch or vector.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Gravity {
+    Enabled(bool),
+    /// Acceleration of gravity in the base frame, m/s².
+    Vector([f64; 3]),
+}
+
+impl Default for Gravity {
+    fn default() -> Self {
+        Gravity::Enabled(false)
+    }
+}
+
+/// Standard gravity, m/s².
+pub const STANDARD_GRAVITY: f64 = 9.80665;
+
+impl Gravity {
+    /// The acceleration vector in the base frame, m/s².
+    pub fn acceleration(&self) -> [f64; 3] {
+        match *self {
+            Gravity::Enabled(true) => [0.0, 0.0, -STANDARD_GRAVITY],
+            Gravity::Enabled(false) => [0.0; 3],
+            Gravity::Vector(g) => g,
+        }
+    }
+}
+
+/// The drive unit (motor, inverter, gearbox) as one rigid body.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriveUnit {
+    /// kg.
+    pub mass: f64,
+    /// About the centre of mass, in base axes, kg·m².
+    pub inertia: Inertia,
+    /// Centre of mass in the base frame, m.
+    #[serde(default)]
+    pub center_of_mass: [f64; 3],
+    /// Degrees of freedom held fixed (base axes), e.g. `[x, y, rx, ry, rz]` for the paper's Model A.
+    #[serde(default)]
+    pub locked: Vec<Dof>,
+}
+
+/// An inertia tensor: principal values on the diagonal, optional products of inertia (kg·m²).
+/// The products are the tensor's off-diagonal entries (I_xy = −∫xy dm), so the tensor is
+/// `[[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]]`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Inertia {
+    pub xx: f64,
+    pub yy: f64,
+    pub zz: f64,
+    #[serde(default)]
+    pub xy: f64,
+    #[serde(default)]
+    pub xz: f64,
+    #[serde(default)]
+    pub yz: f64,
+}
+
+impl Inertia {
+    /// The tensor as a symmetric matrix, kg·m².
+    pub fn matrix(&self) -> nalgebra::Matrix3<f64> {
+        nalgebra::Matrix3::new(
+            self.xx, self.xy, self.xz, self.xy, self.yy, self.yz, self.xz, self.yz, self.zz,
+        )
+    }
+}
+
+/// One mount: a mass ring held between a base-side and a drive-unit-side bushing.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Mount {
+    /// Unique; letters, digits and `_` (it becomes a ROS frame id and topic name).
+    pub name: String,
+    /// The mount's centre (ring centre of mass, and where both bushings act), base frame, m.
+    pub position: [f64; 3],
+    /// Mount frame relative to the base: roll, pitch, yaw in degrees (R = Rz(yaw)·Ry(pitch)·Rx(roll)).
+    #[serde(default)]
+    pub orientation_deg: [f64; 3],
+    /// The mass ring's mass, kg.
+    pub mass: f64,
+    /// The ring's inertia about its centre of mass, mount frame, kg·m².
+    pub inertia: Inertia,
+    /// Degrees of freedom of the ring held fixed (base axes).
+    #[serde(default)]
+    pub locked: Vec<Dof>,
+    /// Element between the base (sub-frame) and the ring; its wrench on the base is the transmitted force.
+    pub base_bushing: Bushing,
+    /// Element between the ring and the drive unit.
+    pub unit_bushing: Bushing,
+}
+
+/// A 6-DOF linear visco-elastic element, diagonal in the mount frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Bushing {
+    /// Translational N/m (`x y z`) and rotational N·m/rad (`rx ry rz`).
+    pub stiffness: Axes6,
+    /// Translational N·s/m and rotational N·m·s/rad; zero when omitted.
+    #[serde(default)]
+    pub damping: Axes6,
+    /// Structural loss factor η for frequency-domain work: k̃ = k(1 + iη).
+    #[serde(default)]
+    pub loss_factor: f64,
+}
+
+/// Six per-axis values: three translations then three rotations, in the mount frame.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Axes6 {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub rx: f64,
+    pub ry: f64,
+    pub rz: f64,
+}
+
+impl Axes6 {
+    pub fn to_array(self) -> [f64; 6] {
+        [self.x, self.y, self.z, self.rx, self.ry, self.rz]
+    }
+}
+
+/// A rigid-body degree of freedom in base axes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Dof {
+    X,
+    Y,
+    Z,
+    Rx,
+    Ry,
+    Rz,
+}
+
+impl Dof {
+    pub const ALL: [Dof; 6] = [Dof::X, Dof::Y, Dof::Z, Dof::Rx, Dof::Ry, Dof::Rz];
+
+    /// Position in a (translation, rotation) 6-vector.
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    pub fn name(self) -> &'static str {
+        ["x", "y", "z", "rx", "ry", "rz"][self.index()]
+    }
+}
+
+impl fmt::Display for Dof {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Which half of a wrench.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum WrenchKind {
+    Force,
+    Torque,
+}
+
+/// Cartesian axis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Axis {
+    X,
+    Y,
+    Z,
+}
+
+impl Axis {
+    pub fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// One wrench component, written `force.z` or `torque.x`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Component {
+    pub kind: WrenchKind,
+    pub axis: Axis,
+}
+
+impl Component {
+    pub const fn new(kind: WrenchKind, axis: Axis) -> Self {
+        Component { kind, axis }
+    }
+
+    /// Position in a (force, torque) 6-vector.
+    pub fn index(self) -> usize {
+        match self.kind {
+            WrenchKind::Force => self.axis.index(),
+            WrenchKind::Torque => 3 + self.axis.index(),
+        }
+    }
+
+    /// SI unit of this component.
+    pub fn unit(self) -> &'static str {
+        match self.kind {
+            WrenchKind::Force => "N",
+            WrenchKind::Torque => "N·m",
+        }
+    }
+}
+
+impl fmt::Display for Component {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let kind = match self.kind {
+            WrenchKind::Force => "force",
+            WrenchKind::Torque => "torque",
+        };
+        let axis = ["x", "y", "z"][self.axis.index()];
+        write!(f, "{kind}.{axis}")
+    }
+}
+
+impl std::str::FromStr for Component {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let (kind, axis) = s.split_once('.').ok_or_else(|| {
+            format!("`{s}` is not a wrench component: expected force|torque.x|y|z")
+        })?;
+        let kind = match kind {
+            "force" => WrenchKind::Force,
+            "torque" => WrenchKind::Torque,
+            _ => return Err(format!("`{s}`: `{kind}` is neither `force` nor `torque`")),
+        };
+        let axis = match axis {
+            "x" => Axis::X,
+            "y" => Axis::Y,
+            "z" => Axis::Z,
+            _ => return Err(format!("`{s}`: axis `{axis}` is not x, y or z")),
+        };
+        Ok(Component { kind, axis })
+    }
+}
+
+impl Serialize for Component {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> Deserialize<'de> for Component {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        s.parse().map_err(serde::de::Error::custom)
+    }
+}
+
+/// One excitation term on the drive unit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Excitation {
+    /// Which wrench component it drives (`force.z`, `torque.x`, …), drive_unit frame.
+    pub component: Component,
+    pub signal: Signal,
+}
+
+/// A time signal; `amplitude` is in N or N·m according to the component it drives.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
+pub enum Signal {
+    /// Linear chirp a·sin(2π(f0 t + (f1 − f0) t² / 2T)) for 0 ≤ t ≤ T, zero after.
+    Chirp {
+        f0_hz: f64,
+        f1_hz: f64,
+        duration_s: f64,
+        amplitude: f64,
+    },
+    /// a·sin(2π f t + φ).
+    Sine {
+        frequency_hz: f64,
+        amplitude: f64,
+        #[serde(default)]
+        phase_deg: f64,
+    },
+    /// A sum of sines.
+    MultiSine { tones: Vec<Tone> },
+    /// Seeded Gaussian noise band-limited to `band_hz`, with the given RMS.
+    Noise {
+        band_hz: [f64; 2],
+        rms: f64,
+        #[serde(default)]
+        seed: u64,
+    },
+    /// Electric-motor run-up: torque ripple at the given orders of a motor speed ramped linearly.
+    MotorRunup {
+        speed_rpm: [f64; 2],
+        duration_s: f64,
+        orders: Vec<Order>,
+    },
+}
+
+/// One tone of a multi-sine.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Tone {
+    pub frequency_hz: f64,
+    pub amplitude: f64,
+    #[serde(default)]
+    pub phase_deg: f64,
+}
+
+/// One ripple order of a motor run-up: frequency = order × shaft speed.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Order {
+    pub order: f64,
+    pub amplitude: f64,
+}
+
+/// Why a configuration could not be used. Every variant names where the problem is.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{origin}: cannot read: {source}")]
+    Io {
+        origin: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{origin}: field `{field}`: {message}")]
+    Parse {
+        origin: String,
+        field: String,
+        message: String,
+    },
+    #[error("{origin}: {}", validate::join(.errors))]
+    Invalid {
+        origin: String,
+        errors: Vec<FieldError>,
+    },
+}
+
+impl ConfigError {
+    /// The field paths this error names (for tests and tools).
+    pub fn fields(&self) -> Vec<String> {
+        match self {
+            ConfigError::Io { .. } => Vec::new(),
+            ConfigError::Parse { field, .. } => vec![field.clone()],
+            ConfigError::Invalid { errors, .. } => errors.iter().map(|e| e.field.clone()).collect(),
+        }
+    }
+}
+
+impl Config {
+    /// Parses and validates YAML text. `origin` (a file name or `built-in b0`) prefixes every error.
+    pub fn from_yaml_str(text: &str, origin: &str) -> Result<Config, ConfigError> {
+        let deserializer = serde_yaml::Deserializer::from_str(text);
+        let config: Config =
+            serde_path_to_error::deserialize(deserializer).map_err(|e| ConfigError::Parse {
+                origin: origin.to_string(),
+                field: match e.path().to_string() {
+                    p if p == "." => "(document)".to_string(),
+                    p => p,
+                },
+                message: e.inner().to_string(),
+            })?;
+        let errors = validate::validate(&config);
+        if errors.is_empty() {
+            Ok(config)
+        } else {
+            Err(ConfigError::Invalid {
+                origin: origin.to_string(),
+                errors,
+            })
+        }
+    }
+
+    /// Reads, parses and validates a YAML file.
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            origin: origin.clone(),
+            source,
+        })?;
+        Config::from_yaml_str(&text, &origin)
+    }
+
+    /// A file path, or the name of a built-in model (`a0` … `c1`).
+    pub fn resolve(spec: &str) -> Result<Config, ConfigError> {
+        let path = Path::new(spec);
+        if path.exists() {
+            return Config::load(path);
+        }
+        match builtin(spec) {
+            Some(config) => config,
+            None => Err(ConfigError::Io {
+                origin: spec.to_string(),
+                source: std::io::Error::new(
+                    std::io::ErrorKind::NotFound,
+                    format!(
+                        "no such file, and not a built-in model (built-in: {})",
+                        builtin_names().join(", ")
+                    ),
+                ),
+            }),
+        }
+    }
+
+    /// `spec` resolved as in [`Config::resolve`], or the built-in default model (`b0`) when absent.
+    pub fn resolve_or_default(spec: Option<&str>) -> Result<Config, ConfigError> {
+        Config::resolve(spec.unwrap_or(DEFAULT_MODEL))
+    }
+
+    /// The configuration as YAML (for embedding in recordings and reports).
+    pub fn to_yaml(&self) -> String {
+        serde_yaml::to_string(self).unwrap_or_default()
+    }
+
+    /// The mount with this name, if any.
+    pub fn mount(&self, name: &str) -> Option<&Mount> {
+        self.mounts.iter().find(|m| m.name == name)
+    }
+}

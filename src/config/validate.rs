@@ -1,0 +1,303 @@
+//! Semantic checks of a parsed configuration. Each problem is reported with the field path that holds
+//! it (`mounts[1].base_bushing.stiffness.z`) and what is wrong, so a user can fix the file without
+//! reading code.
+
+use std::collections::HashSet;
+use std::fmt;
+
+use nalgebra::SymmetricEigen;
+
+use super::{Axes6, Bushing, Config, Dof, Excitation, Inertia, Signal};
+
+/// One problem in a configuration: where, and why.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FieldError {
+    /// Path of the offending field, e.g. `drive_unit.inertia`.
+    pub field: String,
+    pub reason: String,
+}
+
+impl fmt::Display for FieldError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "field `{}`: {}", self.field, self.reason)
+    }
+}
+
+/// One problem on the same line as the origin; several, one per line below it.
+pub(super) fn join(errors: &[FieldError]) -> String {
+    match errors {
+        [one] => one.to_string(),
+        many => {
+            let lines: Vec<String> = many.iter().map(|e| format!("\n  {e}")).collect();
+            format!("{} problems:{}", many.len(), lines.concat())
+        }
+    }
+}
+
+/// Names a mount may not take: they are frames or output selectors of their own.
+const RESERVED_NAMES: [&str; 3] = ["base", "drive_unit", "total"];
+
+struct Checker {
+    errors: Vec<FieldError>,
+}
+
+impl Checker {
+    fn fail(&mut self, field: impl Into<String>, reason: impl Into<String>) {
+        self.errors.push(FieldError {
+            field: field.into(),
+            reason: reason.into(),
+        });
+    }
+
+    /// Finite; returns whether it was, so callers skip checks that would only repeat the complaint.
+    fn finite(&mut self, field: &str, value: f64) -> bool {
+        if value.is_finite() {
+            true
+        } else {
+            self.fail(field, format!("must be a finite number, got {value}"));
+            false
+        }
+    }
+
+    fn positive(&mut self, field: &str, value: f64) {
+        if self.finite(field, value) && value <= 0.0 {
+            self.fail(field, format!("must be positive, got {value}"));
+        }
+    }
+
+    fn non_negative(&mut self, field: &str, value: f64) {
+        if self.finite(field, value) && value < 0.0 {
+            self.fail(field, format!("must not be negative, got {value}"));
+        }
+    }
+
+    fn vector(&mut self, field: &str, values: &[f64]) {
+        for (i, v) in values.iter().enumerate() {
+            self.finite(&format!("{field}[{i}]"), *v);
+        }
+    }
+
+    fn inertia(&mut self, field: &str, inertia: &Inertia) {
+        let entries = [
+            ("xx", inertia.xx),
+            ("yy", inertia.yy),
+            ("zz", inertia.zz),
+            ("xy", inertia.xy),
+            ("xz", inertia.xz),
+            ("yz", inertia.yz),
+        ];
+        let mut all_finite = true;
+        for (name, value) in entries {
+            all_finite &= self.finite(&format!("{field}.{name}"), value);
+        }
+        if !all_finite {
+            return;
+        }
+        let principal = SymmetricEigen::new(inertia.matrix()).eigenvalues;
+        let (a, b, c) = (principal[0], principal[1], principal[2]);
+        if a.min(b).min(c) <= 0.0 {
+            self.fail(
+                field,
+                format!(
+                    "not positive definite: principal moments {a:.6e}, {b:.6e}, {c:.6e} kg·m² \
+                     must all be positive"
+                ),
+            );
+            return;
+        }
+        // A real body's principal moments obey I1 + I2 ≥ I3 for every ordering.
+        let tolerance = 1e-9 * (a + b + c);
+        if a + b < c - tolerance || a + c < b - tolerance || b + c < a - tolerance {
+            self.fail(
+                field,
+                format!(
+                    "principal moments {a:.6e}, {b:.6e}, {c:.6e} kg·m² break the triangle inequality \
+                     (each must be at most the sum of the other two): no rigid body has this inertia"
+                ),
+            );
+        }
+    }
+
+    fn locked(&mut self, field: &str, locked: &[Dof]) {
+        let mut seen = HashSet::new();
+        for dof in locked {
+            if !seen.insert(*dof) {
+                self.fail(field, format!("`{dof}` is listed twice"));
+            }
+        }
+        if seen.len() == Dof::ALL.len() {
+            self.fail(
+                field,
+                "every degree of freedom is locked: the body cannot move at all",
+            );
+        }
+    }
+
+    fn axes6(&mut self, field: &str, axes: &Axes6) {
+        for (dof, value) in Dof::ALL.iter().zip(axes.to_array()) {
+            self.non_negative(&format!("{field}.{dof}"), value);
+        }
+    }
+
+    fn bushing(&mut self, field: &str, bushing: &Bushing) {
+        self.axes6(&format!("{field}.stiffness"), &bushing.stiffness);
+        self.axes6(&format!("{field}.damping"), &bushing.damping);
+        let eta = format!("{field}.loss_factor");
+        if self.finite(&eta, bushing.loss_factor) && !(0.0..=2.0).contains(&bushing.loss_factor) {
+            self.fail(
+                eta,
+                format!(
+                    "must lie in [0, 2] (rubber is 0.02–1), got {}",
+                    bushing.loss_factor
+                ),
+            );
+        }
+        let translational = bushing.stiffness.x + bushing.stiffness.y + bushing.stiffness.z;
+        if translational.is_finite() && translational <= 0.0 {
+            self.fail(
+                format!("{field}.stiffness"),
+                "a bushing needs translational stiffness in at least one axis",
+            );
+        }
+    }
+
+    fn excitation(&mut self, field: &str, excitation: &Excitation) {
+        let field = format!("{field}.signal");
+        match &excitation.signal {
+            Signal::Chirp {
+                f0_hz,
+                f1_hz,
+                duration_s,
+                amplitude,
+            } => {
+                self.non_negative(&format!("{field}.f0_hz"), *f0_hz);
+                self.non_negative(&format!("{field}.f1_hz"), *f1_hz);
+                self.positive(&format!("{field}.duration_s"), *duration_s);
+                self.finite(&format!("{field}.amplitude"), *amplitude);
+            }
+            Signal::Sine {
+                frequency_hz,
+                amplitude,
+                phase_deg,
+            } => {
+                self.non_negative(&format!("{field}.frequency_hz"), *frequency_hz);
+                self.finite(&format!("{field}.amplitude"), *amplitude);
+                self.finite(&format!("{field}.phase_deg"), *phase_deg);
+            }
+            Signal::MultiSine { tones } => {
+                if tones.is_empty() {
+                    self.fail(format!("{field}.tones"), "needs at least one tone");
+                }
+                for (i, tone) in tones.iter().enumerate() {
+                    let f = format!("{field}.tones[{i}]");
+                    self.non_negative(&format!("{f}.frequency_hz"), tone.frequency_hz);
+                    self.finite(&format!("{f}.amplitude"), tone.amplitude);
+                    self.finite(&format!("{f}.phase_deg"), tone.phase_deg);
+                }
+            }
+            Signal::Noise { band_hz, rms, .. } => {
+                let f = format!("{field}.band_hz");
+                self.vector(&f, band_hz);
+                if band_hz.iter().all(|v| v.is_finite())
+                    && !(0.0 <= band_hz[0] && band_hz[0] < band_hz[1])
+                {
+                    self.fail(
+                        f,
+                        format!("must be [low, high] with 0 ≤ low < high, got {band_hz:?}"),
+                    );
+                }
+                self.non_negative(&format!("{field}.rms"), *rms);
+            }
+            Signal::MotorRunup {
+                speed_rpm,
+                duration_s,
+                orders,
+            } => {
+                let f = format!("{field}.speed_rpm");
+                self.vector(&f, speed_rpm);
+                if speed_rpm.iter().any(|v| *v < 0.0) {
+                    self.fail(f, format!("speeds must not be negative, got {speed_rpm:?}"));
+                }
+                self.positive(&format!("{field}.duration_s"), *duration_s);
+                if orders.is_empty() {
+                    self.fail(format!("{field}.orders"), "needs at least one order");
+                }
+                for (i, order) in orders.iter().enumerate() {
+                    let f = format!("{field}.orders[{i}]");
+                    self.positive(&format!("{f}.order"), order.order);
+                    self.finite(&format!("{f}.amplitude"), order.amplitude);
+                }
+            }
+        }
+    }
+}
+
+fn is_identifier(name: &str) -> bool {
+    let mut chars = name.chars();
+    matches!(chars.next(), Some(c) if c.is_ascii_alphabetic() || c == '_')
+        && chars.all(|c| c.is_ascii_alphanumeric() || c == '_')
+}
+
+/// Every problem found; empty when the configuration is usable.
+pub(super) fn validate(config: &Config) -> Vec<FieldError> {
+    let mut check = Checker { errors: Vec::new() };
+    if config.name.trim().is_empty() {
+        check.fail("name", "must not be empty");
+    }
+    if let super::Gravity::Vector(g) = &config.gravity {
+        check.vector("gravity", g);
+    }
+
+    let du = &config.drive_unit;
+    check.positive("drive_unit.mass", du.mass);
+    check.inertia("drive_unit.inertia", &du.inertia);
+    check.vector("drive_unit.center_of_mass", &du.center_of_mass);
+    check.locked("drive_unit.locked", &du.locked);
+
+    if config.mounts.is_empty() {
+        check.fail("mounts", "needs at least one mount");
+    }
+    let mut names = HashSet::new();
+    for (i, mount) in config.mounts.iter().enumerate() {
+        let field = format!("mounts[{i}]");
+        if !is_identifier(&mount.name) {
+            check.fail(
+                format!("{field}.name"),
+                format!(
+                    "`{}` is not a valid name: use letters, digits and `_`, not starting with a digit \
+                     (it becomes a ROS frame id and topic name)",
+                    mount.name
+                ),
+            );
+        } else if RESERVED_NAMES.contains(&mount.name.as_str()) {
+            check.fail(
+                format!("{field}.name"),
+                format!("`{}` is reserved", mount.name),
+            );
+        } else if !names.insert(mount.name.as_str()) {
+            check.fail(
+                format!("{field}.name"),
+                format!("duplicate mount name `{}`", mount.name),
+            );
+        }
+        check.vector(&format!("{field}.position"), &mount.position);
+        check.vector(&format!("{field}.orientation_deg"), &mount.orientation_deg);
+        check.positive(&format!("{field}.mass"), mount.mass);
+        check.inertia(&format!("{field}.inertia"), &mount.inertia);
+        check.locked(&format!("{field}.locked"), &mount.locked);
+        check.bushing(&format!("{field}.base_bushing"), &mount.base_bushing);
+        check.bushing(&format!("{field}.unit_bushing"), &mount.unit_bushing);
+    }
+
+    for (i, excitation) in config.excitation.iter().enumerate() {
+        check.excitation(&format!("excitation[{i}]"), excitation);
+    }
+
+    // The model-level check needs every number sound: only run it on an otherwise clean file.
+    if check.errors.is_empty() {
+        if let Some(error) = crate::linear::LinearModel::unconstrained(config) {
+            check.errors.push(error);
+        }
+    }
+    check.errors
+}

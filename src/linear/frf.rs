@@ -1,0 +1,153 @@
+//! Frequency response from an excitation component on the drive unit to a transmitted-force sensor:
+//! solve (K̃ − ω² M) X = F at each frequency and read the sensor's row of the base-side bushings.
+
+use nalgebra::{Complex, DMatrix, DVector, RowDVector};
+use serde::Serialize;
+
+use super::{LinearError, LinearModel};
+use crate::config::Component;
+use crate::sensor::Sensor;
+use crate::spectrum::to_db;
+
+/// How energy is lost in the frequency domain.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum Damping {
+    /// Per-element loss factor: k̃ = k(1 + iη) (the paper's Model A).
+    #[default]
+    Structural,
+    /// Per-element viscous damping: k + iωc (what the time-domain engines use).
+    Viscous,
+}
+
+/// A complex frequency response on a grid.
+#[derive(Debug, Clone, Serialize)]
+pub struct Frf {
+    pub frequencies_hz: Vec<f64>,
+    #[serde(skip)]
+    pub values: Vec<Complex<f64>>,
+    /// Output unit per input unit, e.g. `N/N·m`.
+    pub unit: String,
+}
+
+impl Frf {
+    /// |H| at each frequency.
+    pub fn magnitude(&self) -> Vec<f64> {
+        self.values.iter().map(|h| h.norm()).collect()
+    }
+
+    /// 20·log10 |H| (dB re 1 unit/unit); −400 dB for an exact zero.
+    pub fn magnitude_db(&self) -> Vec<f64> {
+        self.values.iter().map(|h| to_db(h.norm())).collect()
+    }
+
+    /// Phase in degrees, (−180, 180].
+    pub fn phase_deg(&self) -> Vec<f64> {
+        self.values.iter().map(|h| h.arg().to_degrees()).collect()
+    }
+}
+
+/// One base-side bushing's share of a sensor reading, as rows over the coordinates.
+struct SensorRow {
+    stiffness: RowDVector<f64>,
+    damping: RowDVector<f64>,
+    loss_factor: f64,
+}
+
+impl LinearModel {
+    /// The sensor's output as a row over the coordinates, for stiffness and for damping separately:
+    /// the wrench is (a + (1+iη)·…) for structural and (a + iω b) for viscous damping.
+    fn sensor_rows(&self, sensor: &Sensor) -> Result<Vec<SensorRow>, LinearError> {
+        let row = sensor.component.index();
+        Ok(self
+            .sensor_elements(sensor)?
+            .into_iter()
+            .map(|(e, shift)| {
+                let e = &self.elements[e];
+                let k_row = (shift * e.k).row(row) * &e.g;
+                let c_row = (shift * e.c).row(row) * &e.g;
+                SensorRow {
+                    stiffness: k_row,
+                    damping: c_row,
+                    loss_factor: e.loss_factor,
+                }
+            })
+            .collect())
+    }
+
+    /// K̃ assembled with each element's loss factor: Σ (1 + iη_e) G_eᵀ K_e G_e.
+    fn structural_stiffness(&self) -> DMatrix<Complex<f64>> {
+        let n = self.len();
+        let mut k = DMatrix::zeros(n, n);
+        for e in &self.elements {
+            let ke = (e.g.transpose() * e.k * &e.g).map(|v| Complex::new(v, v * e.loss_factor));
+            k += ke;
+        }
+        k
+    }
+
+    /// H(f) from `input` (force or torque on the drive unit at its centre of mass) to `sensor`.
+    pub fn frf(
+        &self,
+        input: Component,
+        sensor: &Sensor,
+        frequencies_hz: &[f64],
+        damping: Damping,
+    ) -> Result<Frf, LinearError> {
+        let rows = self.sensor_rows(sensor)?;
+        let force = self.input_vector(input).map(|v| Complex::new(v, 0.0));
+        let mass = self.mass.map(|v| Complex::new(v, 0.0));
+        let k_structural = self.structural_stiffness();
+        let k_real = self.stiffness.map(|v| Complex::new(v, 0.0));
+        let c = self.damping.map(|v| Complex::new(0.0, v));
+
+        let mut values = Vec::with_capacity(frequencies_hz.len());
+        for &f in frequencies_hz {
+            let omega = 2.0 * std::f64::consts::PI * f;
+            let z = match damping {
+                Damping::Structural => &k_structural - &mass * Complex::from(omega * omega),
+                Damping::Viscous => {
+                    &k_real + &c * Complex::from(omega) - &mass * Complex::from(omega * omega)
+                }
+            };
+            let x: DVector<Complex<f64>> = z
+                .lu()
+                .solve(&force)
+                .ok_or(LinearError::Singular { frequency_hz: f })?;
+            let mut h = Complex::new(0.0, 0.0);
+            for row in &rows {
+                let kx: Complex<f64> = row
+                    .stiffness
+                    .iter()
+                    .zip(x.iter())
+                    .map(|(a, b)| b * *a)
+                    .sum();
+                h += match damping {
+                    Damping::Structural => kx * Complex::new(1.0, row.loss_factor),
+                    Damping::Viscous => {
+                        let cx: Complex<f64> =
+                            row.damping.iter().zip(x.iter()).map(|(a, b)| b * *a).sum();
+                        kx + cx * Complex::new(0.0, omega)
+                    }
+                };
+            }
+            if !h.re.is_finite() || !h.im.is_finite() {
+                return Err(LinearError::Singular { frequency_hz: f });
+            }
+            values.push(h);
+        }
+        Ok(Frf {
+            frequencies_hz: frequencies_hz.to_vec(),
+            values,
+            unit: format!("{}/{}", sensor.component.unit(), input.unit()),
+        })
+    }
+}
+
+/// An evenly spaced grid from `from` to `to` inclusive (to within half a step), Hz.
+pub fn frequency_grid(from: f64, to: f64, step: f64) -> Vec<f64> {
+    if !(from.is_finite() && to.is_finite() && step.is_finite()) || step <= 0.0 || to < from {
+        return Vec::new();
+    }
+    let n = ((to - from) / step + 0.5).floor() as usize + 1;
+    (0..n).map(|i| from + i as f64 * step).collect()
+}

@@ -1,0 +1,253 @@
+//! The exact linear reference: small motion about the operating point.
+//!
+//! Generalised coordinates are, per body, the translation of its centre of mass and its rotation
+//! vector (base axes), minus locked DOFs; the base is rigid. Each bushing contributes
+//! `Gᵀ K G` to the stiffness (and `Gᵀ C G` to the damping), where `G` maps the coordinates to the
+//! relative motion of its two sides at its point; lever arms come from the geometry, never by hand.
+//!
+//! From the matrices: [`modes`](LinearModel::modes), [`frf`](LinearModel::frf) and
+//! [`static_equilibrium`](LinearModel::static_equilibrium).
+
+mod frf;
+mod modes;
+mod statics;
+
+use nalgebra::{DMatrix, DVector, Matrix6, Matrix6xX, Vector6};
+
+use crate::config::{Component, Config, Dof, FieldError};
+use crate::model::{wrench_shift, Anchor, Model, DRIVE_UNIT};
+use crate::sensor::{Location, Sensor};
+
+pub use frf::{frequency_grid, Damping, Frf};
+pub use modes::Mode;
+pub use statics::{MountLoad, StaticState};
+
+/// A generalised coordinate: one free DOF of one body.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Coordinate {
+    pub body: usize,
+    pub dof: Dof,
+}
+
+/// One bushing's contribution, kept for transmitted forces and per-element structural damping.
+#[derive(Debug, Clone)]
+struct Element {
+    /// 6 × n: coordinates → relative motion (b side − a side) at the bushing point.
+    g: Matrix6xX<f64>,
+    k: Matrix6<f64>,
+    c: Matrix6<f64>,
+    loss_factor: f64,
+}
+
+/// Why a linear computation could not be done.
+#[derive(Debug, thiserror::Error)]
+pub enum LinearError {
+    #[error("sensor `{sensor}`: no mount named `{name}` (mounts: {known})")]
+    UnknownMount {
+        sensor: String,
+        name: String,
+        known: String,
+    },
+    #[error(
+        "the dynamic stiffness is singular at {frequency_hz} Hz (an undamped resonance on the grid): \
+         add damping or move the grid"
+    )]
+    Singular { frequency_hz: f64 },
+    #[error("the mass matrix is not positive definite")]
+    MassNotPositive,
+    #[error("the stiffness matrix is singular: the model is not held in every direction")]
+    StiffnessSingular,
+}
+
+/// Mass, stiffness and damping matrices of one configuration, and what they are built from.
+#[derive(Debug, Clone)]
+pub struct LinearModel {
+    pub model: Model,
+    pub coordinates: Vec<Coordinate>,
+    /// kg and kg·m², n × n.
+    pub mass: DMatrix<f64>,
+    /// N/m, N/rad, N·m/rad, n × n.
+    pub stiffness: DMatrix<f64>,
+    /// Viscous, n × n.
+    pub damping: DMatrix<f64>,
+    elements: Vec<Element>,
+}
+
+impl LinearModel {
+    pub fn new(config: &Config) -> LinearModel {
+        LinearModel::from_model(Model::new(config))
+    }
+
+    pub fn from_model(model: Model) -> LinearModel {
+        let mut coordinates = Vec::new();
+        // Column of each body's first DOF in the full 6·bodies layout, for selecting free DOFs.
+        for (body, b) in model.bodies.iter().enumerate() {
+            for dof in Dof::ALL {
+                if !b.locked[dof.index()] {
+                    coordinates.push(Coordinate { body, dof });
+                }
+            }
+        }
+        let n = coordinates.len();
+
+        // Selection of a body's free DOFs: 6 × n with ones where coordinate j is (body, dof).
+        let select = |body: usize| {
+            let mut p = Matrix6xX::zeros(n);
+            for (j, c) in coordinates.iter().enumerate() {
+                if c.body == body {
+                    p[(c.dof.index(), j)] = 1.0;
+                }
+            }
+            p
+        };
+
+        let mut mass = DMatrix::zeros(n, n);
+        for (body, b) in model.bodies.iter().enumerate() {
+            let p = select(body);
+            mass += p.transpose() * b.mass_matrix() * &p;
+        }
+
+        let mut stiffness = DMatrix::zeros(n, n);
+        let mut damping = DMatrix::zeros(n, n);
+        let mut elements = Vec::with_capacity(model.bushings.len());
+        for bushing in &model.bushings {
+            let b_side = model.bodies[bushing.b].point_map(&bushing.point) * select(bushing.b);
+            let g = match bushing.a {
+                Anchor::Base => b_side,
+                Anchor::Body(a) => b_side - model.bodies[a].point_map(&bushing.point) * select(a),
+            };
+            let k = bushing.stiffness_matrix();
+            let c = bushing.damping_matrix();
+            stiffness += g.transpose() * k * &g;
+            damping += g.transpose() * c * &g;
+            elements.push(Element {
+                g,
+                k,
+                c,
+                loss_factor: bushing.loss_factor,
+            });
+        }
+
+        LinearModel {
+            model,
+            coordinates,
+            mass,
+            stiffness,
+            damping,
+            elements,
+        }
+    }
+
+    /// Number of generalised coordinates.
+    pub fn len(&self) -> usize {
+        self.coordinates.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.coordinates.is_empty()
+    }
+
+    /// `drive_unit rx`, `mount_2 z`, …
+    pub fn coordinate_label(&self, j: usize) -> String {
+        let c = self.coordinates[j];
+        format!("{} {}", self.model.bodies[c.body].name, c.dof)
+    }
+
+    /// Generalised force of a unit excitation component at the drive unit's centre of mass. A locked
+    /// component is carried by the lock and excites nothing.
+    pub fn input_vector(&self, component: Component) -> DVector<f64> {
+        let dof = Dof::ALL[component.index()];
+        DVector::from_iterator(
+            self.len(),
+            self.coordinates.iter().map(|c| {
+                if c.body == DRIVE_UNIT && c.dof == dof {
+                    1.0
+                } else {
+                    0.0
+                }
+            }),
+        )
+    }
+
+    /// The base-side bushings read by a sensor location, each with the map that moves its wrench to
+    /// the reporting point (identity for one mount, the shift to the base origin for the total).
+    fn sensor_elements(&self, sensor: &Sensor) -> Result<Vec<(usize, Matrix6<f64>)>, LinearError> {
+        match &sensor.location {
+            Location::Total => Ok(self
+                .model
+                .mounts
+                .iter()
+                .map(|m| (m.base_bushing, wrench_shift(&m.position)))
+                .collect()),
+            Location::Mount(name) => match self.model.mount_index(name) {
+                Some(i) => Ok(vec![(
+                    self.model.mounts[i].base_bushing,
+                    Matrix6::identity(),
+                )]),
+                None => Err(LinearError::UnknownMount {
+                    sensor: sensor.to_string(),
+                    name: name.clone(),
+                    known: self
+                        .model
+                        .mounts
+                        .iter()
+                        .map(|m| m.name.as_str())
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                }),
+            },
+        }
+    }
+
+    /// The transmitted wrench (6-vector, base axes) of every mount for a displacement `q`.
+    pub fn mount_wrenches(&self, q: &DVector<f64>) -> Vec<Vector6<f64>> {
+        self.model
+            .mounts
+            .iter()
+            .map(|m| {
+                let e = &self.elements[m.base_bushing];
+                e.k * (&e.g * q)
+            })
+            .collect()
+    }
+
+    /// When the configuration leaves a rigid-body motion unresisted, the field to fix and why.
+    pub fn unconstrained(config: &Config) -> Option<FieldError> {
+        let linear = LinearModel::new(config);
+        let (j, _) = linear.softest_coordinate()?;
+        let c = linear.coordinates[j];
+        let field = if c.body == DRIVE_UNIT {
+            "drive_unit".to_string()
+        } else {
+            format!("mounts[{}]", c.body - 1)
+        };
+        Some(FieldError {
+            reason: format!(
+                "the model is unconstrained: nothing resists `{}` of {} (a free rigid-body motion \
+                 at 0 Hz); lock it in `{field}.locked` or give its bushings stiffness in that direction",
+                c.dof, linear.model.bodies[c.body].name
+            ),
+            field,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn point_map_is_rigid_motion() {
+        let config = crate::config::builtin("b0").unwrap().unwrap();
+        let model = Model::new(&config);
+        let du = &model.bodies[DRIVE_UNIT];
+        let p = nalgebra::Vector3::new(0.3, -0.2, 0.1);
+        let t = du.point_map(&p);
+        // A rotation about z by θ moves a point at r by θ ẑ × r.
+        let q = nalgebra::Vector6::new(0.0, 0.0, 0.0, 0.0, 0.0, 1e-3);
+        let moved = t * q;
+        let r = p - du.center_of_mass;
+        let expected = nalgebra::Vector3::new(0.0, 0.0, 1e-3).cross(&r);
+        assert!((moved.fixed_rows::<3>(0) - expected).norm() < 1e-15);
+    }
+}

@@ -1,0 +1,215 @@
+//! The `mountsim` command line as a user runs it: outputs, file formats and error messages.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn mountsim(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_mountsim"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn ok(args: &[&str]) -> String {
+    let out = mountsim(args);
+    assert!(
+        out.status.success(),
+        "mountsim {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+fn json(args: &[&str]) -> serde_json::Value {
+    serde_json::from_str(&ok(args)).expect("valid JSON")
+}
+
+#[test]
+fn modes_json_is_sorted_and_labelled() {
+    let v = json(&["modes", "a0", "--json"]);
+    let modes = v["modes"].as_array().unwrap();
+    assert_eq!(modes.len(), 3);
+    let f: Vec<f64> = modes
+        .iter()
+        .map(|m| m["frequency_hz"].as_f64().unwrap())
+        .collect();
+    assert!(f.windows(2).all(|w| w[0] <= w[1]));
+    assert!(
+        (f[0] - 29.744).abs() < 0.01
+            && (f[1] - 652.34).abs() < 0.01
+            && (f[2] - 653.02).abs() < 0.01
+    );
+    assert_eq!(modes[0]["label"], "drive_unit z");
+}
+
+#[test]
+fn a_launch_config_file_and_its_builtin_name_give_the_same_modes() {
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("launch_configs/c1.yaml");
+    assert_eq!(
+        ok(&["modes", file.to_str().unwrap(), "--json"]),
+        ok(&["modes", "c1", "--json"])
+    );
+}
+
+#[test]
+fn no_arguments_checks_the_default_model() {
+    let out = ok(&[]);
+    assert!(out.contains("model b0: valid"), "{out}");
+    assert!(out.contains("static load"), "{out}");
+    assert!(out.contains("mount_3"), "{out}");
+}
+
+#[test]
+fn frf_writes_csv_plot_and_reports_the_compare_band() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("a.csv");
+    let png = dir.path().join("a.png");
+    let svg = dir.path().join("a.svg");
+    let out = ok(&[
+        "frf",
+        "a0",
+        "--input",
+        "force.z",
+        "--output",
+        "total.force.z",
+        "--compare",
+        "a1",
+        "--step",
+        "0.05",
+        "--csv",
+        csv.to_str().unwrap(),
+        "--plot",
+        png.to_str().unwrap(),
+    ]);
+    assert!(out.contains("a1 below a0 from 5"), "{out}");
+
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("frequency_hz,magnitude,phase_deg"));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 19981);
+    assert_eq!(rows[0][0], 1.0);
+    assert!(
+        (rows[0][1] - 1.0).abs() < 0.01,
+        "quasi-static transmissibility is 1"
+    );
+    assert!(
+        dir.path().join("a_a1.csv").exists(),
+        "the compared model's CSV is written beside"
+    );
+
+    let png_bytes = std::fs::read(&png).unwrap();
+    assert_eq!(&png_bytes[1..4], b"PNG");
+    assert!(
+        png_bytes.len() > 10_000,
+        "a real picture, not an empty canvas"
+    );
+
+    ok(&["frf", "b0", "--plot", svg.to_str().unwrap(), "--step", "1"]);
+    let svg_text = std::fs::read_to_string(&svg).unwrap();
+    assert!(
+        svg_text.contains("<svg") && svg_text.contains("Frequency (Hz)"),
+        "labelled axes"
+    );
+    assert!(
+        svg_text.contains("dB re 1 N/N·m"),
+        "magnitude axis in dB with units"
+    );
+}
+
+#[test]
+fn frf_json_lists_peaks() {
+    let v = json(&[
+        "frf",
+        "a1",
+        "--input",
+        "force.z",
+        "--output",
+        "total.force.z",
+        "--json",
+        "--from",
+        "400",
+        "--to",
+        "1000",
+    ]);
+    let peaks: Vec<f64> = v["peaks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["frequency_hz"].as_f64().unwrap())
+        .collect();
+    assert!(peaks.iter().any(|f| (f - 533.0).abs() < 3.0), "{peaks:?}");
+    assert!(peaks.iter().any(|f| (f - 923.0).abs() < 3.0), "{peaks:?}");
+    assert_eq!(
+        v["frequencies_hz"].as_array().unwrap().len(),
+        v["magnitude"].as_array().unwrap().len()
+    );
+    assert_eq!(v["unit"], "N/N");
+}
+
+#[test]
+fn design_mount_json() {
+    let v = json(&[
+        "design-mount",
+        "--stiffness",
+        "8.4e6",
+        "--youngs-modulus",
+        "5e6",
+        "--density",
+        "1100",
+        "--alpha",
+        "0.5",
+        "--target-hz",
+        "533",
+        "--json",
+    ]);
+    let mass = v["mass"].as_f64().unwrap();
+    assert!((mass - 1.498).abs() < 0.001, "{mass}");
+    assert!((v["resonance_hz"].as_f64().unwrap() - 533.0).abs() < 1e-9);
+}
+
+#[test]
+fn errors_are_messages_not_panics() {
+    for args in [
+        &["modes", "no_such_model"][..],
+        &["frf", "--output", "mount_9.force.z"],
+        &["frf", "--input", "torque.q"],
+        &["frf", "--from", "10", "--to", "1"],
+        &["frf", "--plot", "/tmp/plot.jpg"],
+        &[
+            "design-mount",
+            "--stiffness",
+            "-1",
+            "--youngs-modulus",
+            "5e6",
+            "--density",
+            "1100",
+            "--target-hz",
+            "500",
+        ],
+    ] {
+        let out = mountsim(args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} should fail");
+        assert!(stderr.contains("error"), "{args:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{args:?} panicked: {stderr}");
+    }
+    let stderr = String::from_utf8(
+        mountsim(&[
+            "design-mount",
+            "--stiffness",
+            "-1",
+            "--youngs-modulus",
+            "5e6",
+            "--density",
+            "1100",
+            "--target-hz",
+            "500",
+        ])
+        .stderr,
+    )
+    .unwrap();
+    assert!(stderr.contains("stiffness"), "{stderr}");
+}

@@ -1,0 +1,217 @@
+//! Every launch config loads; malformed configurations are rejected with the field that is wrong.
+
+use std::path::Path;
+
+use mountsim::config::{builtin, builtin_names, Config, ConfigError};
+
+#[test]
+fn every_launch_config_loads_and_matches_its_builtin() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("launch_configs");
+    let mut count = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "yaml")
+            && path.file_stem().is_some_and(|s| s != "mount_sim_params")
+        {
+            let config = Config::load(&path).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(
+                Some(config.name.as_str()),
+                path.file_stem().and_then(|s| s.to_str())
+            );
+            count += 1;
+        }
+    }
+    assert!(count >= 7, "found {count} launch configs");
+    for name in builtin_names() {
+        let from_file = Config::load(&dir.join(format!("{name}.yaml"))).unwrap();
+        assert_eq!(builtin(name).unwrap().unwrap(), from_file);
+    }
+}
+
+#[test]
+fn the_configuration_round_trips_through_yaml() {
+    let config = builtin("c1").unwrap().unwrap();
+    let again = Config::from_yaml_str(&config.to_yaml(), "round trip").unwrap();
+    assert_eq!(config, again);
+}
+
+const BASE: &str = include_str!("../launch_configs/b0.yaml");
+
+/// Applies a textual edit to b0 and returns the error it must cause.
+fn reject(from: &str, to: &str) -> ConfigError {
+    assert!(
+        BASE.contains(from),
+        "test edit `{from}` not found in b0.yaml"
+    );
+    let text = BASE.replacen(from, to, 1);
+    match Config::from_yaml_str(&text, "edited.yaml") {
+        Ok(_) => panic!("accepted a config with `{from}` → `{to}`"),
+        Err(e) => e,
+    }
+}
+
+fn assert_names(error: &ConfigError, field: &str, words: &str) {
+    let message = error.to_string();
+    assert!(
+        message.starts_with("edited.yaml: "),
+        "origin missing: {message}"
+    );
+    assert!(
+        error.fields().iter().any(|f| f == field),
+        "expected field `{field}` in {:?}: {message}",
+        error.fields()
+    );
+    assert!(
+        message.contains(field),
+        "message does not name `{field}`: {message}"
+    );
+    assert!(
+        message.contains(words),
+        "message lacks `{words}`: {message}"
+    );
+}
+
+#[test]
+fn negative_drive_unit_mass() {
+    let e = reject("  mass: 240.0", "  mass: -240.0");
+    assert_names(&e, "drive_unit.mass", "positive");
+}
+
+#[test]
+fn zero_mount_mass() {
+    let e = reject("    mass: 1.0\n    # A 1 kg", "    mass: 0.0\n    # A 1 kg");
+    assert_names(&e, "mounts[0].mass", "positive");
+}
+
+#[test]
+fn nan_stiffness() {
+    // The first mount's bushing is an anchor shared by every mount: each reports it.
+    let e = reject(
+        "{x: 8.4e6, y: 8.4e6, z: 8.4e6,",
+        "{x: 8.4e6, y: 8.4e6, z: .nan,",
+    );
+    assert_names(&e, "mounts[0].base_bushing.stiffness.z", "finite");
+    assert_names(&e, "mounts[2].unit_bushing.stiffness.z", "finite");
+}
+
+#[test]
+fn infinite_position() {
+    let e = reject("[-0.22, 0.30, -0.02]", "[-0.22, .inf, -0.02]");
+    assert_names(&e, "mounts[1].position[1]", "finite");
+}
+
+#[test]
+fn inertia_not_positive_definite() {
+    let e = reject(
+        "{xx: 4.044, yy: 16.702, zz: 16.068}",
+        "{xx: 4.044, yy: 16.702, zz: 16.068, xy: 9.0}",
+    );
+    assert_names(&e, "drive_unit.inertia", "positive definite");
+}
+
+#[test]
+fn inertia_breaks_the_triangle_inequality() {
+    let e = reject(
+        "{xx: 4.044, yy: 16.702, zz: 16.068}",
+        "{xx: 4.044, yy: 16.702, zz: 30.0}",
+    );
+    assert_names(&e, "drive_unit.inertia", "triangle inequality");
+}
+
+#[test]
+fn duplicate_mount_names() {
+    let e = reject("  - name: mount_3", "  - name: mount_1");
+    assert_names(&e, "mounts[2].name", "duplicate");
+}
+
+#[test]
+fn invalid_mount_name() {
+    let e = reject("  - name: mount_2", "  - name: mount 2");
+    assert_names(&e, "mounts[1].name", "not a valid name");
+}
+
+#[test]
+fn unknown_key() {
+    let e = reject(
+        "  center_of_mass: [0.0, 0.0, 0.0]",
+        "  centre_of_mass: [0.0, 0.0, 0.0]",
+    );
+    assert_names(&e, "drive_unit.centre_of_mass", "unknown field");
+}
+
+#[test]
+fn unconstrained_model() {
+    // Without rotational stiffness nothing holds the ring's rotations.
+    let e = reject(
+        "rx: 200.0, ry: 200.0, rz: 200.0",
+        "rx: 0.0, ry: 0.0, rz: 0.0",
+    );
+    let message = e.to_string();
+    assert!(message.contains("unconstrained"), "{message}");
+    let field = &e.fields()[0];
+    assert!(field.starts_with("mounts["), "{field}");
+    assert!(
+        message.contains("locked"),
+        "the message says how to fix it: {message}"
+    );
+}
+
+#[test]
+fn negative_damping() {
+    let e = reject("damping: {x: 112.0,", "damping: {x: -112.0,");
+    assert_names(&e, "mounts[0].base_bushing.damping.x", "negative");
+}
+
+#[test]
+fn loss_factor_out_of_range() {
+    let e = reject("      loss_factor: 0.05", "      loss_factor: 5.0");
+    assert_names(&e, "mounts[0].base_bushing.loss_factor", "[0, 2]");
+}
+
+#[test]
+fn wrong_type() {
+    let e = reject("  mass: 240.0", "  mass: heavy");
+    assert_names(&e, "drive_unit.mass", "invalid type");
+}
+
+#[test]
+fn unknown_excitation_component() {
+    let e = reject("  - component: torque.x", "  - component: torque.w");
+    assert_names(&e, "excitation[0].component", "axis `w`");
+}
+
+#[test]
+fn bad_chirp_duration() {
+    let e = reject("duration_s: 10.0", "duration_s: 0.0");
+    assert_names(&e, "excitation[0].signal.duration_s", "positive");
+}
+
+#[test]
+fn every_dof_locked() {
+    let e = reject(
+        "  center_of_mass: [0.0, 0.0, 0.0]\n",
+        "  center_of_mass: [0.0, 0.0, 0.0]\n  locked: [x, y, z, rx, ry, rz]\n",
+    );
+    assert_names(&e, "drive_unit.locked", "every degree of freedom");
+}
+
+#[test]
+fn no_mounts() {
+    let text = BASE.split("mounts:\n").next().unwrap().to_string() + "mounts: []\n";
+    let e = Config::from_yaml_str(&text, "edited.yaml").unwrap_err();
+    assert_names(&e, "mounts", "at least one mount");
+}
+
+#[test]
+fn missing_field() {
+    let e = reject("  inertia: {xx: 4.044, yy: 16.702, zz: 16.068}\n", "");
+    assert_names(&e, "drive_unit", "missing field `inertia`");
+}
+
+#[test]
+fn unknown_file_or_model_is_an_error_not_a_panic() {
+    let e = Config::resolve("no_such_model").unwrap_err();
+    assert!(e.to_string().contains("built-in"), "{e}");
+    let e = Config::from_yaml_str(": : :", "garbage.yaml").unwrap_err();
+    assert!(e.to_string().starts_with("garbage.yaml"), "{e}");
+}
