@@ -45,4 +45,4 @@ mounts:
     unit_bushing: *bushing
 excitation:
   - component: torque.x
-    signal: {type: chirp, f0_hz: 1.0, f1_hz: 1000.0, duration_s: 10.0, amplitude: 50.0}
+    signal: {type: chirp, f0_hz: 1.0, f1_hz: 1000.0, duration_s: 10.0, amplitude: 10.0}

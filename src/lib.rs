@@ -8,6 +8,8 @@
 
 pub mod config;
 pub mod design;
+pub mod engine;
+pub mod excitation;
 pub mod linear;
 pub mod model;
 pub mod report;

@@ -4,7 +4,7 @@
 //! Frames:
 //! - **base**: the rigid sub-frame, fixed; its origin and axes are the world's. Positions are given in it.
 //! - **drive_unit**: origin at the drive unit's centre of mass, axes parallel to the base axes at the
-//!   operating point (body-fixed). Excitation wrenches act at its origin, in its axes.
+//!   operating point. Excitation wrenches act at its origin, in its axes.
 //! - **mount frame**: per mount, origin at the mount's position, axes rotated from the base axes by the
 //!   mount's `orientation_deg`. Bushing stiffness and damping and the ring's inertia are given in it.
 //!
@@ -39,6 +39,45 @@ pub struct Config {
     /// The run's default excitation: a sum of signals, each on one wrench component at the drive unit.
     #[serde(default)]
     pub excitation: Vec<Excitation>,
+    /// How the time-domain engines step this model.
+    #[serde(default)]
+    pub simulation: Simulation,
+}
+
+/// Time-domain settings; the command line can override each.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Simulation {
+    /// Output (tick) rate, Hz; the tick period in ns must be a whole number.
+    #[serde(default = "Simulation::default_rate")]
+    pub rate_hz: f64,
+    /// Rapier steps per tick.
+    #[serde(default = "Simulation::default_substeps")]
+    pub substeps: u32,
+}
+
+impl Simulation {
+    fn default_rate() -> f64 {
+        4000.0
+    }
+
+    fn default_substeps() -> u32 {
+        8
+    }
+
+    /// The tick period in whole nanoseconds.
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.rate_hz).round() as u64
+    }
+}
+
+impl Default for Simulation {
+    fn default() -> Self {
+        Simulation {
+            rate_hz: Simulation::default_rate(),
+            substeps: Simulation::default_substeps(),
+        }
+    }
 }
 
 /// Gravity switch or vector.

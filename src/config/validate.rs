@@ -289,6 +289,26 @@ pub(super) fn validate(config: &Config) -> Vec<FieldError> {
         check.bushing(&format!("{field}.unit_bushing"), &mount.unit_bushing);
     }
 
+    let sim = &config.simulation;
+    if check.finite("simulation.rate_hz", sim.rate_hz) {
+        let period = 1e9 / sim.rate_hz;
+        if !(1.0..=1e9).contains(&sim.rate_hz) || (period - period.round()).abs() > 1e-6 {
+            check.fail(
+                "simulation.rate_hz",
+                format!(
+                    "must be between 1 Hz and 1 GHz with a whole-nanosecond period (4000 Hz → 250000 ns), got {}",
+                    sim.rate_hz
+                ),
+            );
+        }
+    }
+    if sim.substeps == 0 || sim.substeps > 1024 {
+        check.fail(
+            "simulation.substeps",
+            format!("must be 1–1024, got {}", sim.substeps),
+        );
+    }
+
     for (i, excitation) in config.excitation.iter().enumerate() {
         check.excitation(&format!("excitation[{i}]"), excitation);
     }

@@ -156,17 +156,9 @@ impl LinearModel {
     /// Generalised force of a unit excitation component at the drive unit's centre of mass. A locked
     /// component is carried by the lock and excites nothing.
     pub fn input_vector(&self, component: Component) -> DVector<f64> {
-        let dof = Dof::ALL[component.index()];
-        DVector::from_iterator(
-            self.len(),
-            self.coordinates.iter().map(|c| {
-                if c.body == DRIVE_UNIT && c.dof == dof {
-                    1.0
-                } else {
-                    0.0
-                }
-            }),
-        )
+        self.excitation_matrix()
+            .column(component.index())
+            .into_owned()
     }
 
     /// The base-side bushings read by a sensor location, each with the map that moves its wrench to
@@ -209,6 +201,37 @@ impl LinearModel {
                 e.k * (&e.g * q)
             })
             .collect()
+    }
+
+    /// Generalised forces of the six excitation components (n × 6, columns force.x … torque.z).
+    pub fn excitation_matrix(&self) -> DMatrix<f64> {
+        let mut b = DMatrix::zeros(self.len(), 6);
+        for (j, c) in self.coordinates.iter().enumerate() {
+            if c.body == DRIVE_UNIT {
+                b[(j, c.dof.index())] = 1.0;
+            }
+        }
+        b
+    }
+
+    /// Per mount, the maps from displacement and from velocity to its transmitted wrench
+    /// (K G and C G of its base-side bushing, 6 × n each).
+    pub fn mount_output_maps(&self) -> Vec<(Matrix6xX<f64>, Matrix6xX<f64>)> {
+        self.model
+            .mounts
+            .iter()
+            .map(|m| {
+                let e = &self.elements[m.base_bushing];
+                (e.k * &e.g, e.c * &e.g)
+            })
+            .collect()
+    }
+
+    /// Index of the coordinate of this body and DOF; `None` where the DOF is locked.
+    pub fn coordinate_index(&self, body: usize, dof: Dof) -> Option<usize> {
+        self.coordinates
+            .iter()
+            .position(|c| c.body == body && c.dof == dof)
     }
 
     /// When the configuration leaves a rigid-body motion unresisted, the field to fix and why.

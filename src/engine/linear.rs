@@ -1,0 +1,218 @@
+//! The exact zero-order-hold discretisation of the linear reference.
+//!
+//! x = [q − q_static; q̇], ẋ = A x + B u with A = [[0, I], [−M⁻¹K, −M⁻¹C]] and B = [0; M⁻¹ B_u].
+//! One matrix exponential of [[A, B], [0, 0]]·h gives A_d and B_d; each tick is then
+//! x ← A_d x + B_d u, and the mounts' wrenches are W_static + [K G, C G] x.
+
+use nalgebra::{Complex, DMatrix, DVector, Vector3};
+
+use super::{Engine, EngineError, EngineKind, Sample};
+use crate::config::Component;
+use crate::excitation::Wrench;
+use crate::linear::{LinearError, LinearModel};
+use crate::model::wrench_shift;
+use crate::sensor::{Location, Sensor};
+
+/// The discrete-time model: matrices only, no run state.
+#[derive(Debug, Clone)]
+pub struct DiscreteModel {
+    /// 2n × 2n.
+    pub ad: DMatrix<f64>,
+    /// 2n × 6 (drive-unit wrench).
+    pub bd: DMatrix<f64>,
+    /// 6·mounts × 2n: mount wrench deviations from the state.
+    pub output: DMatrix<f64>,
+    /// Static wrench per mount.
+    pub preload: Vec<Wrench>,
+    /// Mount positions (for the total's moments).
+    pub positions: Vec<Vector3<f64>>,
+    pub mount_names: Vec<String>,
+    /// Tick period, s.
+    pub period: f64,
+}
+
+impl DiscreteModel {
+    pub fn new(linear: &LinearModel, rate_hz: f64) -> Result<DiscreteModel, LinearError> {
+        let n = linear.len();
+        let h = 1.0 / rate_hz;
+        let m_inv = linear
+            .mass
+            .clone()
+            .cholesky()
+            .ok_or(LinearError::MassNotPositive)?
+            .inverse();
+        let mut aug = DMatrix::zeros(2 * n + 6, 2 * n + 6);
+        aug.view_mut((0, n), (n, n)).fill_with_identity();
+        aug.view_mut((n, 0), (n, n))
+            .copy_from(&(-&m_inv * &linear.stiffness));
+        aug.view_mut((n, n), (n, n))
+            .copy_from(&(-&m_inv * &linear.damping));
+        aug.view_mut((n, 2 * n), (n, 6))
+            .copy_from(&(&m_inv * linear.excitation_matrix()));
+        let e = (aug * h).exp();
+        let ad = e.view((0, 0), (2 * n, 2 * n)).into_owned();
+        let bd = e.view((0, 2 * n), (2 * n, 6)).into_owned();
+
+        let maps = linear.mount_output_maps();
+        let mut output = DMatrix::zeros(6 * maps.len(), 2 * n);
+        for (i, (kg, cg)) in maps.iter().enumerate() {
+            output.view_mut((6 * i, 0), (6, n)).copy_from(kg);
+            output.view_mut((6 * i, n), (6, n)).copy_from(cg);
+        }
+        let statics = linear.static_equilibrium()?;
+        let preload = statics
+            .mount_loads
+            .iter()
+            .map(|l| {
+                [
+                    l.force[0],
+                    l.force[1],
+                    l.force[2],
+                    l.torque[0],
+                    l.torque[1],
+                    l.torque[2],
+                ]
+            })
+            .collect();
+        Ok(DiscreteModel {
+            ad,
+            bd,
+            output,
+            preload,
+            positions: linear.model.mounts.iter().map(|m| m.position).collect(),
+            mount_names: linear.model.mounts.iter().map(|m| m.name.clone()).collect(),
+            period: h,
+        })
+    }
+
+    /// The sensor's row of outputs over the state (1 × 2n).
+    fn sensor_row(&self, sensor: &Sensor) -> Result<DMatrix<f64>, LinearError> {
+        let c = sensor.component.index();
+        let n2 = self.output.ncols();
+        let mut row = DMatrix::zeros(1, n2);
+        for (i, name) in self.mount_names.iter().enumerate() {
+            let block = self.output.view((6 * i, 0), (6, n2));
+            match &sensor.location {
+                Location::Total => row += (wrench_shift(&self.positions[i]) * block).row(c),
+                Location::Mount(m) if m == name => row += block.row(c),
+                Location::Mount(_) => {}
+            }
+        }
+        if let Location::Mount(m) = &sensor.location {
+            if !self.mount_names.contains(m) {
+                return Err(LinearError::UnknownMount {
+                    sensor: sensor.to_string(),
+                    name: m.clone(),
+                    known: self.mount_names.join(", "),
+                });
+            }
+        }
+        Ok(row)
+    }
+
+    /// The discrete response C (zI − A_d)⁻¹ B_d at z = e^{iωh}: what a ZOH-sampled run measures from
+    /// `input` to `sensor` (output read at the tick start).
+    pub fn frf(
+        &self,
+        input: Component,
+        sensor: &Sensor,
+        frequencies_hz: &[f64],
+    ) -> Result<Vec<Complex<f64>>, LinearError> {
+        let row = self.sensor_row(sensor)?.map(|v| Complex::new(v, 0.0));
+        let b = self.bd.column(input.index()).map(|v| Complex::new(v, 0.0));
+        let a = self.ad.map(|v| Complex::new(v, 0.0));
+        let n2 = a.nrows();
+        frequencies_hz
+            .iter()
+            .map(|&f| {
+                let z = Complex::from_polar(1.0, 2.0 * std::f64::consts::PI * f * self.period);
+                let m = DMatrix::<Complex<f64>>::identity(n2, n2) * z - &a;
+                let x = m
+                    .lu()
+                    .solve(&b)
+                    .ok_or(LinearError::Singular { frequency_hz: f })?;
+                Ok((&row * x)[(0, 0)])
+            })
+            .collect()
+    }
+}
+
+/// Steps the discrete model; no allocation per tick.
+pub struct LinearEngine {
+    model: DiscreteModel,
+    x: DVector<f64>,
+    next: DVector<f64>,
+    u: DVector<f64>,
+    y: DVector<f64>,
+    tick: u64,
+}
+
+impl LinearEngine {
+    pub fn new(linear: &LinearModel, rate_hz: f64) -> Result<LinearEngine, EngineError> {
+        let model =
+            DiscreteModel::new(linear, rate_hz).map_err(|e| EngineError::Model(e.to_string()))?;
+        let n2 = model.ad.nrows();
+        let outputs = model.output.nrows();
+        Ok(LinearEngine {
+            model,
+            x: DVector::zeros(n2),
+            next: DVector::zeros(n2),
+            u: DVector::zeros(6),
+            y: DVector::zeros(outputs),
+            tick: 0,
+        })
+    }
+
+    pub fn discrete_model(&self) -> &DiscreteModel {
+        &self.model
+    }
+}
+
+impl Engine for LinearEngine {
+    fn kind(&self) -> EngineKind {
+        EngineKind::Linear
+    }
+
+    fn period(&self) -> f64 {
+        self.model.period
+    }
+
+    fn mounts(&self) -> usize {
+        self.model.preload.len()
+    }
+
+    fn step(&mut self, input: &Wrench, out: &mut Sample) -> Result<(), EngineError> {
+        self.y.gemv(1.0, &self.model.output, &self.x, 0.0);
+        for (i, w) in out.mounts.iter_mut().enumerate() {
+            for (c, v) in w.iter_mut().enumerate() {
+                *v = self.model.preload[i][c] + self.y[6 * i + c];
+            }
+        }
+        out.sum_mounts(&self.model.positions);
+        out.applied = *input;
+        out.tick = self.tick;
+
+        self.u.copy_from_slice(input);
+        self.next.gemv(1.0, &self.model.ad, &self.x, 0.0);
+        self.next.gemv(1.0, &self.model.bd, &self.u, 1.0);
+        std::mem::swap(&mut self.x, &mut self.next);
+        self.tick += 1;
+        if self.x.iter().all(|v| v.is_finite()) {
+            Ok(())
+        } else {
+            Err(EngineError::NonFinite {
+                body: "the linear state".into(),
+                tick: self.tick,
+                time_s: self.tick as f64 * self.model.period,
+            })
+        }
+    }
+
+    fn state(&self) -> DVector<f64> {
+        self.x.clone()
+    }
+
+    fn set_state(&mut self, state: &DVector<f64>) {
+        self.x.copy_from(state);
+    }
+}

@@ -1,0 +1,194 @@
+//! Time-domain engines: one trait, two implementations with identical outputs.
+//!
+//! - [`linear::LinearEngine`]: the exact zero-order-hold discretisation of the linear reference
+//!   (the accuracy yardstick and the fast path).
+//! - [`rapier::RapierEngine`]: rigid bodies in `rapier3d-f64`, with the bushings as our own 6-DOF
+//!   spring-dampers applied as forces, `n` rapier steps per tick.
+//!
+//! Conventions shared by both: tick k covers [t_k, t_k+1) with t_k = k·h; the input is held over
+//! the tick; the sample of tick k holds the transmitted wrenches at t_k and the input applied during
+//! the tick. The state is the deviation from static equilibrium in the linear model's coordinates
+//! (positions, then velocities), so both engines can be compared state for state.
+
+pub mod identify;
+pub mod linear;
+pub mod rapier;
+
+use nalgebra::DVector;
+
+use crate::excitation::Wrench;
+use crate::linear::LinearModel;
+use crate::model::wrench_shift;
+
+/// What one tick produced. Allocated once, refilled every tick.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    pub tick: u64,
+    /// Each mount's transmitted wrench: its base-side bushing's wrench on the base, base axes, at the
+    /// mount's position (N, N·m).
+    pub mounts: Vec<Wrench>,
+    /// Sum over mounts, moments about the base origin.
+    pub total: Wrench,
+    /// The wrench applied to the drive unit during this tick (drive_unit frame).
+    pub applied: Wrench,
+}
+
+impl Sample {
+    pub fn new(mounts: usize) -> Self {
+        Sample {
+            tick: 0,
+            mounts: vec![[0.0; 6]; mounts],
+            total: [0.0; 6],
+            applied: [0.0; 6],
+        }
+    }
+
+    /// Fills `total` from `mounts`, moving each moment to the base origin.
+    fn sum_mounts(&mut self, positions: &[nalgebra::Vector3<f64>]) {
+        let mut total = nalgebra::Vector6::zeros();
+        for (w, p) in self.mounts.iter().zip(positions) {
+            total += wrench_shift(p) * nalgebra::Vector6::from_column_slice(w);
+        }
+        self.total.copy_from_slice(total.as_slice());
+    }
+}
+
+/// Which engine.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum EngineKind {
+    Rapier,
+    Linear,
+}
+
+impl EngineKind {
+    pub fn name(self) -> &'static str {
+        match self {
+            EngineKind::Rapier => "rapier",
+            EngineKind::Linear => "linear",
+        }
+    }
+}
+
+/// Why an engine stopped or refused to start.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EngineError {
+    #[error(
+        "the state of {body} became non-finite at t = {time_s:.6} s (tick {tick}); \
+         the run is stopped and what was recorded so far is kept"
+    )]
+    NonFinite {
+        body: String,
+        tick: u64,
+        time_s: f64,
+    },
+    #[error(
+        "{body} moved {displacement:.3} {unit} from rest at t = {time_s:.6} s (tick {tick}): the run \
+         diverged (the small-motion model has no meaning this far out); the run is stopped and what \
+         was recorded so far is kept"
+    )]
+    Diverged {
+        body: String,
+        tick: u64,
+        time_s: f64,
+        displacement: f64,
+        unit: &'static str,
+    },
+    #[error(
+        "the configuration is too stiff for {substeps} substeps at {rate_hz} Hz: its highest mode \
+         ({highest_hz:.1} Hz, {label}) gives ω·h/n = {omega_h:.3} against a limit of {limit} \
+         (explicit stepping loses accuracy, and is unstable at 2); use --substeps {needed} or \
+         --substeps auto, or the linear engine"
+    )]
+    TooStiff {
+        substeps: u32,
+        rate_hz: f64,
+        highest_hz: f64,
+        label: String,
+        omega_h: f64,
+        limit: f64,
+        needed: u32,
+    },
+    #[error("the model has no modes: {0}")]
+    Model(String),
+}
+
+/// A time-domain engine.
+pub trait Engine: Send {
+    fn kind(&self) -> EngineKind;
+
+    /// The tick period, s.
+    fn period(&self) -> f64;
+
+    /// Number of mounts (entries of [`Sample::mounts`]).
+    fn mounts(&self) -> usize;
+
+    /// Advances one tick with `input` (drive-unit wrench) held over it and fills `out` for this tick.
+    fn step(&mut self, input: &Wrench, out: &mut Sample) -> Result<(), EngineError>;
+
+    /// The state as deviation from static equilibrium, linear-model coordinates (q, then q̇).
+    fn state(&self) -> DVector<f64>;
+
+    /// Sets the state (same layout as [`Engine::state`]); the tick counter is kept.
+    fn set_state(&mut self, state: &DVector<f64>);
+}
+
+/// Beyond these a run is declared diverged: mounts deflect by millimetres, not decimetres.
+pub const DIVERGED_TRANSLATION_M: f64 = 0.1;
+/// Rotation from rest beyond which a run is declared diverged, rad.
+pub const DIVERGED_ROTATION_RAD: f64 = 0.5;
+
+/// The largest ω·h/n accepted before a run: (ωh)²/24 ≈ 1 % frequency error at that mode.
+pub const STIFFNESS_LIMIT: f64 = 0.5;
+/// What `--substeps auto` aims for: about 0.1 % frequency error at the highest mode.
+pub const AUTO_SUBSTEP_TARGET: f64 = 0.155;
+
+/// Checks the highest natural frequency against the substep, or (with `substeps = None`) chooses
+/// enough substeps. Returns the substep count to use.
+pub fn choose_substeps(
+    linear: &LinearModel,
+    rate_hz: f64,
+    substeps: Option<u32>,
+) -> Result<u32, EngineError> {
+    let modes = linear
+        .modes()
+        .map_err(|e| EngineError::Model(e.to_string()))?;
+    let highest = modes
+        .last()
+        .ok_or_else(|| EngineError::Model("no coordinates".into()))?;
+    let omega_h = 2.0 * std::f64::consts::PI * highest.frequency_hz / rate_hz;
+    match substeps {
+        None => Ok(((omega_h / AUTO_SUBSTEP_TARGET).ceil() as u32).max(1)),
+        Some(n) => {
+            if omega_h / f64::from(n) > STIFFNESS_LIMIT {
+                Err(EngineError::TooStiff {
+                    substeps: n,
+                    rate_hz,
+                    highest_hz: highest.frequency_hz,
+                    label: highest.label.clone(),
+                    omega_h: omega_h / f64::from(n),
+                    limit: STIFFNESS_LIMIT,
+                    needed: (omega_h / STIFFNESS_LIMIT).ceil() as u32,
+                })
+            } else {
+                Ok(n)
+            }
+        }
+    }
+}
+
+/// Builds the engine of that kind for a configuration.
+pub fn build(
+    kind: EngineKind,
+    config: &crate::config::Config,
+    substeps: Option<u32>,
+) -> Result<Box<dyn Engine>, EngineError> {
+    let linear = LinearModel::new(config);
+    let rate = config.simulation.rate_hz;
+    Ok(match kind {
+        EngineKind::Linear => Box::new(linear::LinearEngine::new(&linear, rate)?),
+        EngineKind::Rapier => {
+            let n = choose_substeps(&linear, rate, substeps)?;
+            Box::new(rapier::RapierEngine::new(&linear, rate, n)?)
+        }
+    })
+}

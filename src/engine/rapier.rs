@@ -1,0 +1,528 @@
+//! The drive unit and mount rings as rigid bodies in `rapier3d-f64`.
+//!
+//! Each bushing is our own zero-length 6-DOF linear spring-damper, computed from the relative pose and
+//! twist of the two bodies it joins and applied as forces and torques before every rapier step
+//! (`n` steps of h/n per tick, one solver iteration: rapier's symplectic Euler, which has no numerical
+//! damping). Rapier's joint motors are not used: their backward-Euler formulation damps the mount
+//! resonances by 4–10 dB (see the measured notes). Sleeping and CCD are off; f64 throughout, because
+//! micrometre vibration on metre-scale positions is lost in f32.
+
+use nalgebra::{DVector, Matrix3, Vector3};
+use rapier3d_f64::math::{Rotation, Vector};
+use rapier3d_f64::prelude::{
+    IntegrationParameters, LockedAxes, MassProperties, PhysicsWorld, RigidBodyBuilder,
+    RigidBodyHandle,
+};
+
+use super::{Engine, EngineError, EngineKind, Sample};
+use crate::config::Dof;
+use crate::excitation::Wrench;
+use crate::linear::LinearModel;
+use crate::model::{Anchor, DRIVE_UNIT};
+
+/// 3 × 3 in base axes, row-major, for allocation-free products with glam vectors.
+type Mat3 = [[f64; 3]; 3];
+
+fn to_mat3(m: &Matrix3<f64>) -> Mat3 {
+    [
+        [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
+        [m[(1, 0)], m[(1, 1)], m[(1, 2)]],
+        [m[(2, 0)], m[(2, 1)], m[(2, 2)]],
+    ]
+}
+
+fn mul(m: &Mat3, v: Vector) -> Vector {
+    Vector::new(
+        m[0][0] * v.x + m[0][1] * v.y + m[0][2] * v.z,
+        m[1][0] * v.x + m[1][1] * v.y + m[1][2] * v.z,
+        m[2][0] * v.x + m[2][1] * v.y + m[2][2] * v.z,
+    )
+}
+
+fn vec(v: &Vector3<f64>) -> Vector {
+    Vector::new(v.x, v.y, v.z)
+}
+
+/// The rotation vector of a quaternion. glam's `to_scaled_axis` returns zero below about 1e-8 rad
+/// (it uses acos(w)); 2·atan2(|v|, w) reads micro-radians correctly.
+pub fn rotation_vector(q: Rotation) -> Vector {
+    let (v, w) = if q.w < 0.0 {
+        (Vector::new(-q.x, -q.y, -q.z), -q.w)
+    } else {
+        (Vector::new(q.x, q.y, q.z), q.w)
+    };
+    let s = v.length();
+    if s < 1e-300 {
+        return v * 2.0;
+    }
+    v * (2.0 * s.atan2(w) / s)
+}
+
+/// A bushing ready for force evaluation.
+#[derive(Debug, Clone)]
+struct Element {
+    /// Index into the engine's bodies; `None` for the base.
+    a: Option<usize>,
+    b: usize,
+    /// The attachment point in each side's body frame (at rest the same world point).
+    local_a: Vector,
+    local_b: Vector,
+    /// World point for the base side.
+    point: Vector,
+    k_t: Mat3,
+    k_r: Mat3,
+    c_t: Mat3,
+    c_r: Mat3,
+    /// Index of the mount whose transmitted wrench this is (base-side bushings only).
+    mount: Option<usize>,
+}
+
+/// Per-tick working values of a body (reused; no allocation per tick).
+#[derive(Debug, Clone, Copy)]
+struct BodyScratch {
+    position: Vector,
+    rotation: Rotation,
+    velocity: Vector,
+    angular_velocity: Vector,
+    force: Vector,
+    torque: Vector,
+}
+
+impl Default for BodyScratch {
+    fn default() -> Self {
+        BodyScratch {
+            position: Vector::ZERO,
+            rotation: Rotation::IDENTITY,
+            velocity: Vector::ZERO,
+            angular_velocity: Vector::ZERO,
+            force: Vector::ZERO,
+            torque: Vector::ZERO,
+        }
+    }
+}
+
+/// Per-tick working values of a bushing: its attachment points and its wrench on side a.
+#[derive(Debug, Clone, Copy, Default)]
+struct ElementScratch {
+    pa: Vector,
+    pb: Vector,
+    force: Vector,
+    torque: Vector,
+}
+
+/// Constant mass properties used to advance velocities half a step.
+#[derive(Debug, Clone, Copy)]
+struct BodyProps {
+    inv_mass: f64,
+    inv_inertia: Mat3,
+    locked: [bool; 6],
+}
+
+/// Adds a bushing's wrench (on side a, at its points) to both sides' accumulators.
+fn accumulate(
+    bodies: &mut [BodyScratch],
+    e: &Element,
+    s: &ElementScratch,
+    force: Vector,
+    torque: Vector,
+) {
+    // A stretched element pulls its ends together: +W on side a, −W on side b.
+    let b = &mut bodies[e.b];
+    let arm_b = s.pb - b.position;
+    b.force -= force;
+    b.torque -= torque + arm_b.cross(force);
+    if let Some(a) = e.a {
+        let a = &mut bodies[a];
+        let arm_a = s.pa - a.position;
+        a.force += force;
+        a.torque += torque + arm_a.cross(force);
+    }
+}
+
+/// Rapier world for one configuration.
+pub struct RapierEngine {
+    world: PhysicsWorld,
+    handles: Vec<RigidBodyHandle>,
+    names: Vec<String>,
+    /// Rest centre of mass per body.
+    rest: Vec<Vector>,
+    /// Static-equilibrium offset of each body (translation, rotation vector), for the state.
+    equilibrium: Vec<[f64; 6]>,
+    /// (body, dof) of each linear-model coordinate.
+    coordinates: Vec<(usize, Dof)>,
+    elements: Vec<Element>,
+    props: Vec<BodyProps>,
+    bodies: Vec<BodyScratch>,
+    scratch: Vec<ElementScratch>,
+    mount_positions: Vec<Vector3<f64>>,
+    substeps: u32,
+    period: f64,
+    tick: u64,
+}
+
+impl RapierEngine {
+    pub fn new(
+        linear: &LinearModel,
+        rate_hz: f64,
+        substeps: u32,
+    ) -> Result<RapierEngine, EngineError> {
+        let model = &linear.model;
+        let period = 1.0 / rate_hz;
+        let mut world = PhysicsWorld::new();
+        world.gravity = vec(&model.gravity);
+        world.integration_parameters = IntegrationParameters {
+            dt: period / f64::from(substeps),
+            num_solver_iterations: 1,
+            max_ccd_substeps: 0,
+            ..IntegrationParameters::default()
+        };
+
+        let statics = linear
+            .static_equilibrium()
+            .map_err(|e| EngineError::Model(e.to_string()))?;
+        let mut equilibrium = vec![[0.0; 6]; model.bodies.len()];
+        for (j, c) in linear.coordinates.iter().enumerate() {
+            equilibrium[c.body][c.dof.index()] = statics.displacement[j];
+        }
+
+        let mut handles = Vec::with_capacity(model.bodies.len());
+        let mut rest = Vec::with_capacity(model.bodies.len());
+        for (i, body) in model.bodies.iter().enumerate() {
+            let mut mask = 0u8;
+            for dof in Dof::ALL {
+                if body.locked[dof.index()] {
+                    mask |= 1 << dof.index();
+                }
+            }
+            let e = equilibrium[i];
+            let com = vec(&body.center_of_mass);
+            let inertia = rapier3d_f64::math::Matrix::from_cols_array(&[
+                body.inertia[(0, 0)],
+                body.inertia[(1, 0)],
+                body.inertia[(2, 0)],
+                body.inertia[(0, 1)],
+                body.inertia[(1, 1)],
+                body.inertia[(2, 1)],
+                body.inertia[(0, 2)],
+                body.inertia[(1, 2)],
+                body.inertia[(2, 2)],
+            ]);
+            let builder = RigidBodyBuilder::dynamic()
+                .translation(com + Vector::new(e[0], e[1], e[2]))
+                .rotation(Vector::new(e[3], e[4], e[5]))
+                .additional_mass_properties(MassProperties::with_inertia_matrix(
+                    Vector::ZERO,
+                    body.mass,
+                    inertia,
+                ))
+                .locked_axes(LockedAxes::from_bits_truncate(mask))
+                .can_sleep(false)
+                .ccd_enabled(false);
+            handles.push(world.insert_body(builder));
+            rest.push(com);
+        }
+
+        let mount_of = |bushing: usize| model.mounts.iter().position(|m| m.base_bushing == bushing);
+        let elements: Vec<Element> = model
+            .bushings
+            .iter()
+            .enumerate()
+            .map(|(i, bushing)| {
+                let k = bushing.stiffness_matrix();
+                let c = bushing.damping_matrix();
+                let block = |m: &nalgebra::Matrix6<f64>, r: usize| {
+                    to_mat3(&m.fixed_view::<3, 3>(r, r).into_owned())
+                };
+                let point = vec(&bushing.point);
+                let a = match bushing.a {
+                    Anchor::Base => None,
+                    Anchor::Body(a) => Some(a),
+                };
+                Element {
+                    a,
+                    b: bushing.b,
+                    local_a: a.map_or(point, |a| point - rest[a]),
+                    local_b: point - rest[bushing.b],
+                    point,
+                    k_t: block(&k, 0),
+                    k_r: block(&k, 3),
+                    c_t: block(&c, 0),
+                    c_r: block(&c, 3),
+                    mount: mount_of(i),
+                }
+            })
+            .collect();
+
+        let props = model
+            .bodies
+            .iter()
+            .map(|b| BodyProps {
+                inv_mass: 1.0 / b.mass,
+                inv_inertia: to_mat3(&b.inertia.try_inverse().unwrap_or_else(Matrix3::zeros)),
+                locked: b.locked,
+            })
+            .collect();
+        let scratch = vec![ElementScratch::default(); elements.len()];
+        let mut engine = RapierEngine {
+            world,
+            props,
+            bodies: vec![BodyScratch::default(); model.bodies.len()],
+            scratch,
+            handles,
+            names: model.bodies.iter().map(|b| b.name.clone()).collect(),
+            rest,
+            equilibrium,
+            coordinates: linear.coordinates.iter().map(|c| (c.body, c.dof)).collect(),
+            elements,
+            mount_positions: model.mounts.iter().map(|m| m.position).collect(),
+            substeps,
+            period,
+            tick: 0,
+        };
+        engine.settle(linear)?;
+        Ok(engine)
+    }
+
+    /// Moves the bodies to the engine's own static equilibrium. The linear solution K⁻¹F_g is exact
+    /// for the small-motion model; rapier's finite-rotation kinematics differ from it at second order,
+    /// which would start a slow rigid-body swing of ~0.1 N. Newton steps with the linear stiffness
+    /// remove that residual.
+    fn settle(&mut self, linear: &LinearModel) -> Result<(), EngineError> {
+        let stiffness = linear
+            .stiffness
+            .clone()
+            .cholesky()
+            .ok_or_else(|| EngineError::Model("the stiffness matrix is singular".into()))?;
+        let n = self.coordinates.len();
+        self.set_state(&DVector::zeros(2 * n));
+        for _ in 0..4 {
+            self.apply_forces(&[0.0; 6], None);
+            let gravity = self.world.gravity;
+            let residual = DVector::from_iterator(
+                n,
+                self.coordinates.iter().map(|&(body, dof)| {
+                    let s = &self.bodies[body];
+                    let mass = 1.0 / self.props[body].inv_mass;
+                    let i = dof.index();
+                    if i < 3 {
+                        s.force[i] + mass * gravity[i]
+                    } else {
+                        s.torque[i - 3]
+                    }
+                }),
+            );
+            let step = stiffness.solve(&residual);
+            for (j, &(body, dof)) in self.coordinates.iter().enumerate() {
+                self.equilibrium[body][dof.index()] += step[j];
+            }
+            self.set_state(&DVector::zeros(2 * n));
+        }
+        Ok(())
+    }
+
+    /// Rapier steps per tick.
+    pub fn substeps(&self) -> u32 {
+        self.substeps
+    }
+
+    /// Applies the bushing forces and the input; records the base-side wrenches into `out` if given.
+    ///
+    /// Rapier's symplectic Euler holds velocities half a step behind positions, which makes an
+    /// explicit damping force lag and shifts the damped modes up (+0.25 % for the 652 Hz mount modes
+    /// at 8 substeps). So the damping is evaluated at the velocity advanced half a step by the
+    /// non-dissipative forces, which removes that first-order error at the cost of one more pass.
+    fn apply_forces(&mut self, input: &Wrench, mut out: Option<&mut Sample>) {
+        let half = 0.5 * self.world.integration_parameters.dt;
+        let gravity = self.world.gravity;
+        for (state, &h) in self.bodies.iter_mut().zip(&self.handles) {
+            let rb = &self.world.bodies[h];
+            state.position = rb.translation();
+            state.rotation = *rb.rotation();
+            state.velocity = rb.linvel();
+            state.angular_velocity = rb.angvel();
+            state.force = Vector::ZERO;
+            state.torque = Vector::ZERO;
+        }
+        let excitation_force = Vector::new(input[0], input[1], input[2]);
+        let excitation_torque = Vector::new(input[3], input[4], input[5]);
+        self.bodies[DRIVE_UNIT].force += excitation_force;
+        self.bodies[DRIVE_UNIT].torque += excitation_torque;
+
+        // Pass 1: elastic wrenches from the relative pose.
+        for (e, scratch) in self.elements.iter().zip(self.scratch.iter_mut()) {
+            let (pa, qa) = match e.a {
+                None => (e.point, Rotation::IDENTITY),
+                Some(a) => {
+                    let s = &self.bodies[a];
+                    (s.position + s.rotation * e.local_a, s.rotation)
+                }
+            };
+            let b = &self.bodies[e.b];
+            let pb = b.position + b.rotation * e.local_b;
+            let force = mul(&e.k_t, pb - pa);
+            let torque = mul(&e.k_r, rotation_vector(b.rotation * qa.inverse()));
+            *scratch = ElementScratch {
+                pa,
+                pb,
+                force,
+                torque,
+            };
+            accumulate(&mut self.bodies, e, scratch, force, torque);
+        }
+
+        // Pass 2: each body's acceleration without damping, and its velocity half a step on.
+        for (state, props) in self.bodies.iter_mut().zip(&self.props) {
+            let mut a = state.force * props.inv_mass + gravity;
+            let mut alpha = mul(&props.inv_inertia, state.torque);
+            for i in 0..3 {
+                if props.locked[i] {
+                    a[i] = 0.0;
+                }
+                if props.locked[3 + i] {
+                    alpha[i] = 0.0;
+                }
+            }
+            state.velocity += a * half;
+            state.angular_velocity += alpha * half;
+        }
+
+        // Pass 3: damping at those velocities; apply everything to rapier.
+        for (e, scratch) in self.elements.iter().zip(self.scratch.iter_mut()) {
+            let point_velocity =
+                |s: &BodyScratch, p: Vector| s.velocity + s.angular_velocity.cross(p - s.position);
+            let (va, wa) = match e.a {
+                None => (Vector::ZERO, Vector::ZERO),
+                Some(a) => {
+                    let s = &self.bodies[a];
+                    (point_velocity(s, scratch.pa), s.angular_velocity)
+                }
+            };
+            let b = &self.bodies[e.b];
+            let vb = point_velocity(b, scratch.pb);
+            scratch.force += mul(&e.c_t, vb - va);
+            scratch.torque += mul(&e.c_r, b.angular_velocity - wa);
+            if let (Some(i), Some(out)) = (e.mount, out.as_deref_mut()) {
+                let (f, t) = (scratch.force, scratch.torque);
+                out.mounts[i] = [f.x, f.y, f.z, t.x, t.y, t.z];
+            }
+        }
+        for &h in &self.handles {
+            let rb = &mut self.world.bodies[h];
+            rb.reset_forces(false);
+            rb.reset_torques(false);
+        }
+        for s in self.bodies.iter_mut() {
+            s.force = Vector::ZERO;
+            s.torque = Vector::ZERO;
+        }
+        self.bodies[DRIVE_UNIT].force += excitation_force;
+        self.bodies[DRIVE_UNIT].torque += excitation_torque;
+        for (e, scratch) in self.elements.iter().zip(&self.scratch) {
+            accumulate(&mut self.bodies, e, scratch, scratch.force, scratch.torque);
+        }
+        for (s, &h) in self.bodies.iter().zip(&self.handles) {
+            let rb = &mut self.world.bodies[h];
+            rb.add_force(s.force, false);
+            rb.add_torque(s.torque, false);
+        }
+    }
+
+    /// A non-finite or runaway state, as the error that stops the run.
+    fn check_state(&self) -> Result<(), EngineError> {
+        let (tick, time_s) = (self.tick, self.tick as f64 * self.period);
+        for ((&h, name), rest) in self.handles.iter().zip(&self.names).zip(&self.rest) {
+            let rb = &self.world.bodies[h];
+            let finite = rb.translation().is_finite()
+                && rb.linvel().is_finite()
+                && rb.angvel().is_finite()
+                && rb.rotation().is_finite();
+            if !finite {
+                return Err(EngineError::NonFinite {
+                    body: name.clone(),
+                    tick,
+                    time_s,
+                });
+            }
+            let moved = (rb.translation() - *rest).length();
+            let turned = rotation_vector(*rb.rotation()).length();
+            let diverged = |displacement, unit| EngineError::Diverged {
+                body: name.clone(),
+                tick,
+                time_s,
+                displacement,
+                unit,
+            };
+            if moved > super::DIVERGED_TRANSLATION_M {
+                return Err(diverged(moved, "m"));
+            }
+            if turned > super::DIVERGED_ROTATION_RAD {
+                return Err(diverged(turned, "rad"));
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Engine for RapierEngine {
+    fn kind(&self) -> EngineKind {
+        EngineKind::Rapier
+    }
+
+    fn period(&self) -> f64 {
+        self.period
+    }
+
+    fn mounts(&self) -> usize {
+        self.mount_positions.len()
+    }
+
+    fn step(&mut self, input: &Wrench, out: &mut Sample) -> Result<(), EngineError> {
+        out.tick = self.tick;
+        out.applied = *input;
+        for substep in 0..self.substeps {
+            self.apply_forces(input, (substep == 0).then_some(&mut *out));
+            self.world.step();
+        }
+        out.sum_mounts(&self.mount_positions);
+        self.tick += 1;
+        self.check_state()
+    }
+
+    fn state(&self) -> DVector<f64> {
+        let n = self.coordinates.len();
+        let mut x = DVector::zeros(2 * n);
+        for (j, &(body, dof)) in self.coordinates.iter().enumerate() {
+            let rb = &self.world.bodies[self.handles[body]];
+            let i = dof.index();
+            let (pos, vel) = if i < 3 {
+                ((rb.translation() - self.rest[body])[i], rb.linvel()[i])
+            } else {
+                (rotation_vector(*rb.rotation())[i - 3], rb.angvel()[i - 3])
+            };
+            x[j] = pos - self.equilibrium[body][i];
+            x[n + j] = vel;
+        }
+        x
+    }
+
+    fn set_state(&mut self, state: &DVector<f64>) {
+        let n = self.coordinates.len();
+        let mut pose = self.equilibrium.clone();
+        let mut twist = vec![[0.0; 6]; self.handles.len()];
+        for (j, &(body, dof)) in self.coordinates.iter().enumerate() {
+            pose[body][dof.index()] += state[j];
+            twist[body][dof.index()] = state[n + j];
+        }
+        for (body, &h) in self.handles.iter().enumerate() {
+            let (p, t) = (pose[body], twist[body]);
+            let rb = &mut self.world.bodies[h];
+            rb.set_translation(self.rest[body] + Vector::new(p[0], p[1], p[2]), false);
+            rb.set_rotation(
+                Rotation::from_scaled_axis(Vector::new(p[3], p[4], p[5])),
+                false,
+            );
+            rb.set_linvel(Vector::new(t[0], t[1], t[2]), false);
+            rb.set_angvel(Vector::new(t[3], t[4], t[5]), false);
+        }
+    }
+}

@@ -1,0 +1,397 @@
+//! Excitation generators: time signals on wrench components at the drive unit's centre of mass.
+//!
+//! A [`Excitation`] is built once from the configuration (all buffers allocated then) and sampled
+//! once per tick without allocating. The input is held over each tick (zero-order hold), so the value
+//! of tick k is the signal at t_k = k·h.
+
+use std::f64::consts::PI;
+
+use crate::config::{self, Component, Signal};
+
+/// A wrench in (force N, torque N·m) order, base axes.
+pub type Wrench = [f64; 6];
+
+/// SplitMix64: a small, fast, well-mixed generator. Seeded runs must be reproducible on every
+/// machine, so we own the algorithm rather than depend on a crate's choice.
+#[derive(Debug, Clone)]
+struct SplitMix64(u64);
+
+impl SplitMix64 {
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in (0, 1].
+    fn uniform(&mut self) -> f64 {
+        ((self.next_u64() >> 11) as f64 + 1.0) / (1u64 << 53) as f64
+    }
+}
+
+/// Standard normal samples by Box–Muller, seeded.
+#[derive(Debug, Clone)]
+pub struct Gaussian {
+    rng: SplitMix64,
+    spare: Option<f64>,
+}
+
+impl Gaussian {
+    pub fn new(seed: u64) -> Self {
+        Gaussian {
+            rng: SplitMix64(seed),
+            spare: None,
+        }
+    }
+
+    pub fn sample(&mut self) -> f64 {
+        if let Some(v) = self.spare.take() {
+            return v;
+        }
+        let r = (-2.0 * self.rng.uniform().ln()).sqrt();
+        let theta = 2.0 * PI * self.rng.uniform();
+        self.spare = Some(r * theta.sin());
+        r * theta.cos()
+    }
+}
+
+/// A second-order IIR section (RBJ biquad), direct form I.
+#[derive(Debug, Clone, Copy)]
+struct Biquad {
+    b: [f64; 3],
+    a: [f64; 2],
+    x: [f64; 2],
+    y: [f64; 2],
+}
+
+impl Biquad {
+    /// Butterworth (Q = 1/√2) low- or high-pass at `f` Hz, sample rate `fs`.
+    fn butterworth(f: f64, fs: f64, high_pass: bool) -> Self {
+        let w0 = 2.0 * PI * f / fs;
+        let alpha = w0.sin() / (2.0 * std::f64::consts::FRAC_1_SQRT_2);
+        let cos = w0.cos();
+        let a0 = 1.0 + alpha;
+        let (b0, b1) = if high_pass {
+            ((1.0 + cos) / 2.0, -(1.0 + cos))
+        } else {
+            ((1.0 - cos) / 2.0, 1.0 - cos)
+        };
+        Biquad {
+            b: [b0 / a0, b1 / a0, b0 / a0],
+            a: [-2.0 * cos / a0, (1.0 - alpha) / a0],
+            x: [0.0; 2],
+            y: [0.0; 2],
+        }
+    }
+
+    fn process(&mut self, x: f64) -> f64 {
+        let y = self.b[0] * x + self.b[1] * self.x[0] + self.b[2] * self.x[1]
+            - self.a[0] * self.y[0]
+            - self.a[1] * self.y[1];
+        self.x = [x, self.x[0]];
+        self.y = [y, self.y[0]];
+        y
+    }
+}
+
+/// Gaussian noise through a 4th-order Butterworth band-pass (two high-pass and two low-pass
+/// sections), scaled so its stationary RMS is the requested one.
+#[derive(Debug, Clone)]
+struct BandNoise {
+    source: Gaussian,
+    sections: Vec<Biquad>,
+    gain: f64,
+}
+
+impl BandNoise {
+    fn new(band: [f64; 2], rms: f64, seed: u64, fs: f64) -> Self {
+        let nyquist = 0.49 * fs;
+        let mut sections = Vec::with_capacity(4);
+        if band[0] > 0.0 {
+            let f = band[0].min(nyquist);
+            sections.push(Biquad::butterworth(f, fs, true));
+            sections.push(Biquad::butterworth(f, fs, true));
+        }
+        if band[1] < nyquist {
+            sections.push(Biquad::butterworth(band[1], fs, false));
+            sections.push(Biquad::butterworth(band[1], fs, false));
+        }
+        // The filter's noise gain is the energy of its impulse response (white input of unit variance).
+        let mut probe = sections.clone();
+        let mut energy = 0.0;
+        for i in 0..(20.0 * fs) as usize {
+            let mut v = if i == 0 { 1.0 } else { 0.0 };
+            for s in probe.iter_mut() {
+                v = s.process(v);
+            }
+            energy += v * v;
+        }
+        let gain = if energy > 0.0 {
+            rms / energy.sqrt()
+        } else {
+            0.0
+        };
+        BandNoise {
+            source: Gaussian::new(seed),
+            sections,
+            gain,
+        }
+    }
+
+    fn sample(&mut self) -> f64 {
+        let mut v = self.source.sample();
+        for s in self.sections.iter_mut() {
+            v = s.process(v);
+        }
+        self.gain * v
+    }
+}
+
+/// One signal's generator. Deterministic signals are closed-form in t; noise carries state and must be
+/// sampled once per tick in order.
+#[derive(Debug, Clone)]
+enum Generator {
+    Chirp {
+        f0: f64,
+        f1: f64,
+        duration: f64,
+        amplitude: f64,
+    },
+    Tones(Vec<(f64, f64, f64)>),
+    Noise(BandNoise),
+    Runup {
+        rev_per_s: [f64; 2],
+        duration: f64,
+        orders: Vec<(f64, f64)>,
+    },
+}
+
+impl Generator {
+    fn new(signal: &Signal, fs: f64) -> Self {
+        match signal {
+            Signal::Chirp {
+                f0_hz,
+                f1_hz,
+                duration_s,
+                amplitude,
+            } => Generator::Chirp {
+                f0: *f0_hz,
+                f1: *f1_hz,
+                duration: *duration_s,
+                amplitude: *amplitude,
+            },
+            Signal::Sine {
+                frequency_hz,
+                amplitude,
+                phase_deg,
+            } => Generator::Tones(vec![(*frequency_hz, *amplitude, phase_deg.to_radians())]),
+            Signal::MultiSine { tones } => Generator::Tones(
+                tones
+                    .iter()
+                    .map(|t| (t.frequency_hz, t.amplitude, t.phase_deg.to_radians()))
+                    .collect(),
+            ),
+            Signal::Noise { band_hz, rms, seed } => {
+                Generator::Noise(BandNoise::new(*band_hz, *rms, *seed, fs))
+            }
+            Signal::MotorRunup {
+                speed_rpm,
+                duration_s,
+                orders,
+            } => Generator::Runup {
+                rev_per_s: [speed_rpm[0] / 60.0, speed_rpm[1] / 60.0],
+                duration: *duration_s,
+                orders: orders.iter().map(|o| (o.order, o.amplitude)).collect(),
+            },
+        }
+    }
+
+    fn sample(&mut self, t: f64) -> f64 {
+        match self {
+            Generator::Chirp {
+                f0,
+                f1,
+                duration,
+                amplitude,
+            } => {
+                if t > *duration {
+                    0.0
+                } else {
+                    let phase = 2.0 * PI * (*f0 * t + (*f1 - *f0) * t * t / (2.0 * *duration));
+                    *amplitude * phase.sin()
+                }
+            }
+            Generator::Tones(tones) => tones
+                .iter()
+                .map(|(f, a, p)| a * (2.0 * PI * f * t + p).sin())
+                .sum(),
+            Generator::Noise(noise) => noise.sample(),
+            Generator::Runup {
+                rev_per_s,
+                duration,
+                orders,
+            } => {
+                if t > *duration {
+                    return 0.0;
+                }
+                // Shaft angle: the integral of a linear speed ramp.
+                let revs =
+                    rev_per_s[0] * t + (rev_per_s[1] - rev_per_s[0]) * t * t / (2.0 * *duration);
+                orders
+                    .iter()
+                    .map(|(order, a)| a * (2.0 * PI * order * revs).sin())
+                    .sum()
+            }
+        }
+    }
+}
+
+/// The sum of signals on wrench components, sampled per tick.
+#[derive(Debug, Clone)]
+pub struct Excitation {
+    terms: Vec<(usize, Generator)>,
+    period: f64,
+}
+
+impl Excitation {
+    /// Generators for the configured excitation at `rate_hz` samples per second.
+    pub fn new(excitation: &[config::Excitation], rate_hz: f64) -> Self {
+        Excitation {
+            terms: excitation
+                .iter()
+                .map(|e| (e.component.index(), Generator::new(&e.signal, rate_hz)))
+                .collect(),
+            period: 1.0 / rate_hz,
+        }
+    }
+
+    /// No excitation at all (external inputs only).
+    pub fn none(rate_hz: f64) -> Self {
+        Excitation::new(&[], rate_hz)
+    }
+
+    /// One signal on one component.
+    pub fn single(component: Component, signal: Signal, rate_hz: f64) -> Self {
+        Excitation::new(&[config::Excitation { component, signal }], rate_hz)
+    }
+
+    /// The wrench of tick `tick`. Call with consecutive ticks: noise is a stream.
+    pub fn sample(&mut self, tick: u64) -> Wrench {
+        let t = tick as f64 * self.period;
+        let mut w = [0.0; 6];
+        for (i, g) in self.terms.iter_mut() {
+            w[*i] += g.sample(t);
+        }
+        w
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{Order, Tone};
+
+    #[test]
+    fn noise_has_the_requested_rms_and_is_reproducible() {
+        let signal = Signal::Noise {
+            band_hz: [100.0, 1000.0],
+            rms: 3.0,
+            seed: 7,
+        };
+        let component: Component = "torque.x".parse().unwrap();
+        let mut a = Excitation::single(component, signal.clone(), 4000.0);
+        let mut b = Excitation::single(component, signal, 4000.0);
+        let n = 400_000;
+        let mut sum2 = 0.0;
+        for k in 0..n {
+            let (x, y) = (a.sample(k)[3], b.sample(k)[3]);
+            assert_eq!(x.to_bits(), y.to_bits());
+            sum2 += x * x;
+        }
+        let rms = (sum2 / n as f64).sqrt();
+        assert!((rms - 3.0).abs() < 0.05, "rms {rms}");
+    }
+
+    #[test]
+    fn chirp_and_runup_follow_their_frequency_laws() {
+        // Instantaneous frequency from the phase increment between two close samples.
+        let fs = 1e6;
+        let mut chirp = Excitation::single(
+            "force.z".parse().unwrap(),
+            Signal::Chirp {
+                f0_hz: 1.0,
+                f1_hz: 1001.0,
+                duration_s: 10.0,
+                amplitude: 1.0,
+            },
+            fs,
+        );
+        // At t = 5 s the chirp is at 501 Hz: one period is ~1996 samples at 1 MHz. Count zero crossings
+        // over 0.1 s around it.
+        let start = (4.95 * fs) as u64;
+        let mut crossings: i64 = 0;
+        let mut last = chirp.sample(start)[2];
+        for k in start + 1..start + (0.1 * fs) as u64 {
+            let v = chirp.sample(k)[2];
+            if last <= 0.0 && v > 0.0 {
+                crossings += 1;
+            }
+            last = v;
+        }
+        assert!(
+            (crossings - 50).abs() <= 1,
+            "{crossings} cycles in 0.1 s at 501 Hz"
+        );
+        assert_eq!(
+            chirp.sample((10.5 * fs) as u64)[2],
+            0.0,
+            "silent after the sweep"
+        );
+
+        let mut runup = Excitation::single(
+            "torque.x".parse().unwrap(),
+            Signal::MotorRunup {
+                speed_rpm: [0.0, 6000.0],
+                duration_s: 10.0,
+                orders: vec![Order {
+                    order: 8.0,
+                    amplitude: 1.0,
+                }],
+            },
+            fs,
+        );
+        // At t = 5 s: 3000 rpm = 50 rev/s, 8th order = 400 Hz → 40 cycles in 0.1 s.
+        let mut crossings: i64 = 0;
+        let mut last = runup.sample(start)[3];
+        for k in start + 1..start + (0.1 * fs) as u64 {
+            let v = runup.sample(k)[3];
+            if last <= 0.0 && v > 0.0 {
+                crossings += 1;
+            }
+            last = v;
+        }
+        assert!((crossings - 40).abs() <= 1, "{crossings}");
+
+        let mut tones = Excitation::single(
+            "force.x".parse().unwrap(),
+            Signal::MultiSine {
+                tones: vec![
+                    Tone {
+                        frequency_hz: 10.0,
+                        amplitude: 1.0,
+                        phase_deg: 90.0,
+                    },
+                    Tone {
+                        frequency_hz: 20.0,
+                        amplitude: 2.0,
+                        phase_deg: 0.0,
+                    },
+                ],
+            },
+            fs,
+        );
+        assert!((tones.sample(0)[0] - 1.0).abs() < 1e-12);
+    }
+}

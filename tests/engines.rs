@@ -1,0 +1,357 @@
+//! The time-domain engines against the exact linear reference built from the same configuration.
+
+use mountsim::config::{builtin, Component, Config, Signal};
+use mountsim::engine::identify::{modes as discrete_modes, step_map};
+use mountsim::engine::linear::{DiscreteModel, LinearEngine};
+use mountsim::engine::rapier::RapierEngine;
+use mountsim::engine::{build, choose_substeps, Engine, EngineError, EngineKind, Sample};
+use mountsim::excitation::Excitation;
+use mountsim::linear::LinearModel;
+use mountsim::sensor::{Location, Sensor};
+use nalgebra::Complex;
+use rustfft::FftPlanner;
+
+fn config(name: &str) -> Config {
+    builtin(name).unwrap().unwrap()
+}
+
+const RATE: f64 = 4000.0;
+
+/// Runs `ticks` ticks with the excitation and returns (input component, sensor reading) series.
+fn run(
+    engine: &mut dyn Engine,
+    excitation: &mut Excitation,
+    ticks: usize,
+    input: Component,
+    sensor: &Sensor,
+) -> (Vec<f64>, Vec<f64>) {
+    let mut sample = Sample::new(engine.mounts());
+    let mount = match &sensor.location {
+        Location::Total => None,
+        Location::Mount(m) => Some(m.trim_start_matches("mount_").parse::<usize>().unwrap() - 1),
+    };
+    let mut u = Vec::with_capacity(ticks);
+    let mut y = Vec::with_capacity(ticks);
+    for k in 0..ticks {
+        let w = excitation.sample(k as u64);
+        engine.step(&w, &mut sample).unwrap();
+        u.push(sample.applied[input.index()]);
+        y.push(match mount {
+            None => sample.total[sensor.component.index()],
+            Some(i) => sample.mounts[i][sensor.component.index()],
+        });
+    }
+    (u, y)
+}
+
+fn fft(x: &[f64]) -> Vec<Complex<f64>> {
+    let mut buf: Vec<Complex<f64>> = x.iter().map(|v| Complex::new(*v, 0.0)).collect();
+    FftPlanner::new()
+        .plan_fft_forward(buf.len())
+        .process(&mut buf);
+    buf
+}
+
+fn db(z: Complex<f64>) -> f64 {
+    20.0 * z.norm().log10()
+}
+
+#[test]
+fn linear_engine_impulse_response_is_the_exact_zoh_response() {
+    for name in ["a1", "b0"] {
+        let config = config(name);
+        let linear = LinearModel::new(&config);
+        let mut engine = LinearEngine::new(&linear, RATE).unwrap();
+        let input: Component = if name == "a1" { "force.z" } else { "torque.x" }
+            .parse()
+            .unwrap();
+        let sensor: Sensor = "total.force.z".parse().unwrap();
+        // A unit pulse held over tick 0, then silence long enough for the 0.1 %-damped rigid modes to
+        // decay below 1e-9: the DFT of the response is then C (zI − A_d)⁻¹ B_d on the DFT bins.
+        let ticks = 1 << 18;
+        let mut sample = Sample::new(engine.mounts());
+        let mut y = Vec::with_capacity(ticks);
+        let preload = {
+            engine.step(&[0.0; 6], &mut sample).unwrap();
+            sample.total[sensor.component.index()]
+        };
+        engine.set_state(&nalgebra::DVector::zeros(engine.state().len()));
+        for k in 0..ticks {
+            let mut w = [0.0; 6];
+            if k == 0 {
+                w[input.index()] = 1.0;
+            }
+            engine.step(&w, &mut sample).unwrap();
+            y.push(sample.total[sensor.component.index()] - preload);
+        }
+        let spectrum = fft(&y);
+        let df = RATE / ticks as f64;
+        let bins: Vec<usize> = (1..=1000)
+            .step_by(37)
+            .map(|f| (f as f64 / df).round() as usize)
+            .collect();
+        let freqs: Vec<f64> = bins.iter().map(|&b| b as f64 * df).collect();
+        let exact = engine.discrete_model().frf(input, &sensor, &freqs).unwrap();
+        for ((b, f), h) in bins.iter().zip(&freqs).zip(&exact) {
+            let err = (db(spectrum[*b]) - db(*h)).abs();
+            assert!(
+                err < 0.05,
+                "{name} at {f:.2} Hz: engine {} dB, exact ZOH {} dB",
+                db(spectrum[*b]),
+                db(*h)
+            );
+        }
+    }
+}
+
+#[test]
+fn zoh_response_approaches_the_continuous_one_at_low_frequency() {
+    let linear = LinearModel::new(&config("a0"));
+    let dm = DiscreteModel::new(&linear, RATE).unwrap();
+    let input: Component = "force.z".parse().unwrap();
+    let sensor: Sensor = "total.force.z".parse().unwrap();
+    let grid = [10.0, 100.0, 300.0];
+    let zoh = dm.frf(input, &sensor, &grid).unwrap();
+    let cont = linear
+        .frf(input, &sensor, &grid, mountsim::linear::Damping::Viscous)
+        .unwrap();
+    for ((f, a), b) in grid.iter().zip(&zoh).zip(&cont.values) {
+        // The ZOH adds a half-tick delay and a sinc droop: both vanish as f·h → 0.
+        let err = (db(*a) - db(*b)).abs();
+        assert!(err < 0.2 * (f / 300.0), "at {f} Hz: {err} dB");
+    }
+}
+
+#[test]
+fn rapier_modes_match_the_exact_model_within_0_1_percent_or_the_integrator_dispersion() {
+    for name in ["a0", "a1", "b0", "c1"] {
+        let config = config(name);
+        let linear = LinearModel::new(&config);
+        let exact: Vec<f64> = linear
+            .modes()
+            .unwrap()
+            .iter()
+            .map(|m| m.frequency_hz)
+            .collect();
+        let mut engine = RapierEngine::new(&linear, RATE, config.simulation.substeps).unwrap();
+        let a = step_map(&mut engine, 1e-7).unwrap();
+        let identified = discrete_modes(&a, 1.0 / RATE);
+        assert_eq!(
+            identified.len(),
+            exact.len(),
+            "{name}: one discrete mode per coordinate"
+        );
+        let substep = 1.0 / (RATE * f64::from(config.simulation.substeps));
+        for (m, f) in identified.iter().zip(&exact) {
+            let err = (m.frequency_hz - f).abs() / f;
+            // 0.1 %, except where symplectic Euler's own dispersion (ωh)²/24 is larger: at 8 substeps
+            // that is a1's and c1's ≈923 Hz modes (0.137 %); `--substeps auto` brings them under 0.1 %.
+            let dispersion = (2.0 * std::f64::consts::PI * f * substep).powi(2) / 24.0;
+            let tolerance = 1e-3_f64.max(1.1 * dispersion);
+            assert!(
+                err < tolerance,
+                "{name}: engine {} Hz vs exact {f} Hz ({:.4} %, tolerance {:.4} %)",
+                m.frequency_hz,
+                100.0 * err,
+                100.0 * tolerance
+            );
+        }
+    }
+}
+
+#[test]
+fn rapier_chirp_frf_is_within_half_a_db_of_the_analytic_zoh_frf() {
+    for (name, input, output) in [
+        ("a0", "force.z", "total.force.z"),
+        ("a1", "force.z", "total.force.z"),
+        ("b0", "torque.x", "total.force.z"),
+        ("c1", "torque.x", "total.force.y"),
+    ] {
+        let config = config(name);
+        let linear = LinearModel::new(&config);
+        let input: Component = input.parse().unwrap();
+        let sensor: Sensor = output.parse().unwrap();
+        let mut engine = build(
+            EngineKind::Rapier,
+            &config,
+            Some(config.simulation.substeps),
+        )
+        .unwrap();
+        // Small motion, as the linear reference assumes: 1 N·m sweeping through the 0.1 %-damped roll
+        // mode already rolls the unit by ~1 mrad; at 100 N·m the geometric nonlinearity of finite
+        // rotations (which rapier has and the linear model has not) puts a 2nd harmonic of the roll
+        // mode 7 dB above the linear response at 149 Hz.
+        let amplitude = if input.kind == mountsim::config::WrenchKind::Torque {
+            1.0
+        } else {
+            100.0
+        };
+        let chirp = Signal::Chirp {
+            f0_hz: 1.0,
+            f1_hz: 1000.0,
+            duration_s: 10.0,
+            amplitude,
+        };
+        let mut excitation = Excitation::single(input, chirp, RATE);
+        // 10 s of chirp and 50 s of ring-down: the rigid modes (ζ ≈ 0.1 %) decay to 1e-5, so the
+        // ratio of whole-record spectra is the response itself, with no window and no leakage.
+        let ticks = 60 * RATE as usize;
+        let (u, mut y) = run(engine.as_mut(), &mut excitation, ticks, input, &sensor);
+        let preload = DiscreteModel::new(&linear, RATE).unwrap();
+        let offset = preload_of(&preload, &sensor);
+        y.iter_mut().for_each(|v| *v -= offset);
+        let (su, sy) = (fft(&u), fft(&y));
+        let df = RATE / ticks as f64;
+        let resonances: Vec<f64> = linear
+            .modes()
+            .unwrap()
+            .iter()
+            .map(|m| m.frequency_hz)
+            .collect();
+        let bins: Vec<usize> = ((20.0 / df) as usize..=(1000.0 / df) as usize)
+            .filter(|b| {
+                resonances
+                    .iter()
+                    .all(|r| (*b as f64 * df - r).abs() > 0.01 * r)
+            })
+            .collect();
+        let freqs: Vec<f64> = bins.iter().map(|&b| b as f64 * df).collect();
+        let exact = preload.frf(input, &sensor, &freqs).unwrap();
+        let mut worst = (0.0, 0.0);
+        for ((b, f), h) in bins.iter().zip(&freqs).zip(&exact) {
+            let err = (db(sy[*b] / su[*b]) - db(*h)).abs();
+            if err > worst.0 {
+                worst = (err, *f);
+            }
+        }
+        assert!(
+            worst.0 < 0.5,
+            "{name}: worst {:.3} dB at {:.2} Hz",
+            worst.0,
+            worst.1
+        );
+    }
+}
+
+fn preload_of(model: &DiscreteModel, sensor: &Sensor) -> f64 {
+    let c = sensor.component.index();
+    match &sensor.location {
+        Location::Total => model
+            .preload
+            .iter()
+            .zip(&model.positions)
+            .map(|(w, p)| {
+                (mountsim::model::wrench_shift(p) * nalgebra::Vector6::from_column_slice(w))[c]
+            })
+            .sum(),
+        Location::Mount(m) => {
+            model.preload[model.mount_names.iter().position(|n| n == m).unwrap()][c]
+        }
+    }
+}
+
+#[test]
+fn gravity_run_starts_at_static_equilibrium() {
+    let config = config("b0");
+    let mut engine = build(EngineKind::Rapier, &config, None).unwrap();
+    let dm = DiscreteModel::new(&LinearModel::new(&config), RATE).unwrap();
+    let mut sample = Sample::new(3);
+    let mut worst: f64 = 0.0;
+    for _ in 0..4000 {
+        engine.step(&[0.0; 6], &mut sample).unwrap();
+        for (w, p) in sample.mounts.iter().zip(&dm.preload) {
+            for c in 0..3 {
+                worst = worst.max((w[c] - p[c]).abs());
+            }
+        }
+    }
+    // The static preload is ~600–1000 N per mount; no drop transient (which would swing by ~1 kN).
+    assert!(
+        worst < 0.5,
+        "largest deviation from the static load over 1 s: {worst} N"
+    );
+}
+
+#[test]
+fn runs_are_bit_identical() {
+    let config = config("c1");
+    let mut outputs = Vec::new();
+    for _ in 0..2 {
+        let mut engine = build(EngineKind::Rapier, &config, None).unwrap();
+        let mut excitation = Excitation::new(&config.excitation, RATE);
+        let mut sample = Sample::new(4);
+        let mut bits = Vec::new();
+        for k in 0..2000 {
+            engine.step(&excitation.sample(k), &mut sample).unwrap();
+            bits.extend(sample.mounts.iter().flatten().map(|v| v.to_bits()));
+        }
+        outputs.push(bits);
+    }
+    assert_eq!(outputs[0], outputs[1]);
+}
+
+/// b0 with a tiny ring inertia: the rotational bushing stiffness then puts a mode far above the band.
+fn too_stiff() -> Config {
+    let text = include_str!("../launch_configs/b0.yaml").replace(
+        "{xx: 7.0e-4, yy: 7.0e-4, zz: 1.0e-3}",
+        "{xx: 7.0e-9, yy: 7.0e-9, zz: 1.0e-8}",
+    );
+    Config::from_yaml_str(&text, "too_stiff.yaml").unwrap()
+}
+
+#[test]
+fn a_too_stiff_configuration_is_refused_or_given_enough_substeps() {
+    let config = too_stiff();
+    let linear = LinearModel::new(&config);
+    match build(EngineKind::Rapier, &config, Some(8)) {
+        Err(EngineError::TooStiff { needed, label, .. }) => {
+            assert!(needed > 8);
+            assert!(label.starts_with("mount_"), "names the stiff mode: {label}");
+        }
+        Err(e) => panic!("wrong error {e}"),
+        Ok(_) => panic!("a ring mode above 30 kHz must not run at 8 substeps"),
+    }
+    let message = build(EngineKind::Rapier, &config, Some(8))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(message.contains("--substeps"), "{message}");
+    let auto = choose_substeps(&linear, RATE, None).unwrap();
+    assert!(auto > 8);
+    // What auto chooses actually runs stably.
+    let mut engine = RapierEngine::new(&linear, RATE, auto).unwrap();
+    let mut sample = Sample::new(3);
+    let mut excitation = Excitation::new(&config.excitation, RATE);
+    for k in 0..400 {
+        engine.step(&excitation.sample(k), &mut sample).unwrap();
+    }
+    assert!(sample.total.iter().all(|v| v.is_finite() && v.abs() < 1e5));
+}
+
+#[test]
+fn a_diverging_run_stops_with_the_body_and_time() {
+    // Bypass the stiffness check on purpose: the explicit scheme diverges and must say so.
+    let linear = LinearModel::new(&too_stiff());
+    let mut engine = RapierEngine::new(&linear, RATE, 1).unwrap();
+    let mut sample = Sample::new(3);
+    let mut excitation = Excitation::new(&too_stiff().excitation, RATE);
+    let mut error = None;
+    for k in 0..100_000 {
+        if let Err(e) = engine.step(&excitation.sample(k), &mut sample) {
+            error = Some(e);
+            break;
+        }
+    }
+    match error {
+        Some(EngineError::NonFinite { body, tick, .. })
+        | Some(EngineError::Diverged { body, tick, .. }) => {
+            assert!(body.starts_with("mount_") || body == "drive_unit", "{body}");
+            assert!(tick > 0);
+        }
+        other => panic!("expected a divergence stop, got {other:?}"),
+    }
+    assert!(
+        sample.mounts.iter().flatten().all(|v| v.is_finite()),
+        "no NaN leaves the engine"
+    );
+}
