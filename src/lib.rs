@@ -6,6 +6,7 @@
 //! [`sensor`] (which transmitted wrench is read) → [`spectrum`] and [`report`] (peaks, bands,
 //! CSV, plots). [`design`] retunes a mount's resonance at unchanged stiffness.
 
+pub mod bag;
 pub mod config;
 pub mod design;
 pub mod engine;
@@ -13,5 +14,6 @@ pub mod excitation;
 pub mod linear;
 pub mod model;
 pub mod report;
+pub mod run;
 pub mod sensor;
 pub mod spectrum;

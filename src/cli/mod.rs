@@ -1,6 +1,7 @@
 //! Command-line arguments and the commands they run.
 
 mod analysis;
+mod simulate;
 
 use clap::{Parser, Subcommand};
 
@@ -8,7 +9,8 @@ use mountsim::config::{builtin_names, Component, Config, DEFAULT_MODEL};
 use mountsim::linear::Damping;
 use mountsim::sensor::Sensor;
 
-/// Drive unit on massive rubber mounts: modes, frequency responses and mount design.
+/// Drive unit on massive rubber mounts: modes, frequency responses, mount design, time-domain runs
+/// recorded as rosbag2 bags.
 ///
 /// CONFIG is a YAML file or the name of a built-in model (a0, a1, b0, b1, b2, c0, c1); without it the
 /// built-in default model (b0) is used.
@@ -34,6 +36,11 @@ enum Command {
     DesignMount(DesignArgs),
     /// Validate a configuration and summarise it: masses, static load per mount, modes.
     Check { config: Option<String> },
+    /// Simulate in time (`--offline`: as fast as possible) and record a rosbag2 bag.
+    Run(simulate::RunArgs),
+    /// Inspect or repair a recorded bag.
+    #[command(subcommand)]
+    Bag(simulate::BagCommand),
     /// List the built-in models.
     Models,
 }
@@ -104,6 +111,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(Command::Modes { config, json }) => analysis::modes(&load(config.as_deref())?, json),
         Some(Command::Frf(frf)) => analysis::frf(&frf),
         Some(Command::DesignMount(design)) => analysis::design_mount(&design),
+        Some(Command::Run(run)) => simulate::run(&run),
+        Some(Command::Bag(bag)) => simulate::bag(&bag),
         Some(Command::Models) => {
             for name in builtin_names() {
                 let config = load(Some(name))?;

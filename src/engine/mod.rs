@@ -122,6 +122,11 @@ pub trait Engine: Send {
     /// Number of mounts (entries of [`Sample::mounts`]).
     fn mounts(&self) -> usize;
 
+    /// Rapier steps per tick; `None` for an engine that does not substep.
+    fn substeps(&self) -> Option<u32> {
+        None
+    }
+
     /// Advances one tick with `input` (drive-unit wrench) held over it and fills `out` for this tick.
     fn step(&mut self, input: &Wrench, out: &mut Sample) -> Result<(), EngineError>;
 

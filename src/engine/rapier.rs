@@ -320,11 +320,6 @@ impl RapierEngine {
         Ok(())
     }
 
-    /// Rapier steps per tick.
-    pub fn substeps(&self) -> u32 {
-        self.substeps
-    }
-
     /// Applies the bushing forces and the input; records the base-side wrenches into `out` if given.
     ///
     /// Rapier's symplectic Euler holds velocities half a step behind positions, which makes an
@@ -474,6 +469,10 @@ impl Engine for RapierEngine {
 
     fn mounts(&self) -> usize {
         self.mount_positions.len()
+    }
+
+    fn substeps(&self) -> Option<u32> {
+        Some(self.substeps)
     }
 
     fn step(&mut self, input: &Wrench, out: &mut Sample) -> Result<(), EngineError> {

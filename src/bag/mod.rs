@@ -1,0 +1,64 @@
+//! Recordings as rosbag2 bags (MCAP storage), readable by `ros2 bag`, rosbags, the mcap tools and
+//! Foxglove: the writer, a streaming reader for any rosbag2 MCAP bag, crash recovery and `info`.
+
+pub mod cdr;
+pub mod metadata;
+pub mod reader;
+pub mod recover;
+pub mod schema;
+pub mod writer;
+
+use std::path::{Path, PathBuf};
+
+pub use reader::Bag;
+pub use writer::{BagWriter, TopicId};
+
+/// Topic of each mount's transmitted wrench (frame_id = mount name).
+pub const MOUNT_FORCE: &str = "/mount/force";
+/// Topic of the sum over mounts (frame `base`, moments about the base origin).
+pub const TOTAL_FORCE: &str = "/mount/total_force";
+/// Topic of the wrench applied to the drive unit (frame `drive_unit`).
+pub const EXCITATION_APPLIED: &str = "/excitation/applied";
+/// Name of the MCAP metadata record holding the run's configuration and settings.
+pub const RUN_METADATA: &str = "mountsim";
+
+/// Why a bag could not be written or read; every variant names the path.
+#[derive(Debug, thiserror::Error)]
+pub enum BagError {
+    #[error("{0}: already exists and is not empty; pass --force to replace it")]
+    Exists(PathBuf),
+    #[error("{0}: does not look like a rosbag2 bag (no metadata.yaml or .mcap files only)")]
+    NotABag(PathBuf),
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: MCAP: {message}")]
+    Mcap { path: PathBuf, message: String },
+    #[error("{path}: {message}")]
+    Corrupt { path: PathBuf, message: String },
+    #[error("{path}: metadata.yaml: {message}")]
+    Metadata { path: PathBuf, message: String },
+    #[error("{0}: the recording is already closed")]
+    Closed(PathBuf),
+    #[error("message: {0}")]
+    Message(String),
+}
+
+impl BagError {
+    pub fn io(path: &Path, source: std::io::Error) -> BagError {
+        BagError::Io {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+
+    pub fn mcap(path: &Path, error: mcap::McapError) -> BagError {
+        BagError::Mcap {
+            path: path.to_path_buf(),
+            message: error.to_string(),
+        }
+    }
+}

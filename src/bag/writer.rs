@@ -1,0 +1,229 @@
+//! Writing a rosbag2 bag: `DIR/metadata.yaml` + `DIR/<DIR>_0.mcap` (profile `ros2`, `ros2msg` schemas,
+//! CDR messages, zstd chunks with message indexes, statistics and summary).
+
+use std::collections::BTreeMap;
+use std::fs::{self, File};
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use super::cdr::encode_wrench_stamped;
+use super::metadata::{BagInfo, TopicCount, TopicMetadata, OFFERED_QOS};
+use super::schema::{ros2msg, WRENCH_STAMPED};
+use super::BagError;
+use crate::excitation::Wrench;
+
+/// What every bag we write names as its writer (fixed, so identical runs give identical files).
+pub const LIBRARY: &str = concat!("mountsim ", env!("CARGO_PKG_VERSION"));
+
+/// Index of a topic added with [`BagWriter::add_topic`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TopicId(usize);
+
+#[derive(Debug)]
+struct Topic {
+    name: String,
+    channel: u16,
+    count: u64,
+}
+
+/// An open recording. Messages must be written in stamp order (log_time = stamp).
+pub struct BagWriter {
+    dir: PathBuf,
+    file_name: String,
+    mcap: Option<mcap::Writer<BufWriter<File>>>,
+    schema: u16,
+    topics: Vec<Topic>,
+    bounds: Option<(u64, u64)>,
+    payload: Vec<u8>,
+}
+
+/// The bag's file name inside DIR: rosbag2 names it after the folder, `DIR_0.mcap`.
+pub fn file_name_for(dir: &Path) -> String {
+    let base = dir
+        .file_name()
+        .and_then(|n| n.to_str())
+        .filter(|n| !n.is_empty() && *n != "." && *n != "..")
+        .unwrap_or("bag");
+    format!("{base}_0.mcap")
+}
+
+/// Whether a directory holds only what a bag holds (so `--force` may replace it).
+fn looks_like_a_bag(dir: &Path) -> std::io::Result<bool> {
+    for entry in fs::read_dir(dir)? {
+        let path = entry?.path();
+        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        if !(name == "metadata.yaml"
+            || name == ".metadata.yaml.tmp"
+            || name.ends_with(".mcap")
+            || name.ends_with(".mcap.recovering"))
+        {
+            return Ok(false);
+        }
+    }
+    Ok(true)
+}
+
+impl BagWriter {
+    /// Creates DIR (which must not exist, or be empty, unless `overwrite` and it holds a bag).
+    pub fn create(dir: &Path, overwrite: bool) -> Result<BagWriter, BagError> {
+        let io = |e: std::io::Error| BagError::io(dir, e);
+        if dir.exists() {
+            let empty = fs::read_dir(dir).map_err(io)?.next().is_none();
+            if !empty {
+                if !overwrite {
+                    return Err(BagError::Exists(dir.to_path_buf()));
+                }
+                if !looks_like_a_bag(dir).map_err(io)? {
+                    return Err(BagError::NotABag(dir.to_path_buf()));
+                }
+                fs::remove_dir_all(dir).map_err(io)?;
+            }
+        }
+        fs::create_dir_all(dir).map_err(io)?;
+        let file_name = file_name_for(dir);
+        let path = dir.join(&file_name);
+        let file = File::create(&path).map_err(|e| BagError::io(&path, e))?;
+        let mut mcap = mcap::WriteOptions::new()
+            .profile("ros2")
+            .library(LIBRARY)
+            .compression(Some(mcap::Compression::Zstd))
+            // Single-threaded compression: the same run gives the same bytes on any machine.
+            .compression_threads(0)
+            .create(BufWriter::with_capacity(1 << 16, file))
+            .map_err(|e| BagError::mcap(&path, e))?;
+        let text = ros2msg(WRENCH_STAMPED).unwrap_or_default();
+        let schema = mcap
+            .add_schema(WRENCH_STAMPED, "ros2msg", text.as_bytes())
+            .map_err(|e| BagError::mcap(&path, e))?;
+        Ok(BagWriter {
+            dir: dir.to_path_buf(),
+            file_name,
+            mcap: Some(mcap),
+            schema,
+            topics: Vec::new(),
+            bounds: None,
+            payload: Vec::with_capacity(256),
+        })
+    }
+
+    fn path(&self) -> PathBuf {
+        self.dir.join(&self.file_name)
+    }
+
+    fn writer(&mut self) -> Result<&mut mcap::Writer<BufWriter<File>>, BagError> {
+        let path = self.path();
+        self.mcap.as_mut().ok_or(BagError::Closed(path))
+    }
+
+    /// Adds a `geometry_msgs/msg/WrenchStamped` topic.
+    pub fn add_topic(&mut self, name: &str) -> Result<TopicId, BagError> {
+        let path = self.path();
+        let schema = self.schema;
+        let metadata =
+            BTreeMap::from([("offered_qos_profiles".to_string(), OFFERED_QOS.to_string())]);
+        let channel = self
+            .writer()?
+            .add_channel(schema, name, "cdr", &metadata)
+            .map_err(|e| BagError::mcap(&path, e))?;
+        self.topics.push(Topic {
+            name: name.to_string(),
+            channel,
+            count: 0,
+        });
+        Ok(TopicId(self.topics.len() - 1))
+    }
+
+    /// Adds an MCAP metadata record (e.g. the configuration that produced the run).
+    pub fn add_metadata(
+        &mut self,
+        name: &str,
+        entries: BTreeMap<String, String>,
+    ) -> Result<(), BagError> {
+        let path = self.path();
+        let record = mcap::records::Metadata {
+            name: name.to_string(),
+            metadata: entries,
+        };
+        self.writer()?
+            .write_metadata(&record)
+            .map_err(|e| BagError::mcap(&path, e))
+    }
+
+    /// Writes one message; log_time = publish_time = the header stamp.
+    pub fn write_wrench(
+        &mut self,
+        topic: TopicId,
+        stamp_ns: u64,
+        frame_id: &str,
+        wrench: &Wrench,
+    ) -> Result<(), BagError> {
+        encode_wrench_stamped(&mut self.payload, stamp_ns, frame_id, wrench)
+            .map_err(|e| BagError::Message(e.to_string()))?;
+        let channel = self.topics[topic.0].channel;
+        let header = mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: 0,
+            log_time: stamp_ns,
+            publish_time: stamp_ns,
+        };
+        let path = self.path();
+        let mcap = self
+            .mcap
+            .as_mut()
+            .ok_or_else(|| BagError::Closed(path.clone()))?;
+        mcap.write_to_known_channel(&header, &self.payload)
+            .map_err(|e| BagError::mcap(&path, e))?;
+        self.topics[topic.0].count += 1;
+        self.bounds = Some(match self.bounds {
+            None => (stamp_ns, stamp_ns),
+            Some((start, end)) => (start.min(stamp_ns), end.max(stamp_ns)),
+        });
+        Ok(())
+    }
+
+    /// Messages written so far.
+    pub fn message_count(&self) -> u64 {
+        self.topics.iter().map(|t| t.count).sum()
+    }
+
+    /// Writes the summary and metadata.yaml. The bag is complete and valid afterwards.
+    pub fn finish(mut self) -> Result<BagInfo, BagError> {
+        let path = self.path();
+        let mut mcap = self
+            .mcap
+            .take()
+            .ok_or_else(|| BagError::Closed(path.clone()))?;
+        mcap.finish().map_err(|e| BagError::mcap(&path, e))?;
+        let mut inner = mcap.into_inner();
+        std::io::Write::flush(&mut inner).map_err(|e| BagError::io(&path, e))?;
+        inner
+            .get_ref()
+            .sync_all()
+            .map_err(|e| BagError::io(&path, e))?;
+        let (start, end) = self.bounds.unwrap_or((0, 0));
+        let topics = self
+            .topics
+            .iter()
+            .map(|t| TopicCount {
+                topic_metadata: TopicMetadata {
+                    name: t.name.clone(),
+                    type_name: WRENCH_STAMPED.to_string(),
+                    serialization_format: "cdr".to_string(),
+                    offered_qos_profiles: OFFERED_QOS.to_string(),
+                },
+                message_count: t.count,
+            })
+            .collect();
+        let info = BagInfo::single_file(&self.file_name, start, end, topics);
+        write_metadata_yaml(&self.dir, &info)?;
+        Ok(info)
+    }
+}
+
+/// Writes DIR/metadata.yaml atomically (temporary file, then rename).
+pub fn write_metadata_yaml(dir: &Path, info: &BagInfo) -> Result<(), BagError> {
+    let path = dir.join("metadata.yaml");
+    let tmp = dir.join(".metadata.yaml.tmp");
+    fs::write(&tmp, info.to_yaml()).map_err(|e| BagError::io(&tmp, e))?;
+    fs::rename(&tmp, &path).map_err(|e| BagError::io(&path, e))
+}

@@ -1,0 +1,236 @@
+//! The time-domain commands: run (offline) and bag info / recover.
+
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+use anyhow::Context;
+
+use mountsim::bag::{recover::recover, Bag, RUN_METADATA};
+use mountsim::config::{Config, Excitation};
+use mountsim::engine::EngineKind;
+use mountsim::run::{peak_rss_mib, Ending, OfflineRun};
+
+/// `--substeps N` or `--substeps auto`.
+#[derive(Debug, Clone, Copy)]
+pub enum Substeps {
+    Fixed(u32),
+    Auto,
+}
+
+impl Substeps {
+    pub fn parse(s: &str) -> Result<Substeps, String> {
+        if s == "auto" {
+            return Ok(Substeps::Auto);
+        }
+        match s.parse::<u32>() {
+            Ok(n) if (1..=1024).contains(&n) => Ok(Substeps::Fixed(n)),
+            _ => Err(format!("`{s}`: expected a whole number 1–1024 or `auto`")),
+        }
+    }
+
+    fn resolve(this: Option<Substeps>, config: &Config) -> Option<u32> {
+        match this {
+            None => Some(config.simulation.substeps),
+            Some(Substeps::Fixed(n)) => Some(n),
+            Some(Substeps::Auto) => None,
+        }
+    }
+}
+
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    config: Option<String>,
+    /// Run as fast as possible without ROS 2, recording to --record.
+    #[arg(long)]
+    offline: bool,
+    /// Simulated seconds (default: 10).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Record the run as a rosbag2 bag in this directory.
+    #[arg(long)]
+    record: Option<PathBuf>,
+    /// Replace an existing recording.
+    #[arg(long)]
+    force: bool,
+    #[arg(long, value_enum, default_value_t = EngineKind::Rapier)]
+    engine: EngineKind,
+    /// Rapier steps per tick: a number, or `auto` to choose enough for the highest mode.
+    #[arg(long, value_parser = Substeps::parse)]
+    substeps: Option<Substeps>,
+    /// Replace the configuration's excitation: a YAML file or inline YAML with a list of
+    /// `{component, signal}` entries, as under `excitation:` in a configuration.
+    #[arg(long)]
+    excitation: Option<String>,
+    /// Output rate, Hz (overrides simulation.rate_hz).
+    #[arg(long)]
+    rate: Option<f64>,
+}
+
+/// The configuration with the command line's overrides applied and validated again.
+fn effective_config(args: &RunArgs) -> anyhow::Result<Config> {
+    let mut config = super::load(args.config.as_deref())?;
+    if let Some(spec) = &args.excitation {
+        let text = match std::fs::read_to_string(spec) {
+            Ok(text) => text,
+            Err(_) => spec.clone(),
+        };
+        let deserializer = serde_yaml::Deserializer::from_str(&text);
+        let excitation: Vec<Excitation> = serde_path_to_error::deserialize(deserializer)
+            .map_err(|e| anyhow::anyhow!("--excitation: field `{}`: {}", e.path(), e.inner()))?;
+        config.excitation = excitation;
+    }
+    if let Some(rate) = args.rate {
+        config.simulation.rate_hz = rate;
+    }
+    // Validate the edited configuration exactly as a file would be.
+    Ok(Config::from_yaml_str(&config.to_yaml(), "command line")?)
+}
+
+pub fn run(args: &RunArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        args.offline,
+        "live mode (the ROS 2 node) is not built yet: use `mountsim run --offline --record DIR`"
+    );
+    let config = effective_config(args)?;
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop))
+            .context("installing the signal handler")?;
+    }
+    let run = OfflineRun {
+        config: &config,
+        engine: args.engine,
+        substeps: Substeps::resolve(args.substeps, &config),
+        duration_s: args.duration.unwrap_or(10.0),
+        record: args.record.as_deref(),
+        overwrite: args.force,
+    };
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} ticks ({eta})",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let result = run.run(&stop, |tick, total| {
+        bar.set_length(total);
+        bar.set_position(tick);
+    });
+    bar.finish_and_clear();
+    let report = result?;
+    let substeps = report
+        .substeps
+        .map_or(String::new(), |n| format!(", {n} substeps"));
+    println!(
+        "{}: {} ticks ({:.3} s simulated) with the {} engine{substeps} in {:.3} s: {:.1}× real time{}",
+        config.name,
+        report.ticks,
+        report.simulated_s,
+        report.engine.name(),
+        report.wall.as_secs_f64(),
+        report.real_time_factor(),
+        if report.ending == Ending::Interrupted { " (interrupted)" } else { "" }
+    );
+    if let Some(dir) = &args.record {
+        println!("recorded {} messages to {}", report.messages, dir.display());
+    }
+    if let Some(rss) = peak_rss_mib() {
+        println!("peak RSS {rss:.1} MiB");
+    }
+    Ok(())
+}
+
+#[derive(Debug, clap::Subcommand)]
+pub enum BagCommand {
+    /// Topics, counts, duration, rate and the embedded configuration's name.
+    Info { bag: PathBuf },
+    /// Rebuild a valid bag after a crash, keeping every message up to the last complete chunk.
+    Recover { bag: PathBuf },
+}
+
+pub fn bag(command: &BagCommand) -> anyhow::Result<()> {
+    match command {
+        BagCommand::Info { bag } => info(bag),
+        BagCommand::Recover { bag } => {
+            let recovered = recover(bag)?;
+            println!(
+                "recovered {} messages into {}",
+                recovered.messages,
+                bag.display()
+            );
+            if let Some(why) = recovered.damaged_tail {
+                println!("dropped the damaged tail: {why}");
+            }
+            info(bag)
+        }
+    }
+}
+
+fn info(path: &std::path::Path) -> anyhow::Result<()> {
+    let bag = Bag::open(path)?;
+    let mut counts: std::collections::BTreeMap<String, (String, u64, u64, u64)> =
+        Default::default();
+    let summaries = bag.for_each_message(|m| {
+        let entry = counts
+            .entry(m.topic().to_string())
+            .or_insert_with(|| (m.type_name().to_string(), 0, u64::MAX, 0));
+        entry.1 += 1;
+        entry.2 = entry.2.min(m.log_time);
+        entry.3 = entry.3.max(m.log_time);
+        Ok(())
+    })?;
+    let start = counts.values().map(|c| c.2).min().unwrap_or(0);
+    let end = counts.values().map(|c| c.3).max().unwrap_or(0);
+    let duration = (end.saturating_sub(start)) as f64 * 1e-9;
+    println!("bag:       {}", path.display());
+    println!(
+        "files:     {}",
+        bag.files
+            .iter()
+            .map(|f| f.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    if let Some(first) = summaries.first() {
+        println!(
+            "profile:   {} (written by {})",
+            first.profile, first.library
+        );
+        if let Some(run) = first.metadata.get(RUN_METADATA) {
+            let get = |k: &str| run.get(k).map(String::as_str).unwrap_or("?");
+            println!(
+                "config:    {} (engine {}, {} Hz, substeps {})",
+                get("config_name"),
+                get("engine"),
+                get("rate_hz"),
+                get("substeps")
+            );
+        }
+    }
+    println!("duration:  {duration:.6} s");
+    println!("messages:  {}", counts.values().map(|c| c.1).sum::<u64>());
+    println!(
+        "{:<24} {:<36} {:>10} {:>12}",
+        "topic", "type", "count", "rate (Hz)"
+    );
+    for (topic, (type_name, count, _, _)) in &counts {
+        let rate = if duration > 0.0 {
+            (*count as f64 - 1.0) / duration
+        } else {
+            0.0
+        };
+        println!("{topic:<24} {type_name:<36} {count:>10} {rate:>12.1}");
+    }
+    if let Some(info) = &bag.info {
+        if info.message_count != counts.values().map(|c| c.1).sum::<u64>() {
+            println!(
+                "warning: metadata.yaml says {} messages",
+                info.message_count
+            );
+        }
+    } else {
+        println!("warning: no metadata.yaml (ros2 bag play needs one: run `mountsim bag recover`)");
+    }
+    Ok(())
+}

@@ -1,0 +1,225 @@
+//! An offline run: step an engine as fast as it goes and record every tick as a bag.
+//!
+//! Per tick the bag gets one `/mount/force` message per mount (frame_id = mount name), one
+//! `/mount/total_force` (frame `base`) and one `/excitation/applied` (frame `drive_unit`), all with the
+//! tick's stamp: start + tick × period, exactly.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use crate::bag::{
+    BagError, BagWriter, TopicId, EXCITATION_APPLIED, MOUNT_FORCE, RUN_METADATA, TOTAL_FORCE,
+};
+use crate::config::Config;
+use crate::engine::{self, Engine, EngineError, EngineKind, Sample};
+use crate::excitation::Excitation;
+use crate::model::{BASE_FRAME, DRIVE_UNIT_FRAME};
+
+/// Offline runs start at this stamp (2023-11-14T22:13:20Z) so that the same run gives the same bag.
+pub const OFFLINE_EPOCH_NS: u64 = 1_700_000_000_000_000_000;
+
+/// Why a run failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(transparent)]
+    Engine(#[from] EngineError),
+    #[error(transparent)]
+    Bag(#[from] BagError),
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Ending {
+    /// The requested duration was simulated.
+    Completed,
+    /// A stop was requested (SIGINT/SIGTERM); the bag was finished properly.
+    Interrupted,
+}
+
+/// What a run did.
+#[derive(Debug, Clone)]
+pub struct RunReport {
+    pub ending: Ending,
+    pub ticks: u64,
+    pub simulated_s: f64,
+    pub wall: Duration,
+    pub messages: u64,
+    pub engine: EngineKind,
+    pub substeps: Option<u32>,
+}
+
+impl RunReport {
+    /// Simulated seconds per wall-clock second.
+    pub fn real_time_factor(&self) -> f64 {
+        self.simulated_s / self.wall.as_secs_f64().max(1e-12)
+    }
+}
+
+/// The recording side of a run: topics of the bag contract and a writer.
+pub struct Recorder {
+    writer: BagWriter,
+    mount_topic: TopicId,
+    total_topic: TopicId,
+    applied_topic: TopicId,
+    mount_names: Vec<String>,
+}
+
+impl Recorder {
+    /// Creates the bag and records `config` (the effective configuration) and the run settings.
+    pub fn create(
+        dir: &Path,
+        overwrite: bool,
+        config: &Config,
+        settings: BTreeMap<String, String>,
+    ) -> Result<Recorder, BagError> {
+        let mut writer = BagWriter::create(dir, overwrite)?;
+        let mount_topic = writer.add_topic(MOUNT_FORCE)?;
+        let total_topic = writer.add_topic(TOTAL_FORCE)?;
+        let applied_topic = writer.add_topic(EXCITATION_APPLIED)?;
+        let mut entries = settings;
+        entries.insert("config".into(), config.to_yaml());
+        entries.insert("config_name".into(), config.name.clone());
+        entries.insert("mountsim_version".into(), env!("CARGO_PKG_VERSION").into());
+        writer.add_metadata(RUN_METADATA, entries)?;
+        writer.add_metadata(
+            "rosbag2",
+            BTreeMap::from([("ROS_DISTRO".to_string(), "humble".to_string())]),
+        )?;
+        Ok(Recorder {
+            writer,
+            mount_topic,
+            total_topic,
+            applied_topic,
+            mount_names: config.mounts.iter().map(|m| m.name.clone()).collect(),
+        })
+    }
+
+    /// Writes one tick's messages.
+    pub fn record(&mut self, stamp_ns: u64, sample: &Sample) -> Result<(), BagError> {
+        for (name, wrench) in self.mount_names.iter().zip(&sample.mounts) {
+            self.writer
+                .write_wrench(self.mount_topic, stamp_ns, name, wrench)?;
+        }
+        self.writer
+            .write_wrench(self.total_topic, stamp_ns, BASE_FRAME, &sample.total)?;
+        self.writer.write_wrench(
+            self.applied_topic,
+            stamp_ns,
+            DRIVE_UNIT_FRAME,
+            &sample.applied,
+        )
+    }
+
+    pub fn message_count(&self) -> u64 {
+        self.writer.message_count()
+    }
+
+    pub fn finish(self) -> Result<crate::bag::metadata::BagInfo, BagError> {
+        self.writer.finish()
+    }
+}
+
+/// Settings of an offline run.
+#[derive(Debug, Clone)]
+pub struct OfflineRun<'a> {
+    pub config: &'a Config,
+    pub engine: EngineKind,
+    /// `None` chooses enough substeps for the highest mode (`--substeps auto`).
+    pub substeps: Option<u32>,
+    pub duration_s: f64,
+    pub record: Option<&'a Path>,
+    pub overwrite: bool,
+}
+
+impl OfflineRun<'_> {
+    /// Runs to the end, or until `stop` is set, calling `progress(tick, total_ticks)` now and then.
+    /// An engine error stops the run after finishing the bag, then is returned.
+    pub fn run(
+        &self,
+        stop: &AtomicBool,
+        mut progress: impl FnMut(u64, u64),
+    ) -> Result<RunReport, RunError> {
+        if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
+            return Err(RunError::Invalid(format!(
+                "--duration must be a positive number of seconds, got {}",
+                self.duration_s
+            )));
+        }
+        let rate = self.config.simulation.rate_hz;
+        let period_ns = self.config.simulation.period_ns();
+        let mut engine: Box<dyn Engine> = engine::build(self.engine, self.config, self.substeps)?;
+        let substeps = engine.substeps();
+        let mut effective = self.config.clone();
+        if let Some(n) = substeps {
+            effective.simulation.substeps = n;
+        }
+        let mut recorder = match self.record {
+            Some(dir) => {
+                let settings = BTreeMap::from([
+                    ("engine".to_string(), self.engine.name().to_string()),
+                    ("rate_hz".to_string(), rate.to_string()),
+                    (
+                        "substeps".to_string(),
+                        substeps.map_or("-".to_string(), |n| n.to_string()),
+                    ),
+                    ("start_ns".to_string(), OFFLINE_EPOCH_NS.to_string()),
+                ]);
+                Some(Recorder::create(dir, self.overwrite, &effective, settings)?)
+            }
+            None => None,
+        };
+        let mut excitation = Excitation::new(&self.config.excitation, rate);
+        let mut sample = Sample::new(engine.mounts());
+        let total = (self.duration_s * rate).round() as u64;
+        let started = Instant::now();
+        let mut ending = Ending::Completed;
+        let mut failure = None;
+        let mut tick = 0;
+        while tick < total {
+            if stop.load(Ordering::Relaxed) {
+                ending = Ending::Interrupted;
+                break;
+            }
+            if let Err(e) = engine.step(&excitation.sample(tick), &mut sample) {
+                failure = Some(e);
+                break;
+            }
+            if let Some(r) = recorder.as_mut() {
+                r.record(OFFLINE_EPOCH_NS + tick * period_ns, &sample)?;
+            }
+            tick += 1;
+            if tick % 4096 == 0 {
+                progress(tick, total);
+            }
+        }
+        progress(tick, total);
+        let messages = recorder.as_ref().map_or(0, Recorder::message_count);
+        if let Some(r) = recorder {
+            r.finish()?;
+        }
+        if let Some(e) = failure {
+            return Err(e.into());
+        }
+        Ok(RunReport {
+            ending,
+            ticks: tick,
+            simulated_s: tick as f64 / rate,
+            wall: started.elapsed(),
+            messages,
+            engine: self.engine,
+            substeps,
+        })
+    }
+}
+
+/// Peak resident memory of this process in MiB (Linux; `None` elsewhere).
+pub fn peak_rss_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
+}
