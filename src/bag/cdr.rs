@@ -181,7 +181,7 @@ mod tests {
             Err(CdrError::Encapsulation(0, 7))
         );
         let mut bad = buf.clone();
-        bad[8] = 200; // a frame id longer than the payload
+        bad[12] = 200; // a frame id longer than the payload
         assert!(decode_wrench_stamped(&bad).is_err());
     }
 }
