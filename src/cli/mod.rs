@@ -1,6 +1,7 @@
 //! Command-line arguments and the commands they run.
 
 mod analysis;
+mod fft;
 mod simulate;
 
 use clap::{Parser, Subcommand};
@@ -38,6 +39,8 @@ enum Command {
     Check { config: Option<String> },
     /// Simulate in time (`--offline`: as fast as possible) and record a rosbag2 bag.
     Run(simulate::RunArgs),
+    /// Frequency response (Welch H1) or spectrum of a recorded bag, with peaks and anti-resonances.
+    Fft(fft::FftArgs),
     /// Inspect or repair a recorded bag.
     #[command(subcommand)]
     Bag(simulate::BagCommand),
@@ -113,6 +116,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(Command::DesignMount(design)) => analysis::design_mount(&design),
         Some(Command::Run(run)) => simulate::run(&run),
         Some(Command::Bag(bag)) => simulate::bag(&bag),
+        Some(Command::Fft(args)) => fft::fft(&args),
         Some(Command::Models) => {
             for name in builtin_names() {
                 let config = load(Some(name))?;

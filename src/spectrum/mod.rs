@@ -1,5 +1,9 @@
-//! Reading spectra: peaks, anti-resonances, and the bands where one response is below another.
-//! Shared by the analytic FRF and (later) the FFT of recorded runs.
+//! Reading spectra: peaks, anti-resonances, and the bands where one response is below another;
+//! Welch averaging of recorded runs ([`welch`]) and the pairing of a bag's signals ([`from_bag`]).
+//! Peak finding is shared by the analytic FRF and the FFT of recorded runs.
+
+pub mod from_bag;
+pub mod welch;
 
 use serde::Serialize;
 

@@ -1,0 +1,241 @@
+//! `mountsim fft`: frequency response (Welch H1, with coherence) or output spectrum of a recorded bag.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use serde_json::json;
+
+use mountsim::bag::{Bag, EXCITATION_APPLIED, MOUNT_FORCE, TOTAL_FORCE};
+use mountsim::config::Component;
+use mountsim::engine::linear::DiscreteModel;
+use mountsim::linear::LinearModel;
+use mountsim::report::plot::{Curve, Figure};
+use mountsim::sensor::{Location, Sensor};
+use mountsim::spectrum::from_bag::{welch_from_bag, Signal};
+use mountsim::spectrum::{antiresonances, peaks, to_db};
+
+/// Peaks in measured spectra must stand out by this much: estimates ripple where models do not.
+const MEASURED_PROMINENCE_DB: f64 = 3.0;
+
+#[derive(Debug, clap::Args)]
+pub struct FftArgs {
+    /// A bag directory or .mcap file (any rosbag2 MCAP bag with WrenchStamped topics).
+    bag: PathBuf,
+    /// Excitation component (on --input-topic); without it, the output's spectrum alone.
+    #[arg(long)]
+    input: Option<Component>,
+    /// Transmitted-force component: force|torque.x|y|z.
+    #[arg(long, default_value = "force.z")]
+    output: Component,
+    /// `total` or a mount name (the frame_id on /mount/force).
+    #[arg(long, default_value = "total")]
+    mount: String,
+    /// Band for peaks, anti-resonances and the minimum coherence, Hz.
+    #[arg(long, num_args = 2, value_names = ["F0", "F1"])]
+    band: Option<Vec<f64>>,
+    /// Samples per Welch segment.
+    #[arg(long, default_value_t = 8192)]
+    nperseg: usize,
+    #[arg(long, default_value = EXCITATION_APPLIED)]
+    input_topic: String,
+    /// Output topic (default: /mount/total_force for `total`, else /mount/force).
+    #[arg(long)]
+    output_topic: Option<String>,
+    /// Write `frequency_hz,magnitude,phase_deg,coherence` (or `frequency_hz,psd`) here.
+    #[arg(long)]
+    csv: Option<PathBuf>,
+    /// Plot to .png or .svg, with the analytic response of the bag's configuration overlaid.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        args.nperseg >= 16,
+        "--nperseg {}: need at least 16 samples per segment",
+        args.nperseg
+    );
+    let bag = Bag::open(&args.bag)?;
+    let total = args.mount == "total";
+    let output = Signal {
+        topic: args
+            .output_topic
+            .clone()
+            .unwrap_or_else(|| if total { TOTAL_FORCE } else { MOUNT_FORCE }.to_string()),
+        frame_id: (!total).then(|| args.mount.clone()),
+        component: args.output,
+    };
+    let input = args.input.map(|component| Signal {
+        topic: args.input_topic.clone(),
+        frame_id: None,
+        component,
+    });
+    let result = welch_from_bag(&bag, input.as_ref(), &output, args.nperseg)
+        .with_context(|| format!("reading {}", args.bag.display()))?;
+    let s = &result.spectra;
+    let nyquist = 0.5 * result.rate_hz;
+    let (f0, f1) = match &args.band {
+        Some(b) => (b[0], b[1]),
+        None => (1.0, nyquist),
+    };
+    anyhow::ensure!(
+        f0.is_finite() && f1.is_finite() && 0.0 <= f0 && f0 < f1,
+        "--band {f0} {f1}: need 0 ≤ F0 < F1"
+    );
+    let in_band: Vec<usize> = (0..s.frequencies_hz.len())
+        .filter(|&k| s.frequencies_hz[k] >= f0 && s.frequencies_hz[k] <= f1)
+        .collect();
+    let freqs: Vec<f64> = in_band.iter().map(|&k| s.frequencies_hz[k]).collect();
+    let (magnitude, unit): (Vec<f64>, String) = match args.input {
+        Some(input) => (
+            in_band.iter().map(|&k| s.h1[k].norm()).collect(),
+            format!("{}/{}", args.output.unit(), input.unit()),
+        ),
+        None => (
+            in_band.iter().map(|&k| s.output_psd[k].sqrt()).collect(),
+            format!("{}/√Hz", args.output.unit()),
+        ),
+    };
+    let found_peaks = peaks(&freqs, &magnitude, MEASURED_PROMINENCE_DB);
+    let found_anti = antiresonances(&freqs, &magnitude, MEASURED_PROMINENCE_DB);
+    let coherence_min = args.input.map(|_| {
+        in_band
+            .iter()
+            .map(|&k| s.coherence[k])
+            .fold(f64::INFINITY, f64::min)
+    });
+
+    if let Some(path) = &args.csv {
+        let mut out = std::io::BufWriter::new(
+            std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
+        );
+        if args.input.is_some() {
+            writeln!(out, "frequency_hz,magnitude,phase_deg,coherence")?;
+            for &k in &in_band {
+                let h = s.h1[k];
+                writeln!(
+                    out,
+                    "{},{:e},{},{}",
+                    s.frequencies_hz[k],
+                    h.norm(),
+                    h.arg().to_degrees(),
+                    s.coherence[k]
+                )?;
+            }
+        } else {
+            writeln!(out, "frequency_hz,psd")?;
+            for &k in &in_band {
+                writeln!(out, "{},{:e}", s.frequencies_hz[k], s.output_psd[k])?;
+            }
+        }
+        out.flush()?;
+    }
+
+    let sensor = Sensor {
+        location: if total {
+            Location::Total
+        } else {
+            Location::Mount(args.mount.clone())
+        },
+        component: args.output,
+    };
+    if let Some(path) = &args.plot {
+        let mut curves = vec![Curve {
+            label: format!(
+                "{} (Welch, {} segments)",
+                if args.input.is_some() {
+                    "H1 from the bag"
+                } else {
+                    "spectrum"
+                },
+                s.segments
+            ),
+            frequencies_hz: freqs.clone(),
+            magnitude_db: magnitude.iter().map(|m| to_db(*m)).collect(),
+            dashed: false,
+        }];
+        if let (Some(input), Some(config)) = (args.input, &result.config) {
+            let exact = DiscreteModel::new(&LinearModel::new(config), result.rate_hz)?
+                .frf(input, &sensor, &freqs)?;
+            curves.push(Curve {
+                label: format!("exact model of {} (viscous, ZOH)", config.name),
+                frequencies_hz: freqs.clone(),
+                magnitude_db: exact.iter().map(|h| to_db(h.norm())).collect(),
+                dashed: true,
+            });
+        }
+        let name = result
+            .config
+            .as_ref()
+            .map(|c| c.name.clone())
+            .unwrap_or_else(|| args.bag.display().to_string());
+        let (title, y_label) = match args.input {
+            Some(input) => (
+                format!("{name}: {input} → {sensor}, from the recorded run"),
+                format!("|{sensor} / {input}| (dB re 1 {unit})"),
+            ),
+            None => (
+                format!("{name}: spectrum of {sensor}"),
+                format!("{sensor} (dB re 1 {unit})"),
+            ),
+        };
+        Figure {
+            title,
+            y_label,
+            curves,
+        }
+        .write(path)?;
+    }
+
+    if args.json {
+        let out = json!({
+            "bag": args.bag.display().to_string(),
+            "output": sensor.to_string(),
+            "input": args.input.map(|c| c.to_string()),
+            "unit": unit,
+            "sample_rate_hz": result.rate_hz,
+            "samples": result.samples,
+            "segments": s.segments,
+            "nperseg": args.nperseg,
+            "irregular_steps": result.irregular_steps,
+            "band": [f0, f1],
+            "peaks": found_peaks,
+            "antiresonances": found_anti,
+            "coherence_min_in_band": coherence_min,
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+        return Ok(());
+    }
+    println!(
+        "{}: {} samples at {:.1} Hz, {} segments of {}{}",
+        args.bag.display(),
+        result.samples,
+        result.rate_hz,
+        s.segments,
+        args.nperseg,
+        if result.irregular_steps > 0 {
+            format!(", {} irregular stamp steps", result.irregular_steps)
+        } else {
+            String::new()
+        }
+    );
+    for p in &found_peaks {
+        println!(
+            "  peak            {:>9.2} Hz  {:>12.5e} {unit}",
+            p.frequency_hz, p.magnitude
+        );
+    }
+    for a in &found_anti {
+        println!(
+            "  anti-resonance  {:>9.2} Hz  {:>12.5e} {unit}",
+            a.frequency_hz, a.magnitude
+        );
+    }
+    if let Some(c) = coherence_min {
+        println!("  coherence ≥ {c:.4} over {f0}–{f1} Hz");
+    }
+    Ok(())
+}

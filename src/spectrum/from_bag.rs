@@ -1,0 +1,178 @@
+//! Signals of a recorded bag paired by header stamp and fed to a [`Welch`] estimator, streaming.
+//! Works on any rosbag2 MCAP bag with `geometry_msgs/msg/WrenchStamped` topics.
+
+use std::collections::BTreeMap;
+
+use super::welch::{Spectra, Welch};
+use crate::bag::cdr::decode_wrench_stamped;
+use crate::bag::schema::WRENCH_STAMPED;
+use crate::bag::{Bag, BagError, RUN_METADATA};
+use crate::config::{Component, Config};
+
+/// One scalar signal in a bag: a component of the WrenchStamped messages on a topic, optionally only
+/// those with a given frame_id (the per-mount messages share `/mount/force`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Signal {
+    pub topic: String,
+    pub frame_id: Option<String>,
+    pub component: Component,
+}
+
+impl Signal {
+    fn matches(&self, topic: &str, frame_id: &str) -> bool {
+        topic == self.topic && self.frame_id.as_deref().is_none_or(|f| f == frame_id)
+    }
+}
+
+/// What the bag gave.
+#[derive(Debug, Clone)]
+pub struct BagSpectra {
+    pub spectra: Spectra,
+    pub rate_hz: f64,
+    /// Samples paired (or output samples, without an input).
+    pub samples: u64,
+    /// Stamp steps that differ from the first one (gaps, duplicates).
+    pub irregular_steps: u64,
+    /// The configuration embedded by mountsim, if the bag has one.
+    pub config: Option<Config>,
+}
+
+/// Why a bag could not be analysed.
+#[derive(Debug, thiserror::Error)]
+pub enum FftError {
+    #[error(transparent)]
+    Bag(#[from] BagError),
+    #[error("{topic}: message at log time {log_time} ns: {message}")]
+    Message {
+        topic: String,
+        log_time: u64,
+        message: String,
+    },
+    #[error("{0}")]
+    Signals(String),
+}
+
+/// Pending samples waiting for their partner are bounded: two signals whose stamps never meet
+/// are an error, not a memory leak.
+const MAX_PENDING: usize = 1 << 20;
+
+/// Pairs `input` and `output` by stamp and averages `nperseg`-sample segments. Without `input`, only
+/// the output's spectrum is meaningful.
+pub fn welch_from_bag(
+    bag: &Bag,
+    input: Option<&Signal>,
+    output: &Signal,
+    nperseg: usize,
+) -> Result<BagSpectra, FftError> {
+    let mut welch = Welch::new(nperseg);
+    let mut pending_u: BTreeMap<u64, f64> = BTreeMap::new();
+    let mut pending_y: BTreeMap<u64, f64> = BTreeMap::new();
+    let mut samples = 0u64;
+    let mut first_step: Option<u64> = None;
+    let mut last_stamp: Option<u64> = None;
+    let mut irregular = 0u64;
+    let mut seen_output = false;
+    let mut config_yaml = None;
+
+    let mut push = |stamp: u64, u: f64, y: f64| {
+        if let Some(last) = last_stamp {
+            let step = stamp.wrapping_sub(last);
+            match first_step {
+                None => first_step = Some(step),
+                Some(s) if s != step => irregular += 1,
+                _ => {}
+            }
+        }
+        last_stamp = Some(stamp);
+        welch.push(u, y);
+        samples += 1;
+    };
+
+    let summaries = bag.for_each_message(|m| {
+        let is_input = input.is_some_and(|s| s.topic == m.topic());
+        let is_output = output.topic == m.topic();
+        if !(is_input || is_output) {
+            return Ok(());
+        }
+        if m.type_name() != WRENCH_STAMPED || m.channel.message_encoding != "cdr" {
+            return Err(BagError::Message(format!(
+                "{}: type {} ({}), expected {WRENCH_STAMPED} (cdr)",
+                m.topic(),
+                m.type_name(),
+                m.channel.message_encoding
+            )));
+        }
+        let msg = decode_wrench_stamped(m.data).map_err(|e| {
+            BagError::Message(format!("{} at log time {} ns: {e}", m.topic(), m.log_time))
+        })?;
+        let stamp = msg.stamp_ns();
+        if let Some(s) = input.filter(|s| s.matches(m.topic(), msg.frame_id)) {
+            let u = msg.wrench[s.component.index()];
+            match pending_y.remove(&stamp) {
+                Some(y) => push(stamp, u, y),
+                None => {
+                    pending_u.insert(stamp, u);
+                }
+            }
+        }
+        if output.matches(m.topic(), msg.frame_id) {
+            seen_output = true;
+            let y = msg.wrench[output.component.index()];
+            match input {
+                None => push(stamp, 0.0, y),
+                Some(_) => match pending_u.remove(&stamp) {
+                    Some(u) => push(stamp, u, y),
+                    None => {
+                        pending_y.insert(stamp, y);
+                    }
+                },
+            }
+        }
+        if pending_u.len().max(pending_y.len()) > MAX_PENDING {
+            return Err(BagError::Message(
+                "the input and output stamps do not line up (over a million unmatched samples)"
+                    .into(),
+            ));
+        }
+        Ok(())
+    });
+    let summaries = summaries.map_err(|e| match e {
+        BagError::Message(message) => FftError::Signals(message),
+        other => FftError::Bag(other),
+    })?;
+    if let Some(run) = summaries.first().and_then(|s| s.metadata.get(RUN_METADATA)) {
+        config_yaml = run.get("config").cloned();
+    }
+    if !seen_output {
+        let frame = output
+            .frame_id
+            .as_deref()
+            .map(|f| format!(" with frame_id `{f}`"))
+            .unwrap_or_default();
+        return Err(FftError::Signals(format!(
+            "no {} messages on {}{frame}",
+            WRENCH_STAMPED, output.topic
+        )));
+    }
+    let step = first_step.ok_or_else(|| FftError::Signals("fewer than two samples".into()))?;
+    if step == 0 {
+        return Err(FftError::Signals(
+            "samples share one stamp: no sample rate".into(),
+        ));
+    }
+    if welch.segments() == 0 {
+        return Err(FftError::Signals(format!(
+            "{samples} samples: fewer than one segment of {nperseg}"
+        )));
+    }
+    let rate_hz = 1e9 / step as f64;
+    let config = config_yaml
+        .and_then(|text| Config::from_yaml_str(&text, "the bag's embedded configuration").ok());
+    Ok(BagSpectra {
+        spectra: welch.spectra(rate_hz),
+        rate_hz,
+        samples,
+        irregular_steps: irregular,
+        config,
+    })
+}

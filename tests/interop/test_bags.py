@@ -1,0 +1,190 @@
+"""Our bags read by implementations nobody here wrote: rosbags (AnyReader) and mcap + mcap-ros2-support.
+
+Both must decode every message of every topic, agree with each other message for message, and agree
+with metadata.yaml. Run through `.ci/test`, which builds mountsim and sets MOUNTSIM_BIN.
+"""
+
+import math
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+from rosbags.highlevel import AnyReader
+from rosbags.typesys import Stores, get_typestore
+
+REPO = Path(__file__).resolve().parents[2]
+REFERENCE_BAG = REPO / "bags" / "b0_chirp_3s"
+PERIOD_NS = 250_000
+
+
+def mountsim() -> str:
+    binary = os.environ.get("MOUNTSIM_BIN")
+    if not binary or not Path(binary).exists():
+        pytest.fail("MOUNTSIM_BIN must name the mountsim binary (run these tests through .ci/test)")
+    return binary
+
+
+def run(*args: str) -> subprocess.CompletedProcess:
+    done = subprocess.run([mountsim(), *args], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, f"mountsim {' '.join(args)} failed: {done.stderr}"
+    return done
+
+
+def record(tmp: Path, name: str, config: str, engine: str, seconds: float) -> Path:
+    bag = tmp / name
+    run("run", config, "--offline", "--engine", engine, "--duration", str(seconds), "--record", str(bag))
+    return bag
+
+
+def killed_and_recovered(tmp: Path) -> Path:
+    bag = tmp / "killed"
+    child = subprocess.Popen(
+        [mountsim(), "run", "c1", "--offline", "--duration", "600", "--record", str(bag)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    file = bag / "killed_0.mcap"
+    deadline = time.monotonic() + 120
+    while not file.exists() or file.stat().st_size < 3_000_000:
+        assert time.monotonic() < deadline, "the run did not grow its bag"
+        time.sleep(0.05)
+    child.send_signal(signal.SIGKILL)
+    child.wait()
+    run("bag", "recover", str(bag))
+    return bag
+
+
+def interrupted(tmp: Path) -> Path:
+    bag = tmp / "interrupted"
+    child = subprocess.Popen(
+        [mountsim(), "run", "b0", "--offline", "--duration", "600", "--record", str(bag)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    file = bag / "interrupted_0.mcap"
+    deadline = time.monotonic() + 120
+    while not file.exists() or file.stat().st_size < 2_000_000:
+        assert time.monotonic() < deadline, "the run did not grow its bag"
+        time.sleep(0.05)
+    child.send_signal(signal.SIGINT)
+    assert child.wait(timeout=60) == 0, child.stderr.read()
+    return bag
+
+
+@pytest.fixture(scope="session")
+def bags(tmp_path_factory) -> dict:
+    tmp = tmp_path_factory.mktemp("bags")
+    return {
+        "reference": REFERENCE_BAG,
+        "b0_linear": record(tmp, "b0_linear", "b0", "linear", 2.0),
+        "c1_rapier": record(tmp, "c1_rapier", "c1", "rapier", 1.0),
+        "a1_rapier": record(tmp, "a1_rapier", "a1", "rapier", 0.5),
+        "killed": killed_and_recovered(tmp),
+        "interrupted": interrupted(tmp),
+    }
+
+
+def read_rosbags(bag: Path) -> list:
+    out = []
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+        assert reader.connections, "rosbags found no topics"
+        for connection, log_time, raw in reader.messages():
+            m = reader.deserialize(raw, connection.msgtype)
+            stamp = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+            w = m.wrench
+            values = (w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z)
+            out.append((connection.topic, connection.msgtype, log_time, stamp, m.header.frame_id, values))
+    return out
+
+
+def read_mcap(bag: Path) -> list:
+    out = []
+    files = sorted(bag.glob("*.mcap"))
+    assert len(files) == 1
+    with open(files[0], "rb") as f:
+        reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
+        header = reader.get_header()
+        assert header.profile == "ros2"
+        for schema, channel, message, m in reader.iter_decoded_messages(log_time_order=False):
+            assert schema.encoding == "ros2msg" and channel.message_encoding == "cdr"
+            stamp = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+            w = m.wrench
+            values = (w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z)
+            out.append((channel.topic, schema.name, message.log_time, stamp, m.header.frame_id, values))
+    return out
+
+
+def metadata(bag: Path) -> dict:
+    return yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+
+
+NAMES = ["reference", "b0_linear", "c1_rapier", "a1_rapier", "killed", "interrupted"]
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_both_readers_decode_every_message_and_agree(bags, name):
+    bag = bags[name]
+    a = read_rosbags(bag)
+    b = read_mcap(bag)
+    assert len(a) == len(b) > 0
+    # rosbags yields in log-time order, mcap in file order; ours are one and the same.
+    assert a == b
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_metadata_yaml_agrees_with_the_file(bags, name):
+    bag = bags[name]
+    info = metadata(bag)
+    assert info["version"] == 5 and info["storage_identifier"] == "mcap"
+    messages = read_mcap(bag)
+    assert info["message_count"] == len(messages)
+    counts = {}
+    for topic, *_ in messages:
+        counts[topic] = counts.get(topic, 0) + 1
+    assert {t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]} == counts
+    log_times = [m[2] for m in messages]
+    assert info["starting_time"]["nanoseconds_since_epoch"] == min(log_times)
+    assert info["duration"]["nanoseconds"] == max(log_times) - min(log_times)
+    assert info["relative_file_paths"] == [f.name for f in bag.glob("*.mcap")]
+    for t in info["topics_with_message_count"]:
+        assert t["topic_metadata"]["type"] == "geometry_msgs/msg/WrenchStamped"
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_stamps_are_evenly_spaced_and_values_finite(bags, name):
+    messages = read_mcap(bags[name])
+    by_frame = {}
+    for topic, _, log_time, stamp, frame, values in messages:
+        assert log_time == stamp
+        assert all(math.isfinite(v) for v in values)
+        by_frame.setdefault((topic, frame), []).append(stamp)
+    frames = {frame for _, frame in by_frame}
+    assert {"base", "drive_unit"} <= frames
+    lengths = {len(s) for s in by_frame.values()}
+    # Whole ticks for finished runs; a recovered crash may end mid-tick (by at most one message each).
+    assert max(lengths) - min(lengths) <= (1 if name == "killed" else 0)
+    for stamps in by_frame.values():
+        steps = {b - a for a, b in zip(stamps, stamps[1:])}
+        assert steps == {PERIOD_NS}, f"{name}: stamp steps {sorted(steps)[:5]}"
+
+
+def test_the_reference_bag_is_small_and_names_its_model():
+    size = sum(f.stat().st_size for f in REFERENCE_BAG.iterdir())
+    assert size < 5_000_000
+    with open(next(REFERENCE_BAG.glob("*.mcap")), "rb") as f:
+        reader = make_reader(f)
+        records = {m.name: m.metadata for m in reader.iter_metadata()}
+    assert records["mountsim"]["config_name"] == "b0"
+    assert "drive_unit:" in records["mountsim"]["config"]
+
+
+def test_mountsim_reads_back_what_the_readers_read(bags):
+    info = run("bag", "info", str(bags["reference"])).stdout
+    assert "messages:  60000" in info
+    assert "config:    b0" in info
