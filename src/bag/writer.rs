@@ -87,6 +87,8 @@ impl BagWriter {
             .profile("ros2")
             .library(LIBRARY)
             .compression(Some(mcap::Compression::Zstd))
+            // zstd's fastest level: recording must cost little next to the simulation.
+            .compression_level(1)
             // Single-threaded compression: the same run gives the same bytes on any machine.
             .compression_threads(0)
             .create(BufWriter::with_capacity(1 << 16, file))

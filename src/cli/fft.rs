@@ -237,5 +237,8 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
     if let Some(c) = coherence_min {
         println!("  coherence ≥ {c:.4} over {f0}–{f1} Hz");
     }
+    if let Some(rss) = mountsim::run::peak_rss_mib() {
+        println!("peak RSS {rss:.1} MiB");
+    }
     Ok(())
 }

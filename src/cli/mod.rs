@@ -1,6 +1,7 @@
 //! Command-line arguments and the commands they run.
 
 mod analysis;
+mod bench;
 mod fft;
 mod simulate;
 
@@ -44,6 +45,8 @@ enum Command {
     /// Inspect or repair a recorded bag.
     #[command(subcommand)]
     Bag(simulate::BagCommand),
+    /// Engine speed per launch config, recording cost and memory over run length (figures, not tests).
+    Bench(bench::BenchArgs),
     /// List the built-in models.
     Models,
 }
@@ -117,6 +120,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(Command::Run(run)) => simulate::run(&run),
         Some(Command::Bag(bag)) => simulate::bag(&bag),
         Some(Command::Fft(args)) => fft::fft(&args),
+        Some(Command::Bench(args)) => bench::bench(&args),
         Some(Command::Models) => {
             for name in builtin_names() {
                 let config = load(Some(name))?;
