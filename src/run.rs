@@ -123,6 +123,134 @@ impl Recorder {
     }
 }
 
+/// A [`Recorder`] on its own thread, fed through a pool of preallocated blocks of samples: the
+/// stepping thread only copies each sample into the current block and hands over full blocks, so
+/// recording neither allocates nor does I/O there, and the threads meet once per block, not per tick.
+/// When the writer falls behind by the whole pool, `record` waits (offline runs lose nothing); if the
+/// writer fails, `record` returns its error.
+pub struct RecorderThread {
+    block: Block,
+    to_writer: Option<std::sync::mpsc::SyncSender<Block>>,
+    free: std::sync::mpsc::Receiver<Block>,
+    writer: Option<std::thread::JoinHandle<Result<crate::bag::metadata::BagInfo, BagError>>>,
+}
+
+/// Ticks per block handed to the writer (64 ms at 4 kHz).
+const BLOCK_TICKS: usize = 256;
+/// Blocks in the pool: one second at 4 kHz in flight.
+const POOL_BLOCKS: usize = 16;
+
+/// Stamps and samples of consecutive ticks; `len` of them are filled.
+struct Block {
+    stamps: Vec<u64>,
+    samples: Vec<Sample>,
+    len: usize,
+}
+
+impl Block {
+    fn new(mounts: usize) -> Block {
+        Block {
+            stamps: vec![0; BLOCK_TICKS],
+            samples: vec![Sample::new(mounts); BLOCK_TICKS],
+            len: 0,
+        }
+    }
+}
+
+impl RecorderThread {
+    pub fn start(mut recorder: Recorder, mounts: usize) -> RecorderThread {
+        let (to_writer, from_ticks) = std::sync::mpsc::sync_channel::<Block>(POOL_BLOCKS);
+        let (to_free, free) = std::sync::mpsc::sync_channel::<Block>(POOL_BLOCKS);
+        for _ in 1..POOL_BLOCKS {
+            // Cannot fail: the pool channel has room for every block.
+            let _ = to_free.send(Block::new(mounts));
+        }
+        let writer = std::thread::Builder::new()
+            .name("recorder".into())
+            .spawn(move || {
+                for mut block in from_ticks {
+                    for (stamp, sample) in block.stamps.iter().zip(&block.samples).take(block.len) {
+                        recorder.record(*stamp, sample)?;
+                    }
+                    block.len = 0;
+                    // The stepping side may be gone already (it stopped): then the block is dropped.
+                    let _ = to_free.send(block);
+                }
+                recorder.finish()
+            })
+            .ok();
+        RecorderThread {
+            block: Block::new(mounts),
+            to_writer: Some(to_writer),
+            free,
+            writer,
+        }
+    }
+
+    /// Queues one tick for the writer.
+    pub fn record(&mut self, stamp_ns: u64, sample: &Sample) -> Result<(), BagError> {
+        let i = self.block.len;
+        self.block.stamps[i] = stamp_ns;
+        self.block.samples[i].clone_from(sample);
+        self.block.len += 1;
+        if self.block.len == BLOCK_TICKS {
+            self.hand_over()?;
+        }
+        Ok(())
+    }
+
+    /// Sends the current block and takes a free one.
+    fn hand_over(&mut self) -> Result<(), BagError> {
+        let sent = match (&self.to_writer, self.free.recv()) {
+            (Some(to_writer), Ok(empty)) => {
+                let full = std::mem::replace(&mut self.block, empty);
+                to_writer.send(full).is_ok()
+            }
+            _ => false,
+        };
+        if sent {
+            Ok(())
+        } else {
+            // The writer stopped: its error says why.
+            Err(self
+                .join()
+                .err()
+                .unwrap_or(BagError::Message("the recorder stopped".into())))
+        }
+    }
+
+    fn join(&mut self) -> Result<crate::bag::metadata::BagInfo, BagError> {
+        self.to_writer = None;
+        match self.writer.take() {
+            Some(handle) => handle.join().unwrap_or(Err(BagError::Message(
+                "the recorder thread panicked".into(),
+            ))),
+            None => Err(BagError::Message(
+                "the recorder thread could not be started".into(),
+            )),
+        }
+    }
+
+    /// Writes everything still queued and finishes the bag.
+    pub fn finish(mut self) -> Result<crate::bag::metadata::BagInfo, BagError> {
+        if self.block.len > 0 {
+            if let Some(to_writer) = &self.to_writer {
+                let last = std::mem::replace(
+                    &mut self.block,
+                    Block {
+                        stamps: Vec::new(),
+                        samples: Vec::new(),
+                        len: 0,
+                    },
+                );
+                // A failed send means the writer already stopped; join() reports why.
+                let _ = to_writer.send(last);
+            }
+        }
+        self.join()
+    }
+}
+
 /// Settings of an offline run.
 #[derive(Debug, Clone)]
 pub struct OfflineRun<'a> {
@@ -168,7 +296,8 @@ impl OfflineRun<'_> {
                     ),
                     ("start_ns".to_string(), OFFLINE_EPOCH_NS.to_string()),
                 ]);
-                Some(Recorder::create(dir, self.overwrite, &effective, settings)?)
+                let recorder = Recorder::create(dir, self.overwrite, &effective, settings)?;
+                Some(RecorderThread::start(recorder, engine.mounts()))
             }
             None => None,
         };
@@ -197,10 +326,10 @@ impl OfflineRun<'_> {
             }
         }
         progress(tick, total);
-        let messages = recorder.as_ref().map_or(0, Recorder::message_count);
-        if let Some(r) = recorder {
-            r.finish()?;
-        }
+        let messages = match recorder {
+            Some(r) => r.finish()?.message_count,
+            None => 0,
+        };
         if let Some(e) = failure {
             return Err(e.into());
         }

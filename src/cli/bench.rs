@@ -26,26 +26,41 @@ pub struct BenchArgs {
     quick: bool,
 }
 
-/// Pins this thread to one CPU so "per core" means one core.
-fn pin_to_one_core() -> bool {
-    // SAFETY: a zeroed cpu_set_t is valid; we set one bit and pass its size.
+/// Pins this thread (and threads it starts) to CPU 0, or with `false` lets it run on every CPU.
+fn pin_to_one_core(pin: bool) -> bool {
+    // SAFETY: a zeroed cpu_set_t is valid; we set bits and pass its size.
     unsafe {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(0, &mut set);
+        let cpus = if pin { 1 } else { libc::CPU_SETSIZE as usize };
+        for cpu in 0..cpus {
+            libc::CPU_SET(cpu, &mut set);
+        }
         libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) == 0
     }
 }
 
-/// Best wall time (s) of `repeat` runs.
+/// CPU time (user + system) of this process so far, s.
+fn cpu_time() -> f64 {
+    // SAFETY: getrusage fills the struct we pass.
+    unsafe {
+        let mut usage: libc::rusage = std::mem::zeroed();
+        libc::getrusage(libc::RUSAGE_SELF, &mut usage);
+        let t = |tv: libc::timeval| tv.tv_sec as f64 + tv.tv_usec as f64 * 1e-6;
+        t(usage.ru_utime) + t(usage.ru_stime)
+    }
+}
+
+/// Best wall time and the CPU time of that run (s) over `repeat` runs.
 fn best_time(
     config: &Config,
     engine: EngineKind,
     seconds: f64,
     record: Option<&Path>,
     repeat: u32,
-) -> anyhow::Result<f64> {
-    let mut best = f64::INFINITY;
+) -> anyhow::Result<(f64, f64)> {
+    let mut best = (f64::INFINITY, 0.0);
     for _ in 0..repeat.max(1) {
+        let cpu = cpu_time();
         let run = OfflineRun {
             config,
             engine,
@@ -55,7 +70,10 @@ fn best_time(
             overwrite: true,
         };
         let report = run.run(&AtomicBool::new(false), |_, _| {})?;
-        best = best.min(report.wall.as_secs_f64());
+        let wall = report.wall.as_secs_f64();
+        if wall < best.0 {
+            best = (wall, cpu_time() - cpu);
+        }
     }
     Ok(best)
 }
@@ -80,9 +98,9 @@ fn child_peak_rss(args: &[&str]) -> anyhow::Result<f64> {
 }
 
 pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
-    let pinned = pin_to_one_core();
+    let pinned = pin_to_one_core(true);
     println!(
-        "engine speed: {} s simulated per run, best of {}, {}",
+        "engine speed: {} s simulated per run, best of {}, stepping {}",
         args.seconds,
         args.repeat,
         if pinned {
@@ -92,20 +110,23 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
         }
     );
     println!(
-        "{:<8} {:>9} {:>14} {:>14} {:>13} {:>16} {:>16}",
+        "{:<8} {:>9} {:>13} {:>13} {:>14} {:>22} {:>22}",
         "config",
         "substeps",
         "rapier (×RT)",
         "linear (×RT)",
         "linear/rapier",
-        "rapier rec. cost",
-        "linear rec. cost"
+        "rapier rec. wall/CPU",
+        "linear rec. wall/CPU"
     );
     let scratch = tempfile::tempdir()?;
     for spec in &args.configs {
         let config = super::load(Some(spec))?;
         let bag = scratch.path().join("bench");
         let rapier = best_time(&config, EngineKind::Rapier, args.seconds, None, args.repeat)?;
+        let linear = best_time(&config, EngineKind::Linear, args.seconds, None, args.repeat)?;
+        // The recorder thread gets the other core, as in a real run.
+        pin_to_one_core(false);
         let rapier_rec = best_time(
             &config,
             EngineKind::Rapier,
@@ -113,7 +134,6 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
             Some(&bag),
             args.repeat,
         )?;
-        let linear = best_time(&config, EngineKind::Linear, args.seconds, None, args.repeat)?;
         let linear_rec = best_time(
             &config,
             EngineKind::Linear,
@@ -121,18 +141,29 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
             Some(&bag),
             args.repeat,
         )?;
+        pin_to_one_core(true);
+        let cost = |with: (f64, f64), without: (f64, f64)| {
+            format!(
+                "{:+.1}% / {:+.1}%",
+                100.0 * (with.0 - without.0) / without.0,
+                100.0 * (with.1 - without.1) / without.1
+            )
+        };
         println!(
-            "{:<8} {:>9} {:>14.1} {:>14.0} {:>13.1} {:>15.1}% {:>15.1}%",
+            "{:<8} {:>9} {:>13.1} {:>13.0} {:>14.1} {:>22} {:>22}",
             config.name,
             config.simulation.substeps,
-            args.seconds / rapier,
-            args.seconds / linear,
-            rapier / linear,
-            100.0 * (rapier_rec - rapier) / rapier,
-            100.0 * (linear_rec - linear) / linear,
+            args.seconds / rapier.0,
+            args.seconds / linear.0,
+            rapier.0 / linear.0,
+            cost(rapier_rec, rapier),
+            cost(linear_rec, linear),
         );
     }
-    println!("(rec. cost: extra wall time of recording every tick as a bag, relative to the same run without)");
+    println!(
+        "(rec.: extra wall time / extra CPU time of recording every tick as a bag, the writer on its own \
+         thread, relative to the same run without)"
+    );
 
     if args.quick {
         return Ok(());
