@@ -144,19 +144,17 @@ pub fn frf(args: &FrfArgs) -> anyhow::Result<()> {
         }
     }
     if let Some(path) = &args.plot {
-        let mut curves = vec![Curve {
-            label: config.name.clone(),
-            frequencies_hz: grid.clone(),
-            magnitude_db: frf.magnitude_db(),
-            dashed: false,
-        }];
+        let mut curves = vec![Curve::new(
+            config.name.clone(),
+            grid.clone(),
+            frf.magnitude_db(),
+        )];
         if let Some((other, response)) = &other {
-            curves.push(Curve {
-                label: other.name.clone(),
-                frequencies_hz: grid.clone(),
-                magnitude_db: response.magnitude_db(),
-                dashed: false,
-            });
+            curves.push(Curve::new(
+                other.name.clone(),
+                grid.clone(),
+                response.magnitude_db(),
+            ));
         }
         let names: Vec<&str> = curves.iter().map(|c| c.label.as_str()).collect();
         Figure {

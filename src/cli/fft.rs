@@ -143,8 +143,8 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
         component: args.output,
     };
     if let Some(path) = &args.plot {
-        let mut curves = vec![Curve {
-            label: format!(
+        let mut curves = vec![Curve::new(
+            format!(
                 "{} (Welch, {} segments)",
                 if args.input.is_some() {
                     "H1 from the bag"
@@ -153,19 +153,20 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
                 },
                 s.segments
             ),
-            frequencies_hz: freqs.clone(),
-            magnitude_db: magnitude.iter().map(|m| to_db(*m)).collect(),
-            dashed: false,
-        }];
+            freqs.clone(),
+            magnitude.iter().map(|m| to_db(*m)).collect(),
+        )];
         if let (Some(input), Some(config)) = (args.input, &result.config) {
             let exact = DiscreteModel::new(&LinearModel::new(config), result.rate_hz)?
                 .frf(input, &sensor, &freqs)?;
-            curves.push(Curve {
-                label: format!("exact model of {} (viscous, ZOH)", config.name),
-                frequencies_hz: freqs.clone(),
-                magnitude_db: exact.iter().map(|h| to_db(h.norm())).collect(),
-                dashed: true,
-            });
+            curves.push(
+                Curve::new(
+                    format!("exact model of {} (viscous, ZOH)", config.name),
+                    freqs.clone(),
+                    exact.iter().map(|h| to_db(h.norm())).collect(),
+                )
+                .dashed(),
+            );
         }
         let name = result
             .config

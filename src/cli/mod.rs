@@ -3,6 +3,7 @@
 mod analysis;
 mod bench;
 mod fft;
+mod paper;
 mod simulate;
 
 use clap::{Parser, Subcommand};
@@ -45,6 +46,8 @@ enum Command {
     /// Inspect or repair a recorded bag.
     #[command(subcommand)]
     Bag(simulate::BagCommand),
+    /// Reproduce the paper from simulated runs: bags, FFTs, figures and a summary table.
+    Paper(paper::PaperArgs),
     /// Engine speed per launch config, recording cost and memory over run length (figures, not tests).
     Bench(bench::BenchArgs),
     /// List the built-in models.
@@ -121,6 +124,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(Command::Bag(bag)) => simulate::bag(&bag),
         Some(Command::Fft(args)) => fft::fft(&args),
         Some(Command::Bench(args)) => bench::bench(&args),
+        Some(Command::Paper(args)) => paper::paper(&args),
         Some(Command::Models) => {
             for name in builtin_names() {
                 let config = load(Some(name))?;

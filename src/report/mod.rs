@@ -1,5 +1,6 @@
 //! What a user reads: tables on the terminal, CSV files and plots.
 
+pub mod paper;
 pub mod plot;
 
 use std::io::Write;

@@ -13,6 +13,37 @@ pub struct Curve {
     pub magnitude_db: Vec<f64>,
     /// Dashed curves mark references (e.g. the analytic FRF under a measured one).
     pub dashed: bool,
+    /// Palette index; by default the curve's position in the figure.
+    pub color: Option<usize>,
+}
+
+impl Curve {
+    /// A solid curve of magnitudes in dB over frequencies in Hz.
+    pub fn new(
+        label: impl Into<String>,
+        frequencies_hz: Vec<f64>,
+        magnitude_db: Vec<f64>,
+    ) -> Curve {
+        Curve {
+            label: label.into(),
+            frequencies_hz,
+            magnitude_db,
+            dashed: false,
+            color: None,
+        }
+    }
+
+    /// Drawn dashed (a reference under a measured curve).
+    pub fn dashed(mut self) -> Curve {
+        self.dashed = true;
+        self
+    }
+
+    /// Drawn in palette colour `index` (so a measured curve and its reference match).
+    pub fn color(mut self, index: usize) -> Curve {
+        self.color = Some(index);
+        self
+    }
 }
 
 /// What a figure shows.
@@ -132,8 +163,7 @@ impl Figure {
             .draw()
             .map_err(err)?;
         for (i, curve) in self.curves.iter().enumerate() {
-            let color = PALETTE[i % PALETTE.len()];
-            let style = color.stroke_width(2);
+            let color = PALETTE[curve.color.unwrap_or(i) % PALETTE.len()];
             let data: Vec<(f64, f64)> = curve
                 .frequencies_hz
                 .iter()
@@ -141,16 +171,24 @@ impl Figure {
                 .zip(curve.magnitude_db.iter().copied())
                 .filter(|(x, y)| x.is_finite() && y.is_finite())
                 .collect();
+            // A measured curve is broad and light, its reference thin and dashed on top, so both
+            // stay visible where they agree.
             let series = if curve.dashed {
-                chart.draw_series(DashedLineSeries::new(data, 8, 5, style))
+                chart.draw_series(DashedLineSeries::new(data, 7, 5, color.stroke_width(2)))
             } else {
-                chart.draw_series(LineSeries::new(data, style))
+                chart.draw_series(LineSeries::new(data, color.mix(0.55).stroke_width(4)))
             };
+            let dashed = curve.dashed;
             series
                 .map_err(err)?
                 .label(curve.label.clone())
                 .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(3))
+                    if dashed {
+                        // A short dash marks the reference curves in the legend.
+                        PathElement::new(vec![(x, y), (x + 9, y)], color.stroke_width(2))
+                    } else {
+                        PathElement::new(vec![(x, y), (x + 24, y)], color.mix(0.55).stroke_width(4))
+                    }
                 });
         }
         chart

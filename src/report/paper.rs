@@ -1,0 +1,684 @@
+//! Reproducing the paper from simulated runs: every model driven by its chirp through a time-domain
+//! engine, recorded, its FFT taken from the bag, and the paper's comparisons drawn from those runs with
+//! the exact model overlaid. Every simulated number in the summary comes from the runs just made.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+
+use serde::Serialize;
+
+use super::plot::{Curve, Figure};
+use crate::bag::{Bag, EXCITATION_APPLIED, TOTAL_FORCE};
+use crate::config::{builtin, Component, Config, Signal};
+use crate::engine::linear::DiscreteModel;
+use crate::engine::EngineKind;
+use crate::linear::{frequency_grid, Damping, LinearModel};
+use crate::run::OfflineRun;
+use crate::sensor::Sensor;
+use crate::spectrum::from_bag::{welch_from_bag, Signal as BagSignal};
+use crate::spectrum::{bands_below, peaks, to_db, Band};
+
+/// How to reproduce.
+#[derive(Debug, Clone)]
+pub struct PaperOptions {
+    pub out: PathBuf,
+    pub engine: EngineKind,
+    /// Length of each model's 1–1000 Hz chirp (the paper's runs: 10 s).
+    pub chirp_s: f64,
+    /// Silence recorded after the chirp, so the response rings down inside the record.
+    pub tail_s: f64,
+    /// Welch segment length.
+    pub nperseg: usize,
+    /// Replace earlier output in `out`.
+    pub overwrite: bool,
+}
+
+impl PaperOptions {
+    pub fn new(out: impl Into<PathBuf>) -> PaperOptions {
+        PaperOptions {
+            out: out.into(),
+            engine: EngineKind::Rapier,
+            chirp_s: 10.0,
+            tail_s: 2.0,
+            nperseg: 8192,
+            overwrite: false,
+        }
+    }
+}
+
+/// Why reproducing failed.
+#[derive(Debug, thiserror::Error)]
+pub enum PaperError {
+    #[error("{model}: {message}")]
+    Model { model: String, message: String },
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error(transparent)]
+    Plot(#[from] super::plot::PlotError),
+}
+
+fn model_error(model: &str, e: impl std::fmt::Display) -> PaperError {
+    PaperError::Model {
+        model: model.to_string(),
+        message: e.to_string(),
+    }
+}
+
+/// The models in the paper's order, each with the excitation component it is driven by.
+pub const MODELS: [(&str, &str); 7] = [
+    ("a0", "force.z"),
+    ("a1", "force.z"),
+    ("b0", "torque.x"),
+    ("b1", "torque.x"),
+    ("b2", "torque.x"),
+    ("c0", "torque.x"),
+    ("c1", "torque.x"),
+];
+
+/// One of the paper's comparison figures.
+struct PaperFigure {
+    file: &'static str,
+    title: &'static str,
+    output: &'static str,
+    models: &'static [&'static str],
+    lo: f64,
+    hi: f64,
+}
+
+const FIGURES: [PaperFigure; 4] = [
+    PaperFigure {
+        file: "fig4_a0_vs_a1",
+        title: "Fig. 4: transmitted force, A0 vs A1",
+        output: "force.z",
+        models: &["a0", "a1"],
+        lo: 20.0,
+        hi: 1000.0,
+    },
+    PaperFigure {
+        file: "fig8_b0_b1_b2_fz",
+        title: "Fig. 8: total F_z, B0 vs B1 vs B2",
+        output: "force.z",
+        models: &["b0", "b1", "b2"],
+        lo: 300.0,
+        hi: 1000.0,
+    },
+    PaperFigure {
+        file: "fig9_b0_vs_c0_fz",
+        title: "Fig. 9: total F_z, B0 (3-point) vs C0 (4-point)",
+        output: "force.z",
+        models: &["b0", "c0"],
+        lo: 20.0,
+        hi: 1000.0,
+    },
+    PaperFigure {
+        file: "fig10_c0_vs_c1_fy",
+        title: "Fig. 10: total F_y, C0 vs C1",
+        output: "force.y",
+        models: &["c0", "c1"],
+        lo: 300.0,
+        hi: 1000.0,
+    },
+];
+
+/// A measured (from the bag) and an exact response on the same grid.
+#[derive(Debug, Clone)]
+struct Response {
+    frequencies_hz: Vec<f64>,
+    measured: Vec<f64>,
+    /// The exact ZOH response with the simulation's viscous damping, on the same grid.
+    exact: Vec<f64>,
+}
+
+/// One line of the summary: a quantity the paper quotes, beside the exact model and the runs.
+#[derive(Debug, Clone, Serialize)]
+pub struct Quantity {
+    pub key: String,
+    pub description: String,
+    pub paper: String,
+    /// The exact model with the paper's structural damping (η), on a 0.05 Hz grid.
+    pub exact_structural: Vec<f64>,
+    /// The exact model with the simulation's viscous damping, on a 0.05 Hz grid.
+    pub exact_viscous: Vec<f64>,
+    /// From the recorded runs (Welch H1).
+    pub simulated: Vec<f64>,
+    pub unit: String,
+}
+
+/// Everything `paper` produced.
+#[derive(Debug, Clone, Serialize)]
+pub struct PaperSummary {
+    pub engine: String,
+    pub chirp_s: f64,
+    pub nperseg: usize,
+    pub resolution_hz: f64,
+    pub quantities: Vec<Quantity>,
+    pub figures: Vec<String>,
+}
+
+fn config_for(name: &str, chirp_s: f64) -> Result<Config, PaperError> {
+    let mut config = builtin(name)
+        .ok_or_else(|| model_error(name, "not a built-in model"))?
+        .map_err(|e| model_error(name, e))?;
+    for e in &mut config.excitation {
+        if let Signal::Chirp { duration_s, .. } = &mut e.signal {
+            *duration_s = chirp_s;
+        }
+    }
+    Ok(config)
+}
+
+/// The first peak of `magnitude` inside [lo, hi] with the largest magnitude.
+fn peak_in(frequencies: &[f64], magnitude: &[f64], lo: f64, hi: f64) -> Option<f64> {
+    peaks(frequencies, magnitude, 1.0)
+        .into_iter()
+        .filter(|p| p.frequency_hz >= lo && p.frequency_hz <= hi)
+        .max_by(|a, b| a.magnitude.total_cmp(&b.magnitude))
+        .map(|p| p.frequency_hz)
+}
+
+/// The `count` largest peaks in [lo, hi], ascending in frequency.
+fn top_peaks(frequencies: &[f64], magnitude: &[f64], lo: f64, hi: f64, count: usize) -> Vec<f64> {
+    let mut found: Vec<_> = peaks(frequencies, magnitude, 1.0)
+        .into_iter()
+        .filter(|p| p.frequency_hz >= lo && p.frequency_hz <= hi)
+        .collect();
+    found.sort_by(|a, b| b.magnitude.total_cmp(&a.magnitude));
+    let mut f: Vec<f64> = found.iter().take(count).map(|p| p.frequency_hz).collect();
+    f.sort_by(f64::total_cmp);
+    f
+}
+
+/// Bands of `a` below `b` clipped to [lo, hi].
+fn bands_in(frequencies: &[f64], a: &[f64], b: &[f64], lo: f64, hi: f64) -> Vec<Band> {
+    let idx: Vec<usize> = (0..frequencies.len())
+        .filter(|&i| frequencies[i] >= lo && frequencies[i] <= hi)
+        .collect();
+    let pick = |v: &[f64]| idx.iter().map(|&i| v[i]).collect::<Vec<_>>();
+    bands_below(&pick(frequencies), &pick(a), &pick(b))
+}
+
+/// The widest band, as [from, to, width].
+fn widest(bands: &[Band]) -> Vec<f64> {
+    bands
+        .iter()
+        .max_by(|x, y| x.width_hz().total_cmp(&y.width_hz()))
+        .map(|b| vec![b.from_hz, b.to_hz, b.width_hz()])
+        .unwrap_or_default()
+}
+
+fn total_width(bands: &[Band]) -> f64 {
+    bands.iter().map(Band::width_hz).sum()
+}
+
+/// The band containing `f`, as [from, to, width].
+fn band_around(bands: &[Band], f: f64) -> Vec<f64> {
+    bands
+        .iter()
+        .find(|b| b.from_hz <= f && f <= b.to_hz)
+        .map(|b| vec![b.from_hz, b.to_hz, b.width_hz()])
+        .unwrap_or_default()
+}
+
+fn max_db(v: &[f64]) -> f64 {
+    to_db(v.iter().copied().fold(0.0, f64::max))
+}
+
+/// Runs, records, analyses and draws everything; `progress(model, done, total)` after each run.
+pub fn reproduce(
+    options: &PaperOptions,
+    mut progress: impl FnMut(&str, usize, usize),
+) -> Result<PaperSummary, PaperError> {
+    let out = &options.out;
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |source| PaperError::Io { path, source }
+    };
+    std::fs::create_dir_all(out.join("bags")).map_err(io(out))?;
+    let stop = AtomicBool::new(false);
+    let fine = frequency_grid(1.0, 1000.0, 0.05);
+
+    // Measured and exact responses per (model, output).
+    let mut responses: BTreeMap<(String, String), Response> = BTreeMap::new();
+    let mut analytic: BTreeMap<(String, String, &'static str), Vec<f64>> = BTreeMap::new();
+    let mut linear_models: BTreeMap<String, LinearModel> = BTreeMap::new();
+    for (i, (name, input)) in MODELS.iter().enumerate() {
+        let config = config_for(name, options.chirp_s)?;
+        let bag_dir = out.join("bags").join(name);
+        OfflineRun {
+            config: &config,
+            engine: options.engine,
+            substeps: Some(config.simulation.substeps),
+            duration_s: options.chirp_s + options.tail_s,
+            record: Some(&bag_dir),
+            overwrite: options.overwrite,
+        }
+        .run(&stop, |_, _| {})
+        .map_err(|e| model_error(name, e))?;
+        progress(name, i + 1, MODELS.len());
+
+        let input: Component = input.parse().map_err(|e| model_error(name, e))?;
+        let linear = LinearModel::new(&config);
+        let discrete = DiscreteModel::new(&linear, config.simulation.rate_hz)
+            .map_err(|e| model_error(name, e))?;
+        let bag = Bag::open(&bag_dir).map_err(|e| model_error(name, e))?;
+        for output in ["force.z", "force.y"] {
+            let component: Component = output.parse().map_err(|e| model_error(name, e))?;
+            let sensor: Sensor = format!("total.{output}")
+                .parse()
+                .map_err(|e| model_error(name, e))?;
+            let result = welch_from_bag(
+                &bag,
+                Some(&BagSignal {
+                    topic: EXCITATION_APPLIED.into(),
+                    frame_id: None,
+                    component: input,
+                }),
+                &BagSignal {
+                    topic: TOTAL_FORCE.into(),
+                    frame_id: None,
+                    component,
+                },
+                options.nperseg,
+            )
+            .map_err(|e| model_error(name, e))?;
+            let s = result.spectra;
+            let exact = discrete
+                .frf(input, &sensor, &s.frequencies_hz)
+                .map_err(|e| model_error(name, e))?;
+            responses.insert(
+                (name.to_string(), output.to_string()),
+                Response {
+                    measured: s.h1.iter().map(|h| h.norm()).collect(),
+                    exact: exact.iter().map(|h| h.norm()).collect(),
+                    frequencies_hz: s.frequencies_hz,
+                },
+            );
+            for (damping, label) in [
+                (Damping::Structural, "structural"),
+                (Damping::Viscous, "viscous"),
+            ] {
+                let frf = linear
+                    .frf(input, &sensor, &fine, damping)
+                    .map_err(|e| model_error(name, e))?;
+                analytic.insert(
+                    (name.to_string(), output.to_string(), label),
+                    frf.magnitude(),
+                );
+            }
+        }
+        linear_models.insert(name.to_string(), linear);
+    }
+
+    let measured = |m: &str, o: &str| &responses[&(m.to_string(), o.to_string())];
+    let exact = |m: &str, o: &str, d: &'static str| &analytic[&(m.to_string(), o.to_string(), d)];
+    let modes = |m: &str| -> Vec<f64> {
+        linear_models[m]
+            .modes()
+            .map(|v| v.iter().map(|x| x.frequency_hz).collect())
+            .unwrap_or_default()
+    };
+    let grid = measured("a0", "force.z").frequencies_hz.clone();
+    let resolution = grid.get(1).copied().unwrap_or(0.0);
+
+    let mut quantities = Vec::new();
+    let mut add = |key: &str,
+                   description: &str,
+                   paper: &str,
+                   unit: &str,
+                   s: Vec<f64>,
+                   v: Vec<f64>,
+                   sim: Vec<f64>| {
+        quantities.push(Quantity {
+            key: key.into(),
+            description: description.into(),
+            paper: paper.into(),
+            exact_structural: s,
+            exact_viscous: v,
+            simulated: sim,
+            unit: unit.into(),
+        })
+    };
+
+    // A0: drive-unit and mount modes.
+    let a0m = modes("a0");
+    let a0 = measured("a0", "force.z");
+    add(
+        "a0_drive_unit_mode",
+        "A0 drive-unit mode",
+        "29.7",
+        "Hz",
+        vec![a0m[0]],
+        vec![a0m[0]],
+        peak_in(&a0.frequencies_hz, &a0.measured, 10.0, 60.0)
+            .into_iter()
+            .collect(),
+    );
+    add(
+        "a0_mount_modes",
+        "A0 mount modes (one peak in F_T)",
+        "≈653",
+        "Hz",
+        a0m[1..].to_vec(),
+        a0m[1..].to_vec(),
+        peak_in(&a0.frequencies_hz, &a0.measured, 500.0, 800.0)
+            .into_iter()
+            .collect(),
+    );
+    let a1m = modes("a1");
+    let a1 = measured("a1", "force.z");
+    add(
+        "a1_mount_modes",
+        "A1 mount modes after retuning",
+        "533 / 923",
+        "Hz",
+        a1m[1..].to_vec(),
+        a1m[1..].to_vec(),
+        top_peaks(&a1.frequencies_hz, &a1.measured, 400.0, 1000.0, 2),
+    );
+    add(
+        "a1_band",
+        "A1 below A0 in transmitted force (from, to, width)",
+        "561–812",
+        "Hz",
+        band_around(
+            &bands_below(
+                &fine,
+                exact("a1", "force.z", "structural"),
+                exact("a0", "force.z", "structural"),
+            ),
+            700.0,
+        ),
+        band_around(
+            &bands_below(
+                &fine,
+                exact("a1", "force.z", "viscous"),
+                exact("a0", "force.z", "viscous"),
+            ),
+            700.0,
+        ),
+        band_around(&bands_below(&grid, &a1.measured, &a0.measured), 700.0),
+    );
+
+    // B: 3-point.
+    let b0 = measured("b0", "force.z");
+    add(
+        "b0_peak",
+        "B0 mount resonance in total F_z",
+        "≈650",
+        "Hz",
+        peak_in(&fine, exact("b0", "force.z", "structural"), 300.0, 1000.0)
+            .into_iter()
+            .collect(),
+        peak_in(&fine, exact("b0", "force.z", "viscous"), 300.0, 1000.0)
+            .into_iter()
+            .collect(),
+        peak_in(&b0.frequencies_hz, &b0.measured, 300.0, 1000.0)
+            .into_iter()
+            .collect(),
+    );
+    let b1 = measured("b1", "force.z");
+    let b2 = measured("b2", "force.z");
+    add(
+        "b1_band",
+        "B1 below B0 in total F_z within 300–650 Hz (from, to, width)",
+        "~300–630",
+        "Hz",
+        widest(&bands_in(
+            &fine,
+            exact("b1", "force.z", "structural"),
+            exact("b0", "force.z", "structural"),
+            300.0,
+            650.0,
+        )),
+        widest(&bands_in(
+            &fine,
+            exact("b1", "force.z", "viscous"),
+            exact("b0", "force.z", "viscous"),
+            300.0,
+            650.0,
+        )),
+        widest(&bands_in(&grid, &b1.measured, &b0.measured, 300.0, 650.0)),
+    );
+    add(
+        "b2_band_width",
+        "B2 below B0 in total F_z within 300–650 Hz (total width)",
+        "none (worse)",
+        "Hz",
+        vec![total_width(&bands_in(
+            &fine,
+            exact("b2", "force.z", "structural"),
+            exact("b0", "force.z", "structural"),
+            300.0,
+            650.0,
+        ))],
+        vec![total_width(&bands_in(
+            &fine,
+            exact("b2", "force.z", "viscous"),
+            exact("b0", "force.z", "viscous"),
+            300.0,
+            650.0,
+        ))],
+        vec![total_width(&bands_in(
+            &grid,
+            &b2.measured,
+            &b0.measured,
+            300.0,
+            650.0,
+        ))],
+    );
+
+    // C: 4-point.
+    let c0z = measured("c0", "force.z");
+    let pick = |r: &Response, lo: f64, hi: f64| -> Vec<f64> {
+        r.frequencies_hz
+            .iter()
+            .zip(&r.measured)
+            .filter(|(f, _)| **f >= lo && **f <= hi)
+            .map(|(_, m)| *m)
+            .collect()
+    };
+    let fine_pick = |v: &[f64], lo: f64, hi: f64| -> Vec<f64> {
+        fine.iter()
+            .zip(v)
+            .filter(|(f, _)| **f >= lo && **f <= hi)
+            .map(|(_, m)| *m)
+            .collect()
+    };
+    add(
+        "c0_fz_below_b0",
+        "C0 total F_z below B0's (peaks over 300–1000 Hz)",
+        "noise floor",
+        "dB",
+        vec![
+            max_db(&fine_pick(
+                exact("b0", "force.z", "structural"),
+                300.0,
+                1000.0,
+            )) - max_db(&fine_pick(
+                exact("c0", "force.z", "structural"),
+                300.0,
+                1000.0,
+            )),
+        ],
+        vec![
+            max_db(&fine_pick(exact("b0", "force.z", "viscous"), 300.0, 1000.0))
+                - max_db(&fine_pick(exact("c0", "force.z", "viscous"), 300.0, 1000.0)),
+        ],
+        vec![max_db(&pick(b0, 300.0, 1000.0)) - max_db(&pick(c0z, 300.0, 1000.0))],
+    );
+    let c0 = measured("c0", "force.y");
+    let c1 = measured("c1", "force.y");
+    add(
+        "c1_band",
+        "C1 below C0 in total F_y within 300–1000 Hz (from, to, width)",
+        "~250 wide",
+        "Hz",
+        widest(&bands_in(
+            &fine,
+            exact("c1", "force.y", "structural"),
+            exact("c0", "force.y", "structural"),
+            300.0,
+            1000.0,
+        )),
+        widest(&bands_in(
+            &fine,
+            exact("c1", "force.y", "viscous"),
+            exact("c0", "force.y", "viscous"),
+            300.0,
+            1000.0,
+        )),
+        widest(&bands_in(&grid, &c1.measured, &c0.measured, 300.0, 1000.0)),
+    );
+
+    // Figures and the CSVs behind them.
+    let mut figures = Vec::new();
+    for PaperFigure {
+        file,
+        title,
+        output,
+        models,
+        lo,
+        hi,
+    } in FIGURES
+    {
+        let mut curves = Vec::new();
+        let mut csv = String::from("frequency_hz");
+        for m in models {
+            let _ = write!(csv, ",{m}_simulated,{m}_exact");
+        }
+        csv.push('\n');
+        let first = measured(models[0], output);
+        let rows: Vec<usize> = (0..first.frequencies_hz.len())
+            .filter(|&k| first.frequencies_hz[k] >= lo && first.frequencies_hz[k] <= hi)
+            .collect();
+        for &k in &rows {
+            let _ = write!(csv, "{}", first.frequencies_hz[k]);
+            for m in models {
+                let r = measured(m, output);
+                let _ = write!(csv, ",{:e},{:e}", r.measured[k], r.exact[k]);
+            }
+            csv.push('\n');
+        }
+        for (color, m) in models.iter().enumerate() {
+            let r = measured(m, output);
+            let f: Vec<f64> = rows.iter().map(|&k| r.frequencies_hz[k]).collect();
+            let db = |v: &[f64]| rows.iter().map(|&k| to_db(v[k])).collect::<Vec<_>>();
+            curves.push(
+                Curve::new(
+                    format!("{} simulated ({})", m.to_uppercase(), options.engine.name()),
+                    f.clone(),
+                    db(&r.measured),
+                )
+                .color(color),
+            );
+            curves.push(
+                Curve::new(format!("{} exact", m.to_uppercase()), f, db(&r.exact))
+                    .dashed()
+                    .color(color),
+            );
+        }
+        let input = if models[0].starts_with('a') {
+            "F"
+        } else {
+            "T_x"
+        };
+        let figure = Figure {
+            title: title.to_string(),
+            y_label: format!(
+                "|total.{output} / {input}| (dB re 1 N/{})",
+                if input == "F" { "N" } else { "N·m" }
+            ),
+            curves,
+        };
+        for ext in ["png", "svg"] {
+            figure.write(&out.join(format!("{file}.{ext}")))?;
+        }
+        let path = out.join(format!("{file}.csv"));
+        std::fs::write(&path, csv).map_err(io(&path))?;
+        figures.push(file.to_string());
+    }
+
+    let summary = PaperSummary {
+        engine: options.engine.name().to_string(),
+        chirp_s: options.chirp_s,
+        nperseg: options.nperseg,
+        resolution_hz: resolution,
+        quantities,
+        figures,
+    };
+    let path = out.join("summary.md");
+    std::fs::write(&path, summary.to_markdown()).map_err(io(&path))?;
+    let path = out.join("summary.json");
+    std::fs::write(
+        &path,
+        serde_json::to_string_pretty(&summary).unwrap_or_default(),
+    )
+    .map_err(io(&path))?;
+    Ok(summary)
+}
+
+fn cell(values: &[f64], unit: &str) -> String {
+    // + 0.0 turns a −0.0 (an empty band's width) into 0.0.
+    let values: Vec<f64> = values.iter().map(|v| v + 0.0).collect();
+    match values.as_slice() {
+        [] => "—".to_string(),
+        [one] => format!("{one:.1} {unit}"),
+        [from, to, width] if unit == "Hz" => format!("{from:.1}–{to:.1} ({width:.1} wide)"),
+        many => {
+            many.iter()
+                .map(|v| format!("{v:.1}"))
+                .collect::<Vec<_>>()
+                .join(" / ")
+                + &format!(" {unit}")
+        }
+    }
+}
+
+impl PaperSummary {
+    pub fn to_markdown(&self) -> String {
+        let mut md = String::new();
+        let _ = writeln!(
+            md,
+            "# The paper's numbers, reproduced from simulated runs\n"
+        );
+        let _ = writeln!(
+            md,
+            "Each model driven by a {} s 1–1000 Hz chirp through the **{}** engine at 4 kHz, recorded as a bag, \
+             its H1 taken from the bag (Welch, {} samples per segment, {:.3} Hz resolution). \"Exact\" is the \
+             linear reference on a 0.05 Hz grid, with the paper's structural damping (η = 0.05) and with the \
+             viscous damping the simulation uses (c = 112 N·s/m ≈ η k / ω at 600 Hz).\n",
+            self.chirp_s, self.engine, self.nperseg, self.resolution_hz
+        );
+        let _ = writeln!(
+            md,
+            "| quantity | paper | exact (η) | exact (viscous) | simulated |"
+        );
+        let _ = writeln!(md, "|---|---|---|---|---|");
+        for q in &self.quantities {
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} | {} |",
+                q.description,
+                q.paper,
+                cell(&q.exact_structural, &q.unit),
+                cell(&q.exact_viscous, &q.unit),
+                cell(&q.simulated, &q.unit)
+            );
+        }
+        let _ = writeln!(
+            md,
+            "\nFigures: {}.",
+            self.figures
+                .iter()
+                .map(|f| format!("`{f}.png`"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        md
+    }
+}

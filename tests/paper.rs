@@ -1,0 +1,132 @@
+//! `mountsim paper` on shortened runs: every simulated number of the summary agrees with the exact
+//! model within stated tolerances, and the exact numbers with the paper.
+
+use std::process::Command;
+
+fn quantity<'a>(summary: &'a serde_json::Value, key: &str) -> &'a serde_json::Value {
+    summary["quantities"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|q| q["key"] == key)
+        .unwrap_or_else(|| panic!("no {key}"))
+}
+
+fn values(q: &serde_json::Value, column: &str) -> Vec<f64> {
+    q[column]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect()
+}
+
+#[test]
+fn paper_summary_from_shortened_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("paper");
+    let status = Command::new(env!("CARGO_BIN_EXE_mountsim"))
+        .args([
+            "paper",
+            "--out",
+            out.to_str().unwrap(),
+            "--chirp-seconds",
+            "4",
+            "--nperseg",
+            "4096",
+        ])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let df = summary["resolution_hz"].as_f64().unwrap();
+    assert!((df - 4000.0 / 4096.0).abs() < 1e-9);
+
+    // Resonances: the measured peak within two bins (A0's rigid mode) or 1 % (mount modes).
+    let q = quantity(&summary, "a0_drive_unit_mode");
+    let (exact, sim) = (values(q, "exact_viscous"), values(q, "simulated"));
+    assert!((exact[0] - 29.7).abs() < 0.1, "paper: 29.7 Hz");
+    assert!(
+        (sim[0] - exact[0]).abs() <= 2.0 * df,
+        "{sim:?} vs {exact:?}"
+    );
+    let q = quantity(&summary, "a0_mount_modes");
+    let (exact, sim) = (values(q, "exact_viscous"), values(q, "simulated"));
+    assert!((exact[0] - 652.3).abs() < 0.1 && (exact[1] - 653.0).abs() < 0.1);
+    assert!((sim[0] - 652.7).abs() < 0.01 * 652.7, "{sim:?}");
+    let q = quantity(&summary, "a1_mount_modes");
+    let (exact, sim) = (values(q, "exact_viscous"), values(q, "simulated"));
+    assert!((exact[0] - 533.0).abs() < 1.0 && (exact[1] - 923.0).abs() < 1.0);
+    for (s, e) in sim.iter().zip(&exact) {
+        assert!((s - e).abs() < 0.01 * e, "{sim:?} vs {exact:?}");
+    }
+    let q = quantity(&summary, "b0_peak");
+    let (exact, sim) = (values(q, "exact_viscous"), values(q, "simulated"));
+    assert!((sim[0] - exact[0]).abs() < 0.01 * exact[0] && (exact[0] - 650.0).abs() < 15.0);
+
+    // Bands: edges within 5 Hz of the exact model with the same (viscous) damping.
+    for key in ["a1_band", "b1_band", "c1_band"] {
+        let q = quantity(&summary, key);
+        let (exact, sim) = (values(q, "exact_viscous"), values(q, "simulated"));
+        assert_eq!(sim.len(), 3, "{key}: no simulated band");
+        assert!(
+            (sim[0] - exact[0]).abs() < 5.0 && (sim[1] - exact[1]).abs() < 5.0,
+            "{key}: {sim:?} vs {exact:?}"
+        );
+    }
+    // The exact model against the paper's numbers.
+    let band = values(quantity(&summary, "a1_band"), "exact_structural");
+    assert!(
+        (band[0] - 561.0).abs() <= 3.0 && (band[1] - 812.0).abs() <= 3.0,
+        "{band:?}"
+    );
+    let c1 = values(quantity(&summary, "c1_band"), "simulated");
+    assert!(c1[2] >= 200.0, "C1 band {c1:?}");
+    let b2 = quantity(&summary, "b2_band_width");
+    assert!(values(b2, "exact_viscous")[0] < 1.0 && values(b2, "simulated")[0] < 5.0);
+    let c0 = quantity(&summary, "c0_fz_below_b0");
+    assert!(values(c0, "exact_structural")[0] > 200.0);
+    assert!(
+        values(c0, "simulated")[0] > 60.0,
+        "C0's F_z must sit far below B0's in the runs too"
+    );
+
+    // What a reader gets.
+    let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(md.contains("| A1 below A0 in transmitted force"), "{md}");
+    // The header row and one row per quantity.
+    assert_eq!(
+        md.lines().filter(|l| l.starts_with("| ")).count(),
+        1 + summary["quantities"].as_array().unwrap().len()
+    );
+    for figure in [
+        "fig4_a0_vs_a1",
+        "fig8_b0_b1_b2_fz",
+        "fig9_b0_vs_c0_fz",
+        "fig10_c0_vs_c1_fy",
+    ] {
+        for ext in ["png", "svg", "csv"] {
+            let path = out.join(format!("{figure}.{ext}"));
+            assert!(
+                std::fs::metadata(&path)
+                    .map(|m| m.len() > 1000)
+                    .unwrap_or(false),
+                "{}",
+                path.display()
+            );
+        }
+        let svg = std::fs::read_to_string(out.join(format!("{figure}.svg"))).unwrap();
+        assert!(
+            svg.contains("Frequency (Hz)") && svg.contains("dB re 1 N/"),
+            "{figure}: axes labelled with units"
+        );
+        assert!(
+            svg.contains("simulated") && svg.contains("exact"),
+            "{figure}: legend names the curves"
+        );
+    }
+    for model in ["a0", "a1", "b0", "b1", "b2", "c0", "c1"] {
+        assert!(out.join("bags").join(model).join("metadata.yaml").exists());
+    }
+}
