@@ -158,6 +158,7 @@ pub fn frf(args: &FrfArgs) -> anyhow::Result<()> {
         }
         let names: Vec<&str> = curves.iter().map(|c| c.label.as_str()).collect();
         Figure {
+            x_label: None,
             title: format!(
                 "{} → {} ({}, {:?} damping)",
                 args.input,

@@ -184,6 +184,7 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
             ),
         };
         Figure {
+            x_label: None,
             title,
             y_label,
             curves,

@@ -5,6 +5,7 @@ mod bench;
 mod fft;
 mod paper;
 mod simulate;
+mod sweep;
 
 use clap::{Parser, Subcommand};
 
@@ -48,6 +49,8 @@ enum Command {
     Bag(simulate::BagCommand),
     /// Reproduce the paper from simulated runs: bags, FFTs, figures and a summary table.
     Paper(paper::PaperArgs),
+    /// A design study over mount masses, stiffness or positions on the exact model, in parallel.
+    Sweep(sweep::SweepArgs),
     /// Engine speed per launch config, recording cost and memory over run length (figures, not tests).
     Bench(bench::BenchArgs),
     /// List the built-in models.
@@ -125,6 +128,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(Command::Fft(args)) => fft::fft(&args),
         Some(Command::Bench(args)) => bench::bench(&args),
         Some(Command::Paper(args)) => paper::paper(&args),
+        Some(Command::Sweep(args)) => sweep::run(&args),
         Some(Command::Models) => {
             for name in builtin_names() {
                 let config = load(Some(name))?;

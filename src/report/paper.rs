@@ -588,6 +588,7 @@ pub fn reproduce(
             "T_x"
         };
         let figure = Figure {
+            x_label: None,
             title: title.to_string(),
             y_label: format!(
                 "|total.{output} / {input}| (dB re 1 N/{})",

@@ -5,7 +5,7 @@ use std::sync::Once;
 
 use plotters::prelude::*;
 
-/// One labelled curve: frequencies in Hz, magnitudes in dB.
+/// One labelled curve: frequencies in Hz (or the figure's x quantity), magnitudes in dB.
 #[derive(Debug, Clone)]
 pub struct Curve {
     pub label: String,
@@ -50,6 +50,8 @@ impl Curve {
 #[derive(Debug, Clone)]
 pub struct Figure {
     pub title: String,
+    /// The x axis; `None` is frequency in Hz.
+    pub x_label: Option<String>,
     /// E.g. `|F_z / T_x| (dB re 1 N/N·m)`.
     pub y_label: String,
     pub curves: Vec<Curve>,
@@ -86,32 +88,45 @@ const PALETTE: [RGBColor; 6] = [
     RGBColor(23, 190, 207),
 ];
 
+/// Something drawn on a plotters drawing area, whatever the backend.
+trait Drawing {
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: DrawingArea<DB, plotters::coord::Shift>,
+        name: &str,
+    ) -> Result<(), String>
+    where
+        DB::ErrorType: 'static;
+}
+
+/// Writes a drawing to `path`, PNG or SVG by its extension, 1200 × 700 px.
+fn write_drawing(drawing: &impl Drawing, path: &Path) -> Result<(), PlotError> {
+    let name = path.display().to_string();
+    let extension = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    let size = (1200, 700);
+    register_font();
+    let result = match extension.as_deref() {
+        Some("png") => drawing.draw(BitMapBackend::new(path, size).into_drawing_area(), &name),
+        Some("svg") => drawing.draw(SVGBackend::new(path, size).into_drawing_area(), &name),
+        _ => return Err(PlotError::Format { path: name }),
+    };
+    result.map_err(|message| PlotError::Draw {
+        path: name,
+        message,
+    })
+}
+
 impl Figure {
     /// Writes the figure to `path` (`.png` or `.svg`).
     pub fn write(&self, path: &Path) -> Result<(), PlotError> {
-        let name = path.display().to_string();
-        let extension = path
-            .extension()
-            .and_then(|e| e.to_str())
-            .map(str::to_ascii_lowercase);
-        let size = (1200, 700);
-        let result = match extension.as_deref() {
-            Some("png") => {
-                register_font();
-                self.draw(BitMapBackend::new(path, size).into_drawing_area(), &name)
-            }
-            Some("svg") => {
-                register_font();
-                self.draw(SVGBackend::new(path, size).into_drawing_area(), &name)
-            }
-            _ => return Err(PlotError::Format { path: name }),
-        };
-        result.map_err(|message| PlotError::Draw {
-            path: name,
-            message,
-        })
+        write_drawing(self, path)
     }
+}
 
+impl Drawing for Figure {
     fn draw<DB: DrawingBackend>(
         &self,
         root: DrawingArea<DB, plotters::coord::Shift>,
@@ -156,7 +171,7 @@ impl Figure {
             .map_err(err)?;
         chart
             .configure_mesh()
-            .x_desc("Frequency (Hz)")
+            .x_desc(self.x_label.as_deref().unwrap_or("Frequency (Hz)"))
             .y_desc(&self.y_label)
             .label_style(("sans-serif", 16))
             .axis_desc_style(("sans-serif", 18))
@@ -199,6 +214,138 @@ impl Figure {
             .border_style(BLACK)
             .draw()
             .map_err(err)?;
+        root.present().map_err(err)?;
+        Ok(())
+    }
+}
+
+/// Values over a grid of two parameters, as coloured cells with a colour scale.
+#[derive(Debug, Clone)]
+pub struct HeatMap {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    /// What the colour means, with its unit.
+    pub value_label: String,
+    pub xs: Vec<f64>,
+    pub ys: Vec<f64>,
+    /// `values[iy][ix]`; non-finite cells are drawn grey.
+    pub values: Vec<Vec<f64>>,
+}
+
+/// A perceptually ordered blue → yellow ramp for t in [0, 1].
+fn ramp(t: f64) -> RGBColor {
+    let t = t.clamp(0.0, 1.0);
+    let lerp = |a: f64, b: f64| (a + (b - a) * t) as u8;
+    RGBColor(lerp(48.0, 253.0), lerp(18.0, 231.0), lerp(120.0, 37.0))
+}
+
+impl HeatMap {
+    pub fn write(&self, path: &Path) -> Result<(), PlotError> {
+        write_drawing(self, path)
+    }
+}
+
+/// Edges of the cells centred on `centres` (which must be sorted).
+fn cell_edges(centres: &[f64]) -> Vec<f64> {
+    let n = centres.len();
+    if n == 1 {
+        return vec![centres[0] - 0.5, centres[0] + 0.5];
+    }
+    let mut edges = Vec::with_capacity(n + 1);
+    edges.push(centres[0] - 0.5 * (centres[1] - centres[0]));
+    for w in centres.windows(2) {
+        edges.push(0.5 * (w[0] + w[1]));
+    }
+    edges.push(centres[n - 1] + 0.5 * (centres[n - 1] - centres[n - 2]));
+    edges
+}
+
+impl Drawing for HeatMap {
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: DrawingArea<DB, plotters::coord::Shift>,
+        name: &str,
+    ) -> Result<(), String>
+    where
+        DB::ErrorType: 'static,
+    {
+        if self.xs.is_empty() || self.ys.is_empty() {
+            return Err(PlotError::Empty {
+                path: name.to_string(),
+            }
+            .to_string());
+        }
+        let err = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+        let finite: Vec<f64> = self
+            .values
+            .iter()
+            .flatten()
+            .copied()
+            .filter(|v| v.is_finite())
+            .collect();
+        let lo = finite.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = finite.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let span = if hi > lo { hi - lo } else { 1.0 };
+        let (xe, ye) = (cell_edges(&self.xs), cell_edges(&self.ys));
+        root.fill(&WHITE).map_err(err)?;
+        let (plot, scale) = root.split_horizontally(1050);
+        let mut chart = ChartBuilder::on(&plot)
+            .caption(&self.title, ("sans-serif", 24))
+            .margin(15)
+            .x_label_area_size(50)
+            .y_label_area_size(80)
+            .build_cartesian_2d(xe[0]..xe[xe.len() - 1], ye[0]..ye[ye.len() - 1])
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc(&self.x_label)
+            .y_desc(&self.y_label)
+            .label_style(("sans-serif", 16))
+            .axis_desc_style(("sans-serif", 18))
+            .draw()
+            .map_err(err)?;
+        let cells = self
+            .values
+            .iter()
+            .enumerate()
+            .flat_map(|(iy, row)| row.iter().enumerate().map(move |(ix, v)| (ix, iy, *v)));
+        chart
+            .draw_series(cells.map(|(ix, iy, v)| {
+                let color = if v.is_finite() {
+                    ramp((v - lo) / span)
+                } else {
+                    RGBColor(200, 200, 200)
+                };
+                Rectangle::new([(xe[ix], ye[iy]), (xe[ix + 1], ye[iy + 1])], color.filled())
+            }))
+            .map_err(err)?;
+        // The colour scale, labelled at both ends.
+        let mut bar = ChartBuilder::on(&scale)
+            .margin_top(60)
+            .margin_bottom(65)
+            .margin_right(10)
+            .y_label_area_size(0)
+            .right_y_label_area_size(70)
+            .build_cartesian_2d(0.0..1.0, lo..lo + span)
+            .map_err(err)?;
+        bar.configure_mesh()
+            .disable_mesh()
+            .disable_x_axis()
+            .y_desc(&self.value_label)
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(err)?;
+        let steps = 64;
+        bar.draw_series((0..steps).map(|i| {
+            let (a, b) = (i as f64 / steps as f64, (i + 1) as f64 / steps as f64);
+            Rectangle::new(
+                [(0.0, lo + a * span), (1.0, lo + b * span)],
+                ramp(a).filled(),
+            )
+        }))
+        .map_err(err)?;
         root.present().map_err(err)?;
         Ok(())
     }

@@ -1,9 +1,12 @@
-//! Retuning a mount's internal resonance without changing its static rate (the paper's Eqs. 6–9).
+//! Mount design: retuning a mount's internal resonance without changing its static rate (the paper's
+//! Eqs. 6–9), and design studies over the configuration ([`sweep`]).
 //!
 //! A hollow rubber cylinder of outer diameter d_o, inner diameter d_i = α·d_o and length L has
 //! A = π d_o² (1 − α²) / 4, k = E A / L and m = ρ A L. Keeping k fixed, m = ρ k L² / E, so a target
 //! resonance Ω' = √(2k/m') fixes m' = 2k/Ω'², then L' = √(m' E / (ρ k)), A' = k L' / E and
 //! d_o' = √(4 A' / (π (1 − α²))).
+
+pub mod sweep;
 
 use serde::Serialize;
 use std::f64::consts::PI;

@@ -1,0 +1,269 @@
+//! `mountsim sweep`: a design study over configuration values on the exact linear reference.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+use mountsim::config::Component;
+use mountsim::design::sweep::{best, sweep, Design, Metric, Study, Variation};
+use mountsim::design::CylindricalMount;
+use mountsim::linear::Damping;
+use mountsim::report::plot::{Curve, Figure, HeatMap};
+use mountsim::sensor::Sensor;
+
+#[derive(Debug, clap::Args)]
+pub struct SweepArgs {
+    /// The baseline design (file or built-in name); each design is compared with it.
+    config: String,
+    /// `PATH=LO..HI:N` or `PATH=V1,V2,…`, e.g. `mounts.mount_2.mass=0.3..1.7:15`; repeatable.
+    #[arg(long, required = true)]
+    vary: Vec<Variation>,
+    /// Vary all parameters together (same counts) instead of over their full grid.
+    #[arg(long)]
+    link: bool,
+    /// What makes a design best: the widest improved band, or the lowest worst peak.
+    #[arg(long, value_enum, default_value_t = Metric::Band)]
+    metric: Metric,
+    /// Study band, Hz.
+    #[arg(long, num_args = 2, value_names = ["F0", "F1"], default_values_t = [300.0, 1000.0])]
+    band: Vec<f64>,
+    /// Frequency step, Hz.
+    #[arg(long, default_value_t = 0.25)]
+    step: f64,
+    /// Excitation (default: the configuration's first excitation component).
+    #[arg(long)]
+    input: Option<Component>,
+    #[arg(long, default_value = "total.force.z")]
+    output: Sensor,
+    #[arg(long, value_enum, default_value_t = Damping::Structural)]
+    damping: Damping,
+    /// Write every design as CSV.
+    #[arg(long)]
+    csv: Option<PathBuf>,
+    /// Line plot (one parameter, or linked) or heat map (two), .png or .svg.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// Also print the cylinder geometry (design-mount) for the best design's mount masses.
+    #[arg(long)]
+    retune: bool,
+    /// Rubber for --retune, Pa.
+    #[arg(long, default_value_t = 5.0e6)]
+    youngs_modulus: f64,
+    /// Rubber for --retune, kg/m³.
+    #[arg(long, default_value_t = 1100.0)]
+    density: f64,
+    /// Inner over outer diameter for --retune.
+    #[arg(long, default_value_t = 0.5)]
+    alpha: f64,
+}
+
+/// The unit of a configuration value, from its path.
+fn unit_of(path: &str) -> &'static str {
+    let last = path.rsplit('.').next().unwrap_or("");
+    let rotational = last.starts_with('r');
+    if path.ends_with(".mass") {
+        "kg"
+    } else if path.contains("inertia") {
+        "kg·m²"
+    } else if path.contains("stiffness") {
+        if rotational {
+            "N·m/rad"
+        } else {
+            "N/m"
+        }
+    } else if path.contains("damping") {
+        if rotational {
+            "N·m·s/rad"
+        } else {
+            "N·s/m"
+        }
+    } else if path.contains("position") || path.contains("center_of_mass") {
+        "m"
+    } else if path.contains("orientation") {
+        "°"
+    } else {
+        "-"
+    }
+}
+
+/// A parameter value as a person writes it (no binary-fraction noise).
+fn show(v: f64) -> String {
+    let s = format!("{v:.9}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s.is_empty() || s == "-" {
+        "0".to_string()
+    } else {
+        s.to_string()
+    }
+}
+
+fn metric_value(d: &Design, metric: Metric) -> f64 {
+    match metric {
+        Metric::Band => d.band_width_hz,
+        Metric::Peak => d.peak_db,
+    }
+}
+
+pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
+    let baseline = super::load(Some(&args.config))?;
+    let input = match args.input {
+        Some(c) => c,
+        None => baseline
+            .excitation
+            .first()
+            .map(|e| e.component)
+            .context("the configuration has no excitation: give --input")?,
+    };
+    let study = Study {
+        input,
+        output: args.output.clone(),
+        band: [args.band[0], args.band[1]],
+        step_hz: args.step,
+        damping: args.damping,
+        linked: args.link,
+    };
+    let designs = sweep(&baseline, &args.vary, &study)?;
+    let names: Vec<&str> = args.vary.iter().map(|v| v.path.as_str()).collect();
+
+    if let Some(path) = &args.csv {
+        let mut out = std::io::BufWriter::new(
+            std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
+        );
+        writeln!(
+            out,
+            "{},band_from_hz,band_to_hz,band_width_hz,peak_db,error",
+            names.join(",")
+        )?;
+        for d in &designs {
+            let values: Vec<String> = d.values.iter().map(|v| show(*v)).collect();
+            writeln!(
+                out,
+                "{},{},{},{},{},{}",
+                values.join(","),
+                d.band_from_hz,
+                d.band_to_hz,
+                d.band_width_hz,
+                d.peak_db,
+                d.error.as_deref().unwrap_or("").replace(',', ";")
+            )?;
+        }
+        out.flush()?;
+    }
+
+    let (label, unit) = match args.metric {
+        Metric::Band => ("widest improved band", "Hz"),
+        Metric::Peak => ("worst peak", "dB"),
+    };
+    if let Some(path) = &args.plot {
+        let title = format!(
+            "{}: {label}, {input} → {}, {}–{} Hz",
+            baseline.name, args.output, args.band[0], args.band[1]
+        );
+        let axis = |i: usize| format!("{} ({})", names[i], unit_of(names[i]));
+        if args.vary.len() == 2 && !args.link {
+            let (xs, ys) = (args.vary[0].values.clone(), args.vary[1].values.clone());
+            let values = (0..ys.len())
+                .map(|iy| {
+                    (0..xs.len())
+                        .map(|ix| metric_value(&designs[ix * ys.len() + iy], args.metric))
+                        .collect()
+                })
+                .collect();
+            HeatMap {
+                title,
+                x_label: axis(0),
+                y_label: axis(1),
+                value_label: format!("{label} ({unit})"),
+                xs,
+                ys,
+                values,
+            }
+            .write(path)?;
+        } else {
+            anyhow::ensure!(
+                args.vary.len() == 1 || args.link,
+                "--plot draws one parameter, two as a heat map, or linked ones"
+            );
+            let x: Vec<f64> = designs.iter().map(|d| d.values[0]).collect();
+            let y: Vec<f64> = designs
+                .iter()
+                .map(|d| metric_value(d, args.metric))
+                .collect();
+            Figure {
+                title,
+                x_label: Some(if args.link {
+                    format!("{} (linked: {})", axis(0), names[1..].join(", "))
+                } else {
+                    axis(0)
+                }),
+                y_label: format!("{label} ({unit})"),
+                curves: vec![Curve::new(label, x, y)],
+            }
+            .write(path)?;
+        }
+    }
+
+    let failed = designs.iter().filter(|d| d.error.is_some()).count();
+    println!(
+        "{} designs of {} ({input} → {}, {}–{} Hz, {:?} damping){}",
+        designs.len(),
+        baseline.name,
+        args.output,
+        args.band[0],
+        args.band[1],
+        args.damping,
+        if failed > 0 {
+            format!(", {failed} invalid (see the CSV)")
+        } else {
+            String::new()
+        }
+    );
+    let best = best(&designs, args.metric).context("no design could be evaluated")?;
+    println!("best by {label}:");
+    for (name, value) in names.iter().zip(&best.values) {
+        println!("  {name} = {} {}", show(*value), unit_of(name));
+    }
+    if best.band_width_hz > 0.0 {
+        println!(
+            "  below {} from {:.1} to {:.1} Hz ({:.1} Hz wide); worst peak {:.2} dB",
+            baseline.name, best.band_from_hz, best.band_to_hz, best.band_width_hz, best.peak_db
+        );
+    } else {
+        println!(
+            "  nowhere below {} in the band; worst peak {:.2} dB",
+            baseline.name, best.peak_db
+        );
+    }
+
+    if args.retune {
+        let config = mountsim::design::sweep::apply(&baseline, &args.vary, &best.values)
+            .map_err(anyhow::Error::msg)?;
+        println!(
+            "cylinder geometry for the best masses (E = {} Pa, ρ = {} kg/m³, α = {}):",
+            args.youngs_modulus, args.density, args.alpha
+        );
+        for mount in &config.mounts {
+            // The mount's internal resonance with both elements at the axial (z) stiffness.
+            let k = mount.unit_bushing.stiffness.z;
+            let target = (2.0 * k / mount.mass).sqrt() / (2.0 * std::f64::consts::PI);
+            let cylinder = CylindricalMount {
+                stiffness: k,
+                youngs_modulus: args.youngs_modulus,
+                density: args.density,
+                alpha: args.alpha,
+            };
+            let g = cylinder.design(target)?;
+            println!(
+                "  {:<10} m = {:.4} kg → {:.1} Hz: length {:.2} mm, outer Ø {:.2} mm, inner Ø {:.2} mm",
+                mount.name,
+                g.mass,
+                g.resonance_hz,
+                1e3 * g.length,
+                1e3 * g.outer_diameter,
+                1e3 * g.inner_diameter
+            );
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,292 @@
+//! Design studies on the exact linear reference: vary configuration values (mount masses, stiffness,
+//! positions) over a grid, and measure for each design how wide a band it isolates better than the
+//! baseline and how high its worst peak is. Designs are evaluated in parallel over the cores.
+
+use rayon::prelude::*;
+use serde::Serialize;
+use serde_yaml::Value;
+
+use crate::config::{Component, Config};
+use crate::linear::{frequency_grid, Damping, LinearModel};
+use crate::sensor::Sensor;
+use crate::spectrum::{bands_below, to_db};
+
+/// One varied value: a path into the configuration and the values it takes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Variation {
+    /// Dotted path; list elements by `name` or index: `mounts.mount_1.mass`,
+    /// `mounts.mount_2.base_bushing.stiffness.z`, `mounts.0.position.2`.
+    pub path: String,
+    pub values: Vec<f64>,
+}
+
+impl std::str::FromStr for Variation {
+    type Err = String;
+
+    /// `PATH=LO..HI:N` (N evenly spaced values, ends included) or `PATH=V1,V2,…`.
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let (path, spec) = s
+            .split_once('=')
+            .ok_or_else(|| format!("`{s}`: expected PATH=LO..HI:N or PATH=V1,V2,…"))?;
+        let number = |t: &str| {
+            t.trim()
+                .parse::<f64>()
+                .map_err(|_| format!("`{s}`: `{t}` is not a number"))
+        };
+        let values = if let Some((range, n)) = spec.split_once(':') {
+            let (lo, hi) = range
+                .split_once("..")
+                .ok_or_else(|| format!("`{s}`: expected LO..HI:N"))?;
+            let (lo, hi) = (number(lo)?, number(hi)?);
+            let n: usize = n
+                .trim()
+                .parse()
+                .map_err(|_| format!("`{s}`: `{n}` is not a count"))?;
+            if n < 2 {
+                return Err(format!("`{s}`: need at least 2 values"));
+            }
+            (0..n)
+                .map(|i| lo + (hi - lo) * i as f64 / (n - 1) as f64)
+                .collect()
+        } else {
+            spec.split(',').map(number).collect::<Result<Vec<_>, _>>()?
+        };
+        if path.trim().is_empty() || values.iter().any(|v| !v.is_finite()) {
+            return Err(format!("`{s}`: needs a path and finite values"));
+        }
+        Ok(Variation {
+            path: path.trim().to_string(),
+            values,
+        })
+    }
+}
+
+/// What is measured.
+#[derive(Debug, Clone)]
+pub struct Study {
+    pub input: Component,
+    pub output: Sensor,
+    pub band: [f64; 2],
+    pub step_hz: f64,
+    pub damping: Damping,
+    /// Vary all parameters together (equal counts) instead of over their full grid.
+    pub linked: bool,
+}
+
+/// One evaluated design.
+#[derive(Debug, Clone, Serialize)]
+pub struct Design {
+    /// The varied values, in the order of the variations.
+    pub values: Vec<f64>,
+    /// The widest band inside the study band where this design is below the baseline, Hz.
+    pub band_from_hz: f64,
+    pub band_to_hz: f64,
+    pub band_width_hz: f64,
+    /// The highest |H| inside the study band, dB.
+    pub peak_db: f64,
+    /// Why the design could not be evaluated (an invalid configuration), if so.
+    pub error: Option<String>,
+}
+
+/// Why a study could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum SweepError {
+    #[error("--vary {path}: {reason}")]
+    Path { path: String, reason: String },
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// Sets `value` at a dotted path in a YAML tree.
+fn set_path(root: &mut Value, path: &str, value: f64) -> Result<(), String> {
+    let mut node = root;
+    for segment in path.split('.') {
+        node = match node {
+            Value::Mapping(map) => map
+                .get_mut(segment)
+                .ok_or_else(|| format!("no field `{segment}`"))?,
+            Value::Sequence(items) => {
+                let index = match segment.parse::<usize>() {
+                    Ok(i) => Some(i),
+                    Err(_) => items
+                        .iter()
+                        .position(|item| item.get("name").and_then(Value::as_str) == Some(segment)),
+                };
+                index
+                    .and_then(|i| items.get_mut(i))
+                    .ok_or_else(|| format!("no list element `{segment}`"))?
+            }
+            _ => return Err(format!("`{segment}` is below a number")),
+        };
+    }
+    if !node.is_number() {
+        return Err("does not name a number".to_string());
+    }
+    *node = Value::from(value);
+    Ok(())
+}
+
+/// The baseline with the variations' values applied, validated like a file.
+pub fn apply(
+    baseline: &Config,
+    variations: &[Variation],
+    values: &[f64],
+) -> Result<Config, String> {
+    let mut tree = serde_yaml::to_value(baseline).map_err(|e| e.to_string())?;
+    for (v, x) in variations.iter().zip(values) {
+        set_path(&mut tree, &v.path, *x).map_err(|reason| format!("{}: {reason}", v.path))?;
+    }
+    let text = serde_yaml::to_string(&tree).map_err(|e| e.to_string())?;
+    Config::from_yaml_str(&text, "design").map_err(|e| e.to_string())
+}
+
+/// Every design point: the full grid, or the variations side by side when linked.
+fn design_points(variations: &[Variation], linked: bool) -> Result<Vec<Vec<f64>>, SweepError> {
+    if linked {
+        let n = variations[0].values.len();
+        if variations.iter().any(|v| v.values.len() != n) {
+            return Err(SweepError::Invalid(
+                "--link needs the same number of values in every --vary".into(),
+            ));
+        }
+        return Ok((0..n)
+            .map(|i| variations.iter().map(|v| v.values[i]).collect())
+            .collect());
+    }
+    let mut points = vec![Vec::new()];
+    for v in variations {
+        points = points
+            .into_iter()
+            .flat_map(|p| v.values.iter().map(move |x| [p.clone(), vec![*x]].concat()))
+            .collect();
+    }
+    Ok(points)
+}
+
+/// Evaluates every design against the baseline, in parallel.
+pub fn sweep(
+    baseline: &Config,
+    variations: &[Variation],
+    study: &Study,
+) -> Result<Vec<Design>, SweepError> {
+    if variations.is_empty() {
+        return Err(SweepError::Invalid(
+            "nothing to vary: give at least one --vary".into(),
+        ));
+    }
+    let [lo, hi] = study.band;
+    let grid = frequency_grid(lo, hi, study.step_hz);
+    if grid.len() < 2 {
+        return Err(SweepError::Invalid(format!(
+            "--band {lo} {hi} with step {}: an empty grid",
+            study.step_hz
+        )));
+    }
+    // Paths are checked once on the baseline, so a typo is one clear error rather than N failures.
+    for v in variations {
+        let mut tree =
+            serde_yaml::to_value(baseline).map_err(|e| SweepError::Invalid(e.to_string()))?;
+        set_path(&mut tree, &v.path, v.values[0]).map_err(|reason| SweepError::Path {
+            path: v.path.clone(),
+            reason,
+        })?;
+    }
+    let response = |config: &Config| -> Result<Vec<f64>, String> {
+        LinearModel::new(config)
+            .frf(study.input, &study.output, &grid, study.damping)
+            .map(|f| f.magnitude())
+            .map_err(|e| e.to_string())
+    };
+    let reference = response(baseline).map_err(SweepError::Invalid)?;
+    let points = design_points(variations, study.linked)?;
+    Ok(points
+        .into_par_iter()
+        .map(|values| {
+            let evaluated = apply(baseline, variations, &values).and_then(|c| response(&c));
+            match evaluated {
+                Ok(magnitude) => {
+                    let widest = bands_below(&grid, &magnitude, &reference)
+                        .into_iter()
+                        .max_by(|a, b| a.width_hz().total_cmp(&b.width_hz()));
+                    let peak = magnitude.iter().copied().fold(0.0, f64::max);
+                    Design {
+                        values,
+                        band_from_hz: widest.map_or(f64::NAN, |b| b.from_hz),
+                        band_to_hz: widest.map_or(f64::NAN, |b| b.to_hz),
+                        band_width_hz: widest.map_or(0.0, |b| b.width_hz()),
+                        peak_db: to_db(peak),
+                        error: None,
+                    }
+                }
+                Err(error) => Design {
+                    values,
+                    band_from_hz: f64::NAN,
+                    band_to_hz: f64::NAN,
+                    band_width_hz: 0.0,
+                    peak_db: f64::NAN,
+                    error: Some(error),
+                },
+            }
+        })
+        .collect())
+}
+
+/// Which number makes a design best.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Metric {
+    /// The widest improved-isolation band.
+    Band,
+    /// The lowest worst peak.
+    Peak,
+}
+
+/// The best evaluated design by `metric`.
+pub fn best(designs: &[Design], metric: Metric) -> Option<&Design> {
+    let valid = designs.iter().filter(|d| d.error.is_none());
+    match metric {
+        Metric::Band => valid.max_by(|a, b| a.band_width_hz.total_cmp(&b.band_width_hz)),
+        Metric::Peak => valid.min_by(|a, b| a.peak_db.total_cmp(&b.peak_db)),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_ranges_and_lists() {
+        let v: Variation = "mounts.mount_1.mass=0.3..1.7:15".parse().unwrap();
+        assert_eq!(v.values.len(), 15);
+        assert!((v.values[14] - 1.7).abs() < 1e-12 && (v.values[0] - 0.3).abs() < 1e-12);
+        let v: Variation = "mounts.0.position.2=-0.1,0.0".parse().unwrap();
+        assert_eq!(v.values, vec![-0.1, 0.0]);
+        assert!("mass".parse::<Variation>().is_err());
+        assert!("x=1..2:1".parse::<Variation>().is_err());
+    }
+
+    #[test]
+    fn applies_by_name_and_index() {
+        let base = crate::config::builtin("b0").unwrap().unwrap();
+        let vars: Vec<Variation> = vec![
+            "mounts.mount_2.mass=0.5".parse().unwrap(),
+            "mounts.2.position.1=-0.3".parse().unwrap(),
+            "mounts.mount_1.base_bushing.stiffness.z=9e6"
+                .parse()
+                .unwrap(),
+        ];
+        let c = apply(&base, &vars, &[0.5, -0.3, 9e6]).unwrap();
+        assert_eq!(c.mounts[1].mass, 0.5);
+        assert_eq!(c.mounts[2].position[1], -0.3);
+        assert_eq!(c.mounts[0].base_bushing.stiffness.z, 9e6);
+        assert_eq!(
+            c.mounts[0].unit_bushing.stiffness.z, 8.4e6,
+            "anchors are expanded: one bushing changes"
+        );
+        let bad: Vec<Variation> = vec!["mounts.mount_9.mass=1".parse().unwrap()];
+        assert!(apply(&base, &bad, &[1.0]).unwrap_err().contains("mount_9"));
+        let invalid: Vec<Variation> = vec!["mounts.mount_1.mass=-1".parse().unwrap()];
+        assert!(apply(&base, &invalid, &[-1.0])
+            .unwrap_err()
+            .contains("positive"));
+    }
+}
