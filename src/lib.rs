@@ -14,6 +14,7 @@ pub mod excitation;
 pub mod linear;
 pub mod model;
 pub mod report;
+pub mod ros;
 pub mod run;
 pub mod sensor;
 pub mod spectrum;

@@ -129,6 +129,8 @@ impl Recorder {
 /// When the writer falls behind by the whole pool, `record` waits (offline runs lose nothing); if the
 /// writer fails, `record` returns its error.
 pub struct RecorderThread {
+    /// Wait for a free block (offline) or fail at once (live: the caller must not stall).
+    blocking: bool,
     block: Block,
     to_writer: Option<std::sync::mpsc::SyncSender<Block>>,
     free: std::sync::mpsc::Receiver<Block>,
@@ -158,7 +160,18 @@ impl Block {
 }
 
 impl RecorderThread {
-    pub fn start(mut recorder: Recorder, mounts: usize) -> RecorderThread {
+    /// A recorder that makes `record` wait when the writer is a whole pool behind.
+    pub fn start(recorder: Recorder, mounts: usize) -> RecorderThread {
+        RecorderThread::spawn(recorder, mounts, true)
+    }
+
+    /// A recorder whose `record` fails instead of waiting when the writer is a pool behind (a
+    /// stalled disk): live runs stop recording then and keep publishing.
+    pub fn start_nonblocking(recorder: Recorder, mounts: usize) -> RecorderThread {
+        RecorderThread::spawn(recorder, mounts, false)
+    }
+
+    fn spawn(mut recorder: Recorder, mounts: usize, blocking: bool) -> RecorderThread {
         let (to_writer, from_ticks) = std::sync::mpsc::sync_channel::<Block>(POOL_BLOCKS);
         let (to_free, free) = std::sync::mpsc::sync_channel::<Block>(POOL_BLOCKS);
         for _ in 1..POOL_BLOCKS {
@@ -180,6 +193,7 @@ impl RecorderThread {
             })
             .ok();
         RecorderThread {
+            blocking,
             block: Block::new(mounts),
             to_writer: Some(to_writer),
             free,
@@ -201,8 +215,24 @@ impl RecorderThread {
 
     /// Sends the current block and takes a free one.
     fn hand_over(&mut self) -> Result<(), BagError> {
-        let sent = match (&self.to_writer, self.free.recv()) {
-            (Some(to_writer), Ok(empty)) => {
+        let free = if self.blocking {
+            self.free.recv().ok()
+        } else {
+            match self.free.try_recv() {
+                Ok(block) => Some(block),
+                Err(std::sync::mpsc::TryRecvError::Empty) => {
+                    let _ = self.join();
+                    return Err(BagError::Message(
+                        "the recording fell a second behind (is the disk stalled or full?); what was \
+                         written before stays valid"
+                            .into(),
+                    ));
+                }
+                Err(std::sync::mpsc::TryRecvError::Disconnected) => None,
+            }
+        };
+        let sent = match (&self.to_writer, free) {
+            (Some(to_writer), Some(empty)) => {
                 let full = std::mem::replace(&mut self.block, empty);
                 to_writer.send(full).is_ok()
             }

@@ -65,6 +65,30 @@ pub struct RunArgs {
     /// Output rate, Hz (overrides simulation.rate_hz).
     #[arg(long)]
     rate: Option<f64>,
+    /// Live: DDS domain (ROS_DOMAIN_ID).
+    #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0)]
+    domain_id: u16,
+    /// Live: prefix of every topic, e.g. /rig1.
+    #[arg(long, default_value = "")]
+    namespace: String,
+    /// Live: the ROS 2 node name.
+    #[arg(long, default_value = "mount_sim")]
+    node_name: String,
+    /// Live: excitation input topics (WrenchStamped, summed); repeatable.
+    #[arg(long = "excitation-topic", default_value = "/excitation/torque")]
+    excitation_topics: Vec<String>,
+    /// Live: drive only from the input topics, without the configuration's excitation.
+    #[arg(long)]
+    no_excitation: bool,
+    /// Live: an input not refreshed for this long is released to zero, s.
+    #[arg(long, default_value_t = 0.5)]
+    stale_timeout: f64,
+    /// Live: inputs with a component beyond this magnitude are rejected (N, N·m).
+    #[arg(long, default_value_t = 1.0e5)]
+    input_limit: f64,
+    /// Live: SCHED_FIFO priority for the tick thread and locked memory, when permitted.
+    #[arg(long)]
+    rt_priority: Option<i32>,
 }
 
 /// The configuration with the command line's overrides applied and validated again.
@@ -88,15 +112,14 @@ fn effective_config(args: &RunArgs) -> anyhow::Result<Config> {
 }
 
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
-    anyhow::ensure!(
-        args.offline,
-        "live mode (the ROS 2 node) is not built yet: use `mountsim run --offline --record DIR`"
-    );
     let config = effective_config(args)?;
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop))
             .context("installing the signal handler")?;
+    }
+    if !args.offline {
+        return live(args, &config, stop);
     }
     let run = OfflineRun {
         config: &config,
@@ -137,6 +160,64 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     }
     if let Some(rss) = peak_rss_mib() {
         println!("peak RSS {rss:.1} MiB");
+    }
+    Ok(())
+}
+
+fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        args.stale_timeout.is_finite() && args.stale_timeout > 0.0,
+        "--stale-timeout must be a positive number of seconds"
+    );
+    let options = mountsim::ros::LiveOptions {
+        config,
+        engine: args.engine,
+        substeps: Substeps::resolve(args.substeps, config),
+        duration_s: args.duration,
+        record: args.record.as_deref(),
+        overwrite: args.force,
+        domain_id: args.domain_id,
+        namespace: args.namespace.clone(),
+        node_name: args.node_name.clone(),
+        excitation_topics: args.excitation_topics.clone(),
+        stale_timeout_s: args.stale_timeout,
+        input_limit: args.input_limit,
+        rt_priority: args.rt_priority,
+        builtin_excitation: !args.no_excitation,
+    };
+    eprintln!(
+        "{}: node /{} on domain {}, publishing {}{{/mount/force, /mount/total_force, /excitation/applied}} at {} Hz; Ctrl-C stops",
+        config.name, args.node_name, args.domain_id, args.namespace, config.simulation.rate_hz
+    );
+    let r = mountsim::ros::live::run_live(&options, stop)?;
+    println!(
+        "{}: {} ticks in {:.3} s ({:.1} Hz); lateness p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; {} overruns, {} dropped; \
+         {} messages published; inputs {} accepted, {} rejected{}",
+        config.name,
+        r.ticks,
+        r.wall_s,
+        r.ticks as f64 / r.wall_s.max(1e-9),
+        r.lateness_p50_us,
+        r.lateness_p99_us,
+        r.lateness_max_us,
+        r.overruns,
+        r.dropped,
+        r.published,
+        r.inputs_accepted,
+        r.inputs_rejected,
+        if r.rt_enabled { "; SCHED_FIFO" } else { "" }
+    );
+    if let Some(n) = r.recorded {
+        println!(
+            "recorded {n} messages to {}",
+            args.record
+                .as_deref()
+                .map(|p| p.display().to_string())
+                .unwrap_or_default()
+        );
+    }
+    if let Some(e) = r.recording_error {
+        anyhow::bail!("the recording failed: {e}");
     }
     Ok(())
 }

@@ -1,0 +1,78 @@
+//! ROS 2 message types as serde structs, fields in `.msg` order (CDR is positional).
+
+use serde::{Deserialize, Serialize};
+
+use crate::excitation::Wrench as WrenchArray;
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Time {
+    pub sec: i32,
+    pub nanosec: u32,
+}
+
+impl Time {
+    pub fn from_ns(ns: u64) -> Time {
+        Time {
+            sec: (ns / 1_000_000_000) as i32,
+            nanosec: (ns % 1_000_000_000) as u32,
+        }
+    }
+
+    pub fn to_ns(self) -> u64 {
+        (i64::from(self.sec) * 1_000_000_000 + i64::from(self.nanosec)).max(0) as u64
+    }
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Header {
+    pub stamp: Time,
+    pub frame_id: String,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Vector3 {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Wrench {
+    pub force: Vector3,
+    pub torque: Vector3,
+}
+
+/// `geometry_msgs/msg/WrenchStamped`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct WrenchStamped {
+    pub header: Header,
+    pub wrench: Wrench,
+}
+
+impl WrenchStamped {
+    pub fn new(stamp_ns: u64, frame_id: &str, w: &WrenchArray) -> WrenchStamped {
+        WrenchStamped {
+            header: Header {
+                stamp: Time::from_ns(stamp_ns),
+                frame_id: frame_id.to_string(),
+            },
+            wrench: Wrench {
+                force: Vector3 {
+                    x: w[0],
+                    y: w[1],
+                    z: w[2],
+                },
+                torque: Vector3 {
+                    x: w[3],
+                    y: w[4],
+                    z: w[5],
+                },
+            },
+        }
+    }
+
+    pub fn to_array(&self) -> WrenchArray {
+        let (f, t) = (self.wrench.force, self.wrench.torque);
+        [f.x, f.y, f.z, t.x, t.y, t.z]
+    }
+}

@@ -1,0 +1,15 @@
+//! The ROS 2 node: real-time ticks publishing virtual mount-force sensors over DDS (ros2-client on
+//! RustDDS), excitation and actuator inputs, live recording.
+//!
+//! Threads and what they own:
+//! - **tick** (the only real-time one): steps the engine against absolute deadlines, drains the input
+//!   queue, hands each sample to the publisher through a pool of preallocated samples. It never
+//!   allocates, locks a mutex, or does I/O; if the pool is exhausted the sample is dropped and counted.
+//! - **publisher**: turns samples into messages, publishes them, feeds the recorder.
+//! - **inputs**: takes excitation and actuator messages, validates them, queues them for the tick.
+//! - **spinner**: ros2-client's graph, parameter and discovery work.
+
+pub mod live;
+pub mod messages;
+
+pub use live::{LiveOptions, LiveReport};

@@ -1,0 +1,301 @@
+"""The live node against an independent DDS implementation: Eclipse Cyclone DDS (Python binding),
+subscribing and publishing as ROS 2 would (`rt/` topics, `geometry_msgs::msg::dds_::WrenchStamped_`).
+
+DDS traffic must never leave the machine: `.ci/test` runs this file inside a private network
+namespace with only loopback (multicast on) and sets MOUNTSIM_NETNS. Without it these tests skip
+loudly, and under CI=true they fail.
+"""
+
+import math
+import os
+import signal
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+from cyclonedds.core import Policy, Qos
+from cyclonedds.domain import DomainParticipant
+from cyclonedds.idl import IdlStruct
+from cyclonedds.idl import types as t
+from cyclonedds.pub import DataWriter
+from cyclonedds.sub import DataReader
+from cyclonedds.topic import Topic
+from cyclonedds.util import duration
+
+if not os.environ.get("MOUNTSIM_NETNS"):
+    message = "DDS tests need a private network namespace (run them through .ci/test as root)"
+    if os.environ.get("CI") == "true":
+        pytest.fail(message, pytrace=False)
+    print(f"\n*** SKIPPING THE DDS TESTS: {message} ***\n")
+    pytest.skip(message, allow_module_level=True)
+
+PERIOD_NS = 250_000
+
+
+@dataclass
+class Time_(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
+    sec: t.int32
+    nanosec: t.uint32
+
+
+@dataclass
+class Header_(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
+    stamp: Time_
+    frame_id: str
+
+
+@dataclass
+class Vector3_(IdlStruct, typename="geometry_msgs::msg::dds_::Vector3_"):
+    x: t.float64
+    y: t.float64
+    z: t.float64
+
+
+@dataclass
+class Wrench_(IdlStruct, typename="geometry_msgs::msg::dds_::Wrench_"):
+    force: Vector3_
+    torque: Vector3_
+
+
+@dataclass
+class WrenchStamped_(IdlStruct, typename="geometry_msgs::msg::dds_::WrenchStamped_"):
+    header: Header_
+    wrench: Wrench_
+
+
+@dataclass
+class Gid_(IdlStruct, typename="rmw_dds_common::msg::dds_::Gid_"):
+    data: t.array[t.uint8, 16]
+
+
+@dataclass
+class NodeEntitiesInfo_(IdlStruct, typename="rmw_dds_common::msg::dds_::NodeEntitiesInfo_"):
+    node_namespace: str
+    node_name: str
+    reader_gid_seq: t.sequence[Gid_]
+    writer_gid_seq: t.sequence[Gid_]
+
+
+@dataclass
+class ParticipantEntitiesInfo_(IdlStruct, typename="rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_"):
+    gid: Gid_
+    node_entities_info_seq: t.sequence[NodeEntitiesInfo_]
+
+
+def mountsim() -> str:
+    binary = os.environ.get("MOUNTSIM_BIN")
+    if not binary or not Path(binary).exists():
+        pytest.fail("MOUNTSIM_BIN must name the mountsim binary (run these tests through .ci/test)")
+    return binary
+
+
+def start_node(domain: int, *args: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [mountsim(), "run", *args, "--domain-id", str(domain)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def finish(node: subprocess.Popen, timeout: float = 60) -> str:
+    out, err = node.communicate(timeout=timeout)
+    assert node.returncode == 0, f"mountsim failed: {err}"
+    return out
+
+
+def wrench(msg) -> tuple:
+    f, q = msg.wrench.force, msg.wrench.torque
+    return (f.x, f.y, f.z, q.x, q.y, q.z)
+
+
+def stamp(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def collect(reader, seconds: float, first_timeout: float = 20.0) -> list:
+    """Everything the reader receives over `seconds` after its first sample."""
+    deadline = time.monotonic() + first_timeout
+    received = []
+    while not received:
+        assert time.monotonic() < deadline, "no sample arrived"
+        received.extend(reader.take(N=10_000))
+        time.sleep(0.001)
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        batch = reader.take(N=10_000)
+        received.extend(batch)
+        if not batch:
+            time.sleep(0.0005)
+    return received
+
+
+@pytest.mark.parametrize("reliability", ["best_effort", "reliable"])
+def test_every_mount_force_arrives_at_4_khz_without_loss(reliability):
+    domain = 11 if reliability == "best_effort" else 12
+    policy = Policy.Reliability.BestEffort if reliability == "best_effort" else Policy.Reliability.Reliable(duration(seconds=1))
+    participant = DomainParticipant(domain)
+    topic = Topic(participant, "rt/mount/force", WrenchStamped_)
+    reader = DataReader(participant, topic, qos=Qos(policy, Policy.History.KeepAll))
+    node = start_node(domain, "b0", "--duration", "16")
+    try:
+        messages = collect(reader, 10.0)
+    finally:
+        out = finish(node)
+    by_frame = {}
+    for m in messages:
+        assert all(math.isfinite(v) for v in wrench(m)), "no NaN"
+        by_frame.setdefault(m.header.frame_id, []).append(stamp(m))
+    assert set(by_frame) == {"mount_1", "mount_2", "mount_3"}
+    for frame, stamps in by_frame.items():
+        stamps.sort()
+        steps = {b - a for a, b in zip(stamps, stamps[1:])}
+        assert steps == {PERIOD_NS}, f"{frame}: stamp steps {sorted(steps)[:5]} (a gap is a lost sample)"
+        # 10 s at 4 kHz, give or take the edges of the window.
+        assert len(stamps) >= 39_000, f"{frame}: {len(stamps)} samples in 10 s"
+    assert "0 dropped" in out, out
+
+
+def test_the_node_is_visible_in_ros_discovery_info():
+    domain = 13
+    participant = DomainParticipant(domain)
+    topic = Topic(participant, "ros_discovery_info", ParticipantEntitiesInfo_)
+    qos = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.TransientLocal, Policy.History.KeepLast(10))
+    reader = DataReader(participant, topic, qos=qos)
+    node = start_node(domain, "b0", "--duration", "4")
+    names = set()
+    deadline = time.monotonic() + 15
+    while time.monotonic() < deadline and "mount_sim" not in names:
+        for info in reader.take(N=100):
+            names.update(n.node_name for n in info.node_entities_info_seq)
+        time.sleep(0.05)
+    finish(node)
+    assert "mount_sim" in names, names
+
+
+def publish_for(writer, seconds: float, rate: float, value) -> None:
+    """Publishes value(t) → (frame_id, wrench) at `rate` against absolute deadlines."""
+    start = time.monotonic()
+    k = 0
+    while True:
+        now = time.monotonic() - start
+        if now > seconds:
+            return
+        due = k / rate
+        if now < due:
+            time.sleep(due - now)
+            continue
+        frame, w = value(due)
+        s = time.time_ns()
+        writer.write(
+            WrenchStamped_(
+                Header_(Time_(s // 1_000_000_000, s % 1_000_000_000), frame),
+                Wrench_(Vector3_(*w[:3]), Vector3_(*w[3:])),
+            )
+        )
+        k += 1
+
+
+def excitation_writer(domain: int, topic_name: str):
+    participant = DomainParticipant(domain)
+    topic = Topic(participant, topic_name, WrenchStamped_)
+    return participant, DataWriter(participant, topic, qos=Qos(Policy.Reliability.BestEffort))
+
+
+def test_a_cyclone_chirp_drives_the_simulation_and_the_bag_shows_the_resonance(tmp_path):
+    domain = 14
+    bag = tmp_path / "chirp"
+    _, writer = excitation_writer(domain, "rt/excitation/torque")
+    node = start_node(domain, "b0", "--duration", "9", "--no-excitation", "--record", str(bag))
+    time.sleep(2.0)  # discovery
+    f0, f1, duration = 300.0, 900.0, 6.0
+
+    def chirp(t):
+        phase = 2 * math.pi * (f0 * t + (f1 - f0) * t * t / (2 * duration))
+        return "drive_unit", (0.0, 0.0, 0.0, 10.0 * math.sin(phase), 0.0, 0.0)
+
+    publish_for(writer, duration, 2000.0, chirp)
+    out = finish(node)
+    accepted = int(out.split("inputs ")[1].split(" accepted")[0])
+    assert accepted > 0.8 * 2000 * duration, out
+    # The published chirp is what the node applied, and the fft of the recording finds B0's mount
+    # resonance in total F_z.
+    fft = subprocess.run(
+        [mountsim(), "fft", str(bag), "--input", "torque.x", "--output", "force.z", "--band", "500", "800",
+         "--nperseg", "4096", "--json"],
+        capture_output=True, text=True, check=True,
+    )
+    import json
+
+    peaks = [p["frequency_hz"] for p in json.loads(fft.stdout)["peaks"]]
+    assert any(abs(f - 656) < 15 for f in peaks), peaks
+
+
+def test_malformed_inputs_are_rejected_and_counted_and_the_node_keeps_ticking():
+    domain = 15
+    _, writer = excitation_writer(domain, "rt/excitation/torque")
+    node = start_node(domain, "b0", "--duration", "6")
+    time.sleep(2.0)
+    bad = [
+        ("drive_unit", (float("nan"), 0, 0, 0, 0, 0)),
+        ("drive_unit", (0, 0, 0, float("inf"), 0, 0)),
+        ("drive_unit", (0, 0, 1e30, 0, 0, 0)),
+        ("somewhere_else", (0, 0, 1.0, 0, 0, 0)),
+    ]
+    for _ in range(5):
+        for frame, w in bad:
+            s = time.time_ns()
+            writer.write(WrenchStamped_(Header_(Time_(s // 10**9, s % 10**9), frame), Wrench_(Vector3_(*w[:3]), Vector3_(*w[3:]))))
+        time.sleep(0.1)
+    out = finish(node)
+    rejected = int(out.split("accepted, ")[1].split(" rejected")[0])
+    assert rejected >= 4 * 4, out
+    assert " 24000 ticks" in out, f"the node must keep ticking: {out}"
+
+
+def test_an_actuator_step_shows_in_that_mounts_transmitted_force(tmp_path):
+    domain = 16
+    bag = tmp_path / "actuator"
+    _, writer = excitation_writer(domain, "rt/mount/mount_1/actuator")
+    node = start_node(domain, "b0", "--duration", "5", "--no-excitation", "--record", str(bag))
+    time.sleep(2.0)
+    publish_for(writer, 1.0, 200.0, lambda t: ("mount_1", (0.0, 0.0, 100.0, 0.0, 0.0, 0.0)))
+    finish(node)
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    series = {}
+    with open(next(bag.glob("*.mcap")), "rb") as f:
+        for _, channel, _, m in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            if channel.topic == "/mount/force":
+                series.setdefault(m.header.frame_id, []).append(m.wrench.force.z)
+            if channel.topic == "/excitation/applied":
+                assert m.wrench.force.z == 0.0, "an actuator is not an excitation"
+    fz = series["mount_1"]
+    preload = fz[0]
+    # The first tick after the step arrives carries its reaction in full (−100 N on the base side);
+    # the unit's own response only starts on the following ticks.
+    first = next(i for i, v in enumerate(fz) if abs(v - preload) > 50.0)
+    assert abs((fz[first] - preload) + 100.0) < 1.0, (fz[first - 1], fz[first], fz[first + 1])
+    assert all(abs(v - preload) < 1e-6 for v in fz[:first]), "nothing before the step"
+
+
+def test_sigint_during_a_live_recording_leaves_a_valid_bag(tmp_path):
+    domain = 17
+    bag = tmp_path / "live"
+    node = start_node(domain, "c1", "--record", str(bag))
+    time.sleep(4.0)
+    node.send_signal(signal.SIGINT)
+    out = finish(node)
+    assert "recorded" in out, out
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    count = 0
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+        for connection, _, raw in reader.messages():
+            reader.deserialize(raw, connection.msgtype)
+            count += 1
+    assert count > 4 * 4000, count
