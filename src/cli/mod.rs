@@ -44,6 +44,8 @@ enum Command {
     Run(simulate::RunArgs),
     /// Frequency response (Welch H1) or spectrum of a recorded bag, with peaks and anti-resonances.
     Fft(fft::FftArgs),
+    /// Republish a bag's WrenchStamped topics over DDS with the recorded timing and stamps.
+    Replay(simulate::ReplayArgs),
     /// Inspect or repair a recorded bag.
     #[command(subcommand)]
     Bag(simulate::BagCommand),
@@ -125,6 +127,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(Command::DesignMount(design)) => analysis::design_mount(&design),
         Some(Command::Run(run)) => simulate::run(&run),
         Some(Command::Bag(bag)) => simulate::bag(&bag),
+        Some(Command::Replay(args)) => simulate::replay(&args),
         Some(Command::Fft(args)) => fft::fft(&args),
         Some(Command::Bench(args)) => bench::bench(&args),
         Some(Command::Paper(args)) => paper::paper(&args),

@@ -315,3 +315,51 @@ fn info(path: &std::path::Path) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[derive(Debug, clap::Args)]
+pub struct ReplayArgs {
+    /// A bag directory or .mcap file (any rosbag2 MCAP bag with WrenchStamped topics).
+    bag: PathBuf,
+    /// Playback speed (2 = twice as fast).
+    #[arg(long, default_value_t = 1.0)]
+    rate: f64,
+    /// Start again at the end, until Ctrl-C.
+    #[arg(long = "loop")]
+    looped: bool,
+    /// Only these topics.
+    #[arg(long, num_args = 1..)]
+    topics: Vec<String>,
+    #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0)]
+    domain_id: u16,
+    #[arg(long, default_value = "")]
+    namespace: String,
+    #[arg(long, default_value = "mount_sim_replay")]
+    node_name: String,
+}
+
+pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop))
+            .context("installing the signal handler")?;
+    }
+    let options = mountsim::ros::replay::ReplayOptions {
+        bag: &args.bag,
+        rate: args.rate,
+        looped: args.looped,
+        topics: args.topics.clone(),
+        domain_id: args.domain_id,
+        namespace: args.namespace.clone(),
+        node_name: args.node_name.clone(),
+    };
+    let r = mountsim::ros::replay::replay(&options, &stop)?;
+    println!(
+        "replayed {} messages from {} ({} pass{}), last message {:.1} ms behind the recorded timing",
+        r.published,
+        args.bag.display(),
+        r.passes,
+        if r.passes == 1 { "" } else { "es" },
+        r.final_lag_ms
+    );
+    Ok(())
+}

@@ -82,7 +82,7 @@ pub enum LiveError {
     Invalid(String),
 }
 
-fn dds(e: impl std::fmt::Debug) -> LiveError {
+pub(crate) fn dds(e: impl std::fmt::Debug) -> LiveError {
     LiveError::Dds(format!("{e:?}"))
 }
 
@@ -144,7 +144,7 @@ impl Lateness {
 }
 
 /// `/ns` + `/mount/force` as a ros2-client topic name.
-fn topic_name(namespace: &str, topic: &str) -> Result<Name, LiveError> {
+pub(crate) fn topic_name(namespace: &str, topic: &str) -> Result<Name, LiveError> {
     let full = format!("{}{}", namespace.trim_end_matches('/'), topic);
     let (ns, base) = full
         .rsplit_once('/')
@@ -153,14 +153,14 @@ fn topic_name(namespace: &str, topic: &str) -> Result<Name, LiveError> {
     Name::new(ns, base).map_err(|e| LiveError::Invalid(format!("topic `{full}`: {e:?}")))
 }
 
-fn wrench_type() -> MessageTypeName {
+pub(crate) fn wrench_type() -> MessageTypeName {
     MessageTypeName::new("geometry_msgs", "WrenchStamped")
 }
 
 /// Publishers: reliable (REP 2003: reliable and best-effort subscribers both match), a deep history
 /// so that RustDDS never evicts unsent samples at 4 kHz, and a bounded wait on a full window (only
 /// the publisher thread waits, never the tick).
-fn publisher_qos() -> QosProfile {
+pub(crate) fn publisher_qos() -> QosProfile {
     QosProfile::publisher_default()
         .reliability_reliable(WhenFull::Wait(Duration::from_millis(20)))
         .durability(Durability::Volatile)

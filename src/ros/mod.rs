@@ -11,5 +11,6 @@
 
 pub mod live;
 pub mod messages;
+pub mod replay;
 
 pub use live::{LiveOptions, LiveReport};

@@ -115,17 +115,22 @@ def stamp(msg) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
+def take(reader) -> list:
+    """Data samples only: a writer going away also delivers lifecycle (invalid) samples."""
+    return [s for s in reader.take(N=10_000) if hasattr(s, "header") or hasattr(s, "node_entities_info_seq")]
+
+
 def collect(reader, seconds: float, first_timeout: float = 20.0) -> list:
     """Everything the reader receives over `seconds` after its first sample."""
     deadline = time.monotonic() + first_timeout
     received = []
     while not received:
         assert time.monotonic() < deadline, "no sample arrived"
-        received.extend(reader.take(N=10_000))
+        received.extend(take(reader))
         time.sleep(0.001)
     end = time.monotonic() + seconds
     while time.monotonic() < end:
-        batch = reader.take(N=10_000)
+        batch = take(reader)
         received.extend(batch)
         if not batch:
             time.sleep(0.0005)
@@ -168,7 +173,7 @@ def test_the_node_is_visible_in_ros_discovery_info():
     names = set()
     deadline = time.monotonic() + 15
     while time.monotonic() < deadline and "mount_sim" not in names:
-        for info in reader.take(N=100):
+        for info in take(reader):
             names.update(n.node_name for n in info.node_entities_info_seq)
         time.sleep(0.05)
     finish(node)
@@ -299,3 +304,30 @@ def test_sigint_during_a_live_recording_leaves_a_valid_bag(tmp_path):
             reader.deserialize(raw, connection.msgtype)
             count += 1
     assert count > 4 * 4000, count
+
+
+def test_replay_of_the_reference_bag_is_received_with_the_recorded_stamps_and_count():
+    domain = 18
+    bag = Path(__file__).resolve().parents[2] / "bags" / "b0_chirp_3s"
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    recorded = []
+    with open(next(bag.glob("*.mcap")), "rb") as f:
+        for _, channel, _, m in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            if channel.topic == "/mount/force":
+                recorded.append((m.header.frame_id, stamp(m), m.wrench.force.z))
+    participant = DomainParticipant(domain)
+    topic = Topic(participant, "rt/mount/force", WrenchStamped_)
+    reader = DataReader(participant, topic, qos=Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepAll))
+    player = subprocess.Popen(
+        [mountsim(), "replay", str(bag), "--domain-id", str(domain), "--topics", "/mount/force"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    received = collect(reader, 4.0)
+    out = finish(player)
+    for _ in range(10):
+        received.extend(take(reader))
+    got = sorted((m.header.frame_id, stamp(m), m.wrench.force.z) for m in received)
+    assert len(got) == len(recorded) == 36_000, (len(got), len(recorded), out)
+    assert got == sorted(recorded), "stamps, frames and values as recorded"

@@ -1,0 +1,137 @@
+//! `mountsim replay`: a bag's WrenchStamped topics republished over DDS with their recorded timing
+//! (stamps and frame ids preserved), so controllers can be fed without the simulator. Reads any
+//! rosbag2 MCAP bag, including those of `ros2 bag record`.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use ros2_client::{Context, ContextOptions, Node, NodeName, NodeOptions, Publisher};
+
+use super::live::{dds, publisher_qos, topic_name, wrench_type, LiveError};
+use super::messages::WrenchStamped;
+use crate::bag::cdr::decode_wrench_stamped;
+use crate::bag::schema::WRENCH_STAMPED;
+use crate::bag::{Bag, BagError};
+
+/// Settings of a replay.
+#[derive(Debug, Clone)]
+pub struct ReplayOptions<'a> {
+    pub bag: &'a Path,
+    /// Playback speed: 2 plays twice as fast.
+    pub rate: f64,
+    pub looped: bool,
+    /// Only these topics (all WrenchStamped topics when empty).
+    pub topics: Vec<String>,
+    pub domain_id: u16,
+    pub namespace: String,
+    pub node_name: String,
+}
+
+/// What was replayed.
+#[derive(Debug, Clone, Default)]
+pub struct ReplayReport {
+    pub published: u64,
+    pub passes: u32,
+    /// How late the last message of the last pass left against the recorded timing.
+    pub final_lag_ms: f64,
+}
+
+/// Replays until the bag ends (or, looping, until `stop`).
+pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayReport, LiveError> {
+    if !(options.rate.is_finite() && options.rate > 0.0) {
+        return Err(LiveError::Invalid(format!(
+            "--rate must be positive, got {}",
+            options.rate
+        )));
+    }
+    let bag = Bag::open(options.bag)?;
+    // First pass: which topics to publish.
+    let mut topics: BTreeMap<String, ()> = BTreeMap::new();
+    bag.for_each_message(|m| {
+        if m.type_name() == WRENCH_STAMPED
+            && (options.topics.is_empty() || options.topics.iter().any(|t| t == m.topic()))
+        {
+            topics.insert(m.topic().to_string(), ());
+        }
+        Ok(())
+    })?;
+    if topics.is_empty() {
+        return Err(LiveError::Invalid(format!(
+            "{}: no {WRENCH_STAMPED} topics to replay",
+            options.bag.display()
+        )));
+    }
+    let context =
+        Context::with_options(ContextOptions::new().domain_id(options.domain_id)).map_err(dds)?;
+    let mut node: Node = context
+        .new_node(
+            NodeName::new("/", &options.node_name).map_err(dds)?,
+            NodeOptions::new().enable_rosout(false),
+        )
+        .map_err(dds)?;
+    let mut publishers: BTreeMap<String, Publisher<WrenchStamped>> = BTreeMap::new();
+    for topic in topics.keys() {
+        let t = node
+            .create_topic(
+                &topic_name(&options.namespace, topic)?,
+                wrench_type(),
+                &publisher_qos(),
+            )
+            .map_err(dds)?;
+        publishers.insert(
+            topic.clone(),
+            node.create_publisher::<WrenchStamped>(&t, None)
+                .map_err(dds)?,
+        );
+    }
+    let spinner = node.spinner().map_err(dds)?;
+    std::thread::spawn(move || {
+        let _ = smol::block_on(spinner.spin());
+    });
+    // Give discovery a moment, as `ros2 bag play` does with its delay option.
+    std::thread::sleep(Duration::from_millis(1500));
+
+    let mut report = ReplayReport::default();
+    loop {
+        let start = Instant::now();
+        let mut first: Option<u64> = None;
+        let result = bag.for_each_message(|m| {
+            if stop.load(Ordering::Relaxed) {
+                return Err(BagError::Message("stopped".into()));
+            }
+            let Some(publisher) = publishers.get(m.topic()) else {
+                return Ok(());
+            };
+            let t0 = *first.get_or_insert(m.log_time);
+            let due = start
+                + Duration::from_secs_f64(
+                    m.log_time.saturating_sub(t0) as f64 * 1e-9 / options.rate,
+                );
+            let now = Instant::now();
+            if now < due {
+                std::thread::sleep(due - now);
+            }
+            report.final_lag_ms = Instant::now().saturating_duration_since(due).as_secs_f64() * 1e3;
+            let w = decode_wrench_stamped(m.data).map_err(|e| {
+                BagError::Message(format!("{} at {} ns: {e}", m.topic(), m.log_time))
+            })?;
+            let _ = publisher.publish(WrenchStamped::new(w.stamp_ns(), w.frame_id, &w.wrench));
+            report.published += 1;
+            Ok(())
+        });
+        match result {
+            Ok(_) => report.passes += 1,
+            Err(BagError::Message(m)) if m == "stopped" => break,
+            Err(e) => return Err(e.into()),
+        }
+        if !options.looped || stop.load(Ordering::Relaxed) {
+            break;
+        }
+    }
+    // Let the reliable writers deliver their last samples before the node goes away.
+    std::thread::sleep(Duration::from_millis(500));
+    drop(node);
+    Ok(report)
+}
