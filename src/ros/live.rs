@@ -14,7 +14,10 @@ use ros2_client::{
     QosProfile, Subscription,
 };
 
-use super::messages::WrenchStamped;
+use super::messages::{
+    DiagnosticArray, DiagnosticStatus, Header, KeyValue, Quaternion, TfMessage, Time, Transform,
+    TransformStamped, Vector3, WrenchStamped,
+};
 use crate::bag::{EXCITATION_APPLIED, MOUNT_FORCE, TOTAL_FORCE};
 use crate::config::Config;
 use crate::engine::{self, EngineKind, Sample};
@@ -105,6 +108,8 @@ struct Counters {
     accepted: AtomicU64,
     rejected: AtomicU64,
     published: AtomicU64,
+    overruns: AtomicU64,
+    dropped: AtomicU64,
 }
 
 /// Lateness histogram with 1 µs bins up to 20 ms, allocated once.
@@ -128,6 +133,12 @@ impl Lateness {
         self.bins[i] += 1;
         self.max_us = self.max_us.max(us);
         self.count += 1;
+    }
+
+    fn clear(&mut self) {
+        self.bins.iter_mut().for_each(|b| *b = 0);
+        self.max_us = 0.0;
+        self.count = 0;
     }
 
     fn percentile(&self, p: f64) -> f64 {
@@ -238,6 +249,87 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     let force_pub = publisher(&mut node, MOUNT_FORCE)?;
     let total_pub = publisher(&mut node, TOTAL_FORCE)?;
     let applied_pub = publisher(&mut node, EXCITATION_APPLIED)?;
+    let diagnostics_topic = node
+        .create_topic(
+            &topic_name(&options.namespace, "/diagnostics")?,
+            MessageTypeName::new("diagnostic_msgs", "DiagnosticArray"),
+            &publisher_qos(),
+        )
+        .map_err(dds)?;
+    let diagnostics_pub = node
+        .create_publisher::<DiagnosticArray>(&diagnostics_topic, None)
+        .map_err(dds)?;
+    // /tf_static: latched (transient local), so RViz draws each wrench at its mount whenever it joins.
+    let tf_qos = QosProfile::publisher_default()
+        .reliability_reliable(WhenFull::Wait(Duration::from_millis(100)))
+        .durability(Durability::TransientLocal)
+        .history(History::KeepLast { depth: 1 });
+    let tf_topic = node
+        .create_topic(
+            &topic_name("", "/tf_static")?,
+            MessageTypeName::new("tf2_msgs", "TFMessage"),
+            &tf_qos,
+        )
+        .map_err(dds)?;
+    let tf_pub = node
+        .create_publisher::<TfMessage>(&tf_topic, None)
+        .map_err(dds)?;
+    let now_stamp = Time::from_ns(
+        SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map(|d| d.as_nanos() as u64)
+            .unwrap_or(0),
+    );
+    let mut transforms: Vec<TransformStamped> = config
+        .mounts
+        .iter()
+        .map(|m| {
+            let [r, p, y] = m.orientation_deg.map(f64::to_radians);
+            let q = nalgebra::UnitQuaternion::from_euler_angles(r, p, y);
+            TransformStamped {
+                header: Header {
+                    stamp: now_stamp,
+                    frame_id: BASE_FRAME.into(),
+                },
+                child_frame_id: m.name.clone(),
+                transform: Transform {
+                    translation: Vector3 {
+                        x: m.position[0],
+                        y: m.position[1],
+                        z: m.position[2],
+                    },
+                    rotation: Quaternion {
+                        x: q.i,
+                        y: q.j,
+                        z: q.k,
+                        w: q.w,
+                    },
+                },
+            }
+        })
+        .collect();
+    let c = config.drive_unit.center_of_mass;
+    transforms.push(TransformStamped {
+        header: Header {
+            stamp: now_stamp,
+            frame_id: BASE_FRAME.into(),
+        },
+        child_frame_id: DRIVE_UNIT_FRAME.into(),
+        transform: Transform {
+            translation: Vector3 {
+                x: c[0],
+                y: c[1],
+                z: c[2],
+            },
+            rotation: Quaternion {
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+                w: 1.0,
+            },
+        },
+    });
+    tf_pub.publish(TfMessage { transforms }).map_err(dds)?;
     let mut subscriptions: Vec<(Slot, Subscription<WrenchStamped>, Vec<String>)> = Vec::new();
     for (i, topic) in options.excitation_topics.iter().enumerate() {
         let t = node
@@ -316,7 +408,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
 
     // Publisher (and recorder) side, fed through a pool of preallocated samples.
     const POOL: usize = 8192;
-    let (to_publisher, samples) = sync_channel::<(u64, Sample)>(POOL);
+    let (to_publisher, samples) = sync_channel::<(u64, f64, Sample)>(POOL);
     let (to_free, free) = sync_channel::<Sample>(POOL);
     for _ in 0..POOL {
         let _ = to_free.send(Sample::new(mounts));
@@ -344,6 +436,8 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     let pub_counters = Arc::clone(&counters);
     let names = mount_names.clone();
     let status = std::io::stderr().is_terminal();
+    let recording = options.record.is_some();
+    let node_name = options.node_name.clone();
     let publisher_thread = std::thread::Builder::new()
         .name("publisher".into())
         .spawn(move || {
@@ -351,7 +445,10 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
             let mut peaks = vec![0.0f64; names.len()];
             let mut last_status = Instant::now();
             let mut seen = 0u64;
-            for (stamp, sample) in samples {
+            let mut second = Lateness::new();
+            let (mut last_seen, mut last_overruns) = (0u64, 0u64);
+            for (stamp, late_us, sample) in samples {
+                second.add(late_us);
                 for ((name, w), peak) in names.iter().zip(&sample.mounts).zip(peaks.iter_mut()) {
                     let _ = force_pub.publish(WrenchStamped::new(stamp, name, w));
                     *peak = peak.max(w[0].hypot(w[1]).hypot(w[2]));
@@ -373,18 +470,55 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
                     }
                 }
                 seen += 1;
-                if status && last_status.elapsed() >= Duration::from_secs(1) {
+                let elapsed = last_status.elapsed();
+                if elapsed >= Duration::from_secs(1) {
                     last_status = Instant::now();
-                    let peaks: Vec<String> = names
-                        .iter()
-                        .zip(&peaks)
-                        .map(|(n, p)| format!("{n} {p:.1} N"))
-                        .collect();
-                    eprint!(
-                        "\r\x1b[2Kticks {seen}  published {}  peak |F|: {}",
-                        pub_counters.published.load(Ordering::Relaxed),
-                        peaks.join(", ")
-                    );
+                    let rate = (seen - last_seen) as f64 / elapsed.as_secs_f64();
+                    let overruns = pub_counters.overruns.load(Ordering::Relaxed);
+                    let dropped = pub_counters.dropped.load(Ordering::Relaxed);
+                    let (p50, p99, max) = (second.percentile(0.5), second.percentile(0.99), second.max_us);
+                    let recording_state = match (&recording_error, recording) {
+                        (Some(_), _) => "failed",
+                        (None, true) => "recording",
+                        (None, false) => "off",
+                    };
+                    let kv = |k: &str, v: String| KeyValue { key: k.into(), value: v };
+                    let worrying = overruns > last_overruns || dropped > 0 || recording_error.is_some();
+                    let diagnostics = DiagnosticArray {
+                        header: Header { stamp: Time::from_ns(stamp), frame_id: String::new() },
+                        status: vec![DiagnosticStatus {
+                            level: u8::from(worrying),
+                            name: format!("{node_name}: tick loop"),
+                            message: if worrying { "late or dropped ticks".into() } else { "OK".into() },
+                            hardware_id: "mountsim".into(),
+                            values: vec![
+                                kv("tick_rate_hz", format!("{rate:.1}")),
+                                kv("lateness_p50_us", format!("{p50:.0}")),
+                                kv("lateness_p99_us", format!("{p99:.0}")),
+                                kv("lateness_max_us", format!("{max:.0}")),
+                                kv("overruns", overruns.to_string()),
+                                kv("dropped", dropped.to_string()),
+                                kv("inputs_accepted", pub_counters.accepted.load(Ordering::Relaxed).to_string()),
+                                kv("inputs_rejected", pub_counters.rejected.load(Ordering::Relaxed).to_string()),
+                                kv("messages_published", pub_counters.published.load(Ordering::Relaxed).to_string()),
+                                kv("recording", recording_state.into()),
+                            ],
+                        }],
+                    };
+                    let _ = diagnostics_pub.publish(diagnostics);
+                    if status {
+                        let peaks: Vec<String> =
+                            names.iter().zip(&peaks).map(|(n, p)| format!("{n} {p:.1} N")).collect();
+                        eprint!(
+                            "\r\x1b[2Kticks {seen}  {rate:.0} Hz  late p50/p99/max {p50:.0}/{p99:.0}/{max:.0} µs  \
+                             overruns {overruns}  real time ×{:.2}  peak |F|: {}",
+                            rate * period_ns as f64 * 1e-9,
+                            peaks.join(", ")
+                        );
+                    }
+                    second.clear();
+                    last_seen = seen;
+                    last_overruns = overruns;
                 }
                 let _ = to_free.send(sample);
             }
@@ -416,6 +550,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
         .filter(|&p| p > 0);
     let rt_priority = options.rt_priority;
     let tick_stop = Arc::clone(&stop);
+    let tick_counters = Arc::clone(&counters);
     let tick_thread = std::thread::Builder::new()
         .name("tick".into())
         .spawn(move || -> Result<LiveReport, engine::EngineError> {
@@ -429,6 +564,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
             let mut excitations = vec![([0.0; 6], 0u64, false); excitation_count];
             let mut actuators = vec![([0.0; 6], 0u64, false); mounts];
             let (mut overruns, mut dropped) = (0u64, 0u64);
+            let tick_counters = tick_counters;
             let period = Duration::from_nanos(period_ns);
             let start = Instant::now();
             let epoch = SystemTime::now()
@@ -444,9 +580,11 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
                     std::thread::sleep(deadline - now);
                 }
                 let late = Instant::now().saturating_duration_since(deadline);
-                lateness.add(late.as_secs_f64() * 1e6);
+                let late_us = late.as_secs_f64() * 1e6;
+                lateness.add(late_us);
                 if late > period {
                     overruns += 1;
+                    tick_counters.overruns.store(overruns, Ordering::Relaxed);
                 }
                 while let Ok(input) = inputs.try_recv() {
                     let entry = match input.slot {
@@ -502,12 +640,16 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
                     Ok(mut buffer) => {
                         buffer.clone_from(&sample);
                         if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) =
-                            to_publisher.try_send((start_ns + tick * period_ns, buffer))
+                            to_publisher.try_send((start_ns + tick * period_ns, late_us, buffer))
                         {
                             dropped += 1;
+                            tick_counters.dropped.store(dropped, Ordering::Relaxed);
                         }
                     }
-                    Err(_) => dropped += 1,
+                    Err(_) => {
+                        dropped += 1;
+                        tick_counters.dropped.store(dropped, Ordering::Relaxed);
+                    }
                 }
                 tick += 1;
             }

@@ -331,3 +331,79 @@ def test_replay_of_the_reference_bag_is_received_with_the_recorded_stamps_and_co
     got = sorted((m.header.frame_id, stamp(m), m.wrench.force.z) for m in received)
     assert len(got) == len(recorded) == 36_000, (len(got), len(recorded), out)
     assert got == sorted(recorded), "stamps, frames and values as recorded"
+
+
+@dataclass
+class KeyValue_(IdlStruct, typename="diagnostic_msgs::msg::dds_::KeyValue_"):
+    key: str
+    value: str
+
+
+@dataclass
+class DiagnosticStatus_(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticStatus_"):
+    level: t.uint8
+    name: str
+    message: str
+    hardware_id: str
+    values: t.sequence[KeyValue_]
+
+
+@dataclass
+class DiagnosticArray_(IdlStruct, typename="diagnostic_msgs::msg::dds_::DiagnosticArray_"):
+    header: Header_
+    status: t.sequence[DiagnosticStatus_]
+
+
+@dataclass
+class Quaternion_(IdlStruct, typename="geometry_msgs::msg::dds_::Quaternion_"):
+    x: t.float64
+    y: t.float64
+    z: t.float64
+    w: t.float64
+
+
+@dataclass
+class Transform_(IdlStruct, typename="geometry_msgs::msg::dds_::Transform_"):
+    translation: Vector3_
+    rotation: Quaternion_
+
+
+@dataclass
+class TransformStamped_(IdlStruct, typename="geometry_msgs::msg::dds_::TransformStamped_"):
+    header: Header_
+    child_frame_id: str
+    transform: Transform_
+
+
+@dataclass
+class TFMessage_(IdlStruct, typename="tf2_msgs::msg::dds_::TFMessage_"):
+    transforms: t.sequence[TransformStamped_]
+
+
+def test_diagnostics_and_tf_static():
+    domain = 19
+    participant = DomainParticipant(domain)
+    diag = DataReader(participant, Topic(participant, "rt/diagnostics", DiagnosticArray_),
+                      qos=Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepAll))
+    latched = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.TransientLocal, Policy.History.KeepLast(1))
+    node = start_node(domain, "b0", "--duration", "5")
+    time.sleep(4.5)
+    # A late joiner still gets /tf_static: it is latched.
+    tf = DataReader(participant, Topic(participant, "rt/tf_static", TFMessage_), qos=latched)
+    statuses, transforms = [], []
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and not (statuses and transforms):
+        statuses += [s for a in diag.take(N=100) if hasattr(a, "status") for s in a.status]
+        transforms += [x for m in tf.take(N=10) if hasattr(m, "transforms") for x in m.transforms]
+        time.sleep(0.05)
+    finish(node)
+    assert statuses, "no /diagnostics"
+    values = {kv.key: kv.value for kv in statuses[-1].values}
+    assert abs(float(values["tick_rate_hz"]) - 4000.0) < 200.0, values
+    for key in ("lateness_p50_us", "lateness_p99_us", "overruns", "dropped", "inputs_rejected", "recording"):
+        assert key in values, values
+    frames = {x.child_frame_id: x for x in transforms}
+    assert set(frames) == {"mount_1", "mount_2", "mount_3", "drive_unit"}, frames.keys()
+    assert all(x.header.frame_id == "base" for x in transforms)
+    m2 = frames["mount_2"].transform.translation
+    assert (m2.x, m2.y, m2.z) == (-0.22, 0.30, -0.02)
