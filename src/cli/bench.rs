@@ -24,6 +24,167 @@ pub struct BenchArgs {
     /// Skip the 10-minute memory runs.
     #[arg(long)]
     quick: bool,
+    /// Instead: run the default model live (publishing and recording) and report tick lateness,
+    /// CPU per thread, message rate and memory over the run.
+    #[arg(long)]
+    realtime: bool,
+    /// Length of the --realtime run, s.
+    #[arg(long, default_value_t = 60.0)]
+    realtime_seconds: f64,
+}
+
+/// ((thread name, tid), CPU seconds) of every thread of a process, from /proc.
+fn thread_cpu(pid: u32) -> Vec<((String, String), f64)> {
+    // SAFETY: sysconf has no preconditions.
+    let ticks = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
+        return Vec::new();
+    };
+    tasks
+        .filter_map(|t| t.ok())
+        .filter_map(|t| {
+            let stat = std::fs::read_to_string(t.path().join("stat")).ok()?;
+            let name = stat.split('(').nth(1)?.split(')').next()?.to_string();
+            let tid = t.file_name().to_string_lossy().into_owned();
+            let rest: Vec<&str> = stat.rsplit(')').next()?.split_whitespace().collect();
+            // Fields 14 and 15 of stat (utime, stime) are 11 and 12 after the name.
+            let cpu = rest.get(11)?.parse::<f64>().ok()? + rest.get(12)?.parse::<f64>().ok()?;
+            Some(((name, tid), cpu / ticks))
+        })
+        .collect()
+}
+
+fn rss_mib(pid: u32) -> Option<f64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let kib: f64 = status
+        .lines()
+        .find(|l| l.starts_with("VmRSS:"))?
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()?;
+    Some(kib / 1024.0)
+}
+
+/// The live node for a while, measured from outside. As root it runs in a private network namespace
+/// (loopback only), so the benchmark's DDS traffic stays on this machine.
+fn realtime(args: &BenchArgs) -> anyhow::Result<()> {
+    let scratch = tempfile::tempdir()?;
+    let bag = scratch.path().join("live");
+    let exe = std::env::current_exe()?;
+    let seconds = args.realtime_seconds.to_string();
+    let run = [
+        exe.to_str().unwrap_or("mountsim"),
+        "run",
+        "--duration",
+        &seconds,
+        "--record",
+        bag.to_str().unwrap_or("live"),
+    ];
+    let namespace = format!("mountsim-bench-{}", std::process::id());
+    // SAFETY: getuid has no preconditions.
+    let isolated = unsafe { libc::getuid() } == 0
+        && Command::new("ip")
+            .args(["netns", "add", &namespace])
+            .status()
+            .is_ok_and(|s| s.success());
+    let mut command = if isolated {
+        let _ = Command::new("ip")
+            .args([
+                "netns",
+                "exec",
+                &namespace,
+                "sh",
+                "-c",
+                "ip link set lo up multicast on && ip route add 224.0.0.0/4 dev lo",
+            ])
+            .status();
+        let mut c = Command::new("ip");
+        c.args(["netns", "exec", &namespace]).args(run);
+        c
+    } else {
+        let mut c = Command::new(run[0]);
+        c.args(&run[1..]);
+        c
+    };
+    println!(
+        "live run of the default model for {seconds} s with publishing and recording{}",
+        if isolated {
+            " (in a private network namespace)"
+        } else {
+            ""
+        }
+    );
+    let mut child = command
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()?;
+    // The node's own pid (under `ip netns exec` it is exec'd in place, so the same pid).
+    let pid = child.id();
+    let started = std::time::Instant::now();
+    let (mut first_rss, mut last_rss) = (None, None);
+    // Per thread the largest CPU time seen: threads end (and leave /proc) before the process does.
+    let mut cpu: std::collections::BTreeMap<(String, String), f64> = Default::default();
+    while child.try_wait()?.is_none() {
+        std::thread::sleep(std::time::Duration::from_millis(500));
+        if let Some(r) = rss_mib(pid) {
+            if started.elapsed().as_secs_f64() > 5.0 && first_rss.is_none() {
+                first_rss = Some(r);
+            }
+            last_rss = Some(r);
+        }
+        for (name, seconds) in thread_cpu(pid) {
+            let entry = cpu.entry(name).or_insert(0.0);
+            *entry = entry.max(seconds);
+        }
+    }
+    let wall = started.elapsed().as_secs_f64();
+    let mut out = String::new();
+    if let Some(mut stdout) = child.stdout.take() {
+        std::io::Read::read_to_string(&mut stdout, &mut out)?;
+    }
+    if isolated {
+        let _ = Command::new("ip")
+            .args(["netns", "del", &namespace])
+            .status();
+    }
+    print!("{out}");
+    let field = |after: &str, until: &str| -> Option<f64> {
+        out.split(after)
+            .nth(1)?
+            .split(until)
+            .next()?
+            .trim()
+            .parse()
+            .ok()
+    };
+    if let (Some(ticks), Some(overruns)) = (field(": ", " ticks"), field("µs; ", " overruns")) {
+        println!(
+            "ticks within one period (250 µs) of their deadline: {:.3} % ({} of {} late by more)",
+            100.0 * (1.0 - overruns / ticks.max(1.0)),
+            overruns,
+            ticks
+        );
+    }
+    if let Some(messages) = field("dropped; ", " messages") {
+        println!("messages/s: {:.0}", messages / args.realtime_seconds);
+    }
+    println!("CPU per thread over the run (% of one core; threads of one name summed):");
+    let mut by_name: std::collections::BTreeMap<&str, f64> = Default::default();
+    for ((name, _), seconds) in &cpu {
+        *by_name.entry(name.as_str()).or_insert(0.0) += seconds;
+    }
+    let total: f64 = by_name.values().sum();
+    for (name, seconds) in &by_name {
+        if seconds / wall > 0.001 {
+            println!("  {name:<16} {:>6.1} %", 100.0 * seconds / wall);
+        }
+    }
+    println!("  {:<16} {:>6.1} %", "all", 100.0 * total / wall);
+    if let (Some(a), Some(b)) = (first_rss, last_rss) {
+        println!("resident memory: {a:.1} MiB after 5 s, {b:.1} MiB at the end");
+    }
+    Ok(())
 }
 
 /// Pins this thread (and threads it starts) to CPU 0, or with `false` lets it run on every CPU.
@@ -98,6 +259,9 @@ fn child_peak_rss(args: &[&str]) -> anyhow::Result<f64> {
 }
 
 pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
+    if args.realtime {
+        return realtime(args);
+    }
     let pinned = pin_to_one_core(true);
     println!(
         "engine speed: {} s simulated per run, best of {}, stepping {}",
