@@ -8,7 +8,7 @@ use std::path::Path;
 
 use super::metadata::{BagInfo, TopicCount, TopicMetadata};
 use super::reader::{read_file, Bag, MessageRef};
-use super::writer::{file_name_for, write_metadata_yaml, LIBRARY};
+use super::writer::{file_name_for, write_metadata_yaml, write_options};
 use super::BagError;
 
 /// What recovery kept.
@@ -41,11 +41,7 @@ pub fn recover(dir: &Path) -> Result<Recovered, BagError> {
         .unwrap_or_else(|| file_name_for(dir));
     let tmp = dir.join(format!("{target_name}.recovering"));
     let file = File::create(&tmp).map_err(|e| BagError::io(&tmp, e))?;
-    let mut out = mcap::WriteOptions::new()
-        .profile("ros2")
-        .library(LIBRARY)
-        .compression(Some(mcap::Compression::Zstd))
-        .compression_threads(0)
+    let mut out = write_options()
         .create(BufWriter::new(file))
         .map_err(|e| BagError::mcap(&tmp, e))?;
 

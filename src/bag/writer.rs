@@ -37,6 +37,18 @@ pub struct BagWriter {
     payload: Vec<u8>,
 }
 
+/// How every MCAP file we write is written (recordings and recovered bags alike).
+pub(crate) fn write_options() -> mcap::WriteOptions {
+    mcap::WriteOptions::new()
+        .profile("ros2")
+        .library(LIBRARY)
+        .compression(Some(mcap::Compression::Zstd))
+        // zstd's fastest level: recording must cost little next to the simulation.
+        .compression_level(1)
+        // Single-threaded compression: the same run gives the same bytes on any machine.
+        .compression_threads(0)
+}
+
 /// The bag's file name inside DIR: rosbag2 names it after the folder, `DIR_0.mcap`.
 pub fn file_name_for(dir: &Path) -> String {
     let base = dir
@@ -83,14 +95,7 @@ impl BagWriter {
         let file_name = file_name_for(dir);
         let path = dir.join(&file_name);
         let file = File::create(&path).map_err(|e| BagError::io(&path, e))?;
-        let mut mcap = mcap::WriteOptions::new()
-            .profile("ros2")
-            .library(LIBRARY)
-            .compression(Some(mcap::Compression::Zstd))
-            // zstd's fastest level: recording must cost little next to the simulation.
-            .compression_level(1)
-            // Single-threaded compression: the same run gives the same bytes on any machine.
-            .compression_threads(0)
+        let mut mcap = write_options()
             .create(BufWriter::with_capacity(1 << 16, file))
             .map_err(|e| BagError::mcap(&path, e))?;
         let text = ros2msg(WRENCH_STAMPED).unwrap_or_default();

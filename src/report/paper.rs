@@ -330,21 +330,35 @@ pub fn reproduce(
                    description: &str,
                    paper: &str,
                    unit: &str,
-                   s: Vec<f64>,
-                   v: Vec<f64>,
-                   sim: Vec<f64>| {
+                   exact: [Vec<f64>; 2],
+                   simulated: Vec<f64>| {
+        let [exact_structural, exact_viscous] = exact;
         quantities.push(Quantity {
             key: key.into(),
             description: description.into(),
             paper: paper.into(),
-            exact_structural: s,
-            exact_viscous: v,
-            simulated: sim,
+            exact_structural,
+            exact_viscous,
+            simulated,
             unit: unit.into(),
         })
     };
+    // A quantity of the exact model, with the paper's structural and with the simulation's viscous damping.
+    let both = |f: &dyn Fn(&'static str) -> Vec<f64>| [f("structural"), f("viscous")];
+    // The widest band of `a` below `b` (exact, on the fine grid) within [lo, hi].
+    let exact_band = |a: &str, b: &str, output: &str, lo: f64, hi: f64| {
+        both(&|d| {
+            widest(&bands_in(
+                &fine,
+                exact(a, output, d),
+                exact(b, output, d),
+                lo,
+                hi,
+            ))
+        })
+    };
 
-    // A0: drive-unit and mount modes.
+    // A0: drive-unit and mount modes (the same with either damping: modes are undamped).
     let a0m = modes("a0");
     let a0 = measured("a0", "force.z");
     add(
@@ -352,8 +366,7 @@ pub fn reproduce(
         "A0 drive-unit mode",
         "29.7",
         "Hz",
-        vec![a0m[0]],
-        vec![a0m[0]],
+        [vec![a0m[0]], vec![a0m[0]]],
         peak_in(&a0.frequencies_hz, &a0.measured, 10.0, 60.0)
             .into_iter()
             .collect(),
@@ -363,8 +376,7 @@ pub fn reproduce(
         "A0 mount modes (one peak in F_T)",
         "≈653",
         "Hz",
-        a0m[1..].to_vec(),
-        a0m[1..].to_vec(),
+        [a0m[1..].to_vec(), a0m[1..].to_vec()],
         peak_in(&a0.frequencies_hz, &a0.measured, 500.0, 800.0)
             .into_iter()
             .collect(),
@@ -376,8 +388,7 @@ pub fn reproduce(
         "A1 mount modes after retuning",
         "533 / 923",
         "Hz",
-        a1m[1..].to_vec(),
-        a1m[1..].to_vec(),
+        [a1m[1..].to_vec(), a1m[1..].to_vec()],
         top_peaks(&a1.frequencies_hz, &a1.measured, 400.0, 1000.0, 2),
     );
     add(
@@ -385,22 +396,12 @@ pub fn reproduce(
         "A1 below A0 in transmitted force (from, to, width)",
         "561–812",
         "Hz",
-        band_around(
-            &bands_below(
-                &fine,
-                exact("a1", "force.z", "structural"),
-                exact("a0", "force.z", "structural"),
-            ),
-            700.0,
-        ),
-        band_around(
-            &bands_below(
-                &fine,
-                exact("a1", "force.z", "viscous"),
-                exact("a0", "force.z", "viscous"),
-            ),
-            700.0,
-        ),
+        both(&|d| {
+            band_around(
+                &bands_below(&fine, exact("a1", "force.z", d), exact("a0", "force.z", d)),
+                700.0,
+            )
+        }),
         band_around(&bands_below(&grid, &a1.measured, &a0.measured), 700.0),
     );
 
@@ -411,12 +412,11 @@ pub fn reproduce(
         "B0 mount resonance in total F_z",
         "≈650",
         "Hz",
-        peak_in(&fine, exact("b0", "force.z", "structural"), 300.0, 1000.0)
-            .into_iter()
-            .collect(),
-        peak_in(&fine, exact("b0", "force.z", "viscous"), 300.0, 1000.0)
-            .into_iter()
-            .collect(),
+        both(&|d| {
+            peak_in(&fine, exact("b0", "force.z", d), 300.0, 1000.0)
+                .into_iter()
+                .collect()
+        }),
         peak_in(&b0.frequencies_hz, &b0.measured, 300.0, 1000.0)
             .into_iter()
             .collect(),
@@ -428,20 +428,7 @@ pub fn reproduce(
         "B1 below B0 in total F_z within 300–650 Hz (from, to, width)",
         "~300–630",
         "Hz",
-        widest(&bands_in(
-            &fine,
-            exact("b1", "force.z", "structural"),
-            exact("b0", "force.z", "structural"),
-            300.0,
-            650.0,
-        )),
-        widest(&bands_in(
-            &fine,
-            exact("b1", "force.z", "viscous"),
-            exact("b0", "force.z", "viscous"),
-            300.0,
-            650.0,
-        )),
+        exact_band("b1", "b0", "force.z", 300.0, 650.0),
         widest(&bands_in(&grid, &b1.measured, &b0.measured, 300.0, 650.0)),
     );
     add(
@@ -449,20 +436,15 @@ pub fn reproduce(
         "B2 below B0 in total F_z within 300–650 Hz (total width)",
         "none (worse)",
         "Hz",
-        vec![total_width(&bands_in(
-            &fine,
-            exact("b2", "force.z", "structural"),
-            exact("b0", "force.z", "structural"),
-            300.0,
-            650.0,
-        ))],
-        vec![total_width(&bands_in(
-            &fine,
-            exact("b2", "force.z", "viscous"),
-            exact("b0", "force.z", "viscous"),
-            300.0,
-            650.0,
-        ))],
+        both(&|d| {
+            vec![total_width(&bands_in(
+                &fine,
+                exact("b2", "force.z", d),
+                exact("b0", "force.z", d),
+                300.0,
+                650.0,
+            ))]
+        }),
         vec![total_width(&bands_in(
             &grid,
             &b2.measured,
@@ -494,21 +476,12 @@ pub fn reproduce(
         "C0 total F_z below B0's (peaks over 300–1000 Hz)",
         "noise floor",
         "dB",
-        vec![
-            max_db(&fine_pick(
-                exact("b0", "force.z", "structural"),
-                300.0,
-                1000.0,
-            )) - max_db(&fine_pick(
-                exact("c0", "force.z", "structural"),
-                300.0,
-                1000.0,
-            )),
-        ],
-        vec![
-            max_db(&fine_pick(exact("b0", "force.z", "viscous"), 300.0, 1000.0))
-                - max_db(&fine_pick(exact("c0", "force.z", "viscous"), 300.0, 1000.0)),
-        ],
+        both(&|d| {
+            vec![
+                max_db(&fine_pick(exact("b0", "force.z", d), 300.0, 1000.0))
+                    - max_db(&fine_pick(exact("c0", "force.z", d), 300.0, 1000.0)),
+            ]
+        }),
         vec![max_db(&pick(b0, 300.0, 1000.0)) - max_db(&pick(c0z, 300.0, 1000.0))],
     );
     let c0 = measured("c0", "force.y");
@@ -518,20 +491,7 @@ pub fn reproduce(
         "C1 below C0 in total F_y within 300–1000 Hz (from, to, width)",
         "~250 wide",
         "Hz",
-        widest(&bands_in(
-            &fine,
-            exact("c1", "force.y", "structural"),
-            exact("c0", "force.y", "structural"),
-            300.0,
-            1000.0,
-        )),
-        widest(&bands_in(
-            &fine,
-            exact("c1", "force.y", "viscous"),
-            exact("c0", "force.y", "viscous"),
-            300.0,
-            1000.0,
-        )),
+        exact_band("c1", "c0", "force.y", 300.0, 1000.0),
         widest(&bands_in(&grid, &c1.measured, &c0.measured, 300.0, 1000.0)),
     );
 

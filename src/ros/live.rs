@@ -154,6 +154,17 @@ impl Lateness {
     }
 }
 
+/// A node on its own DDS participant in `domain_id`, with rosout when asked for.
+pub(crate) fn create_node(domain_id: u16, name: &str, rosout: bool) -> Result<Node, LiveError> {
+    let context = Context::with_options(ContextOptions::new().domain_id(domain_id)).map_err(dds)?;
+    context
+        .new_node(
+            NodeName::new("/", name).map_err(dds)?,
+            NodeOptions::new().enable_rosout(rosout),
+        )
+        .map_err(dds)
+}
+
 /// `/ns` + `/mount/force` as a ros2-client topic name.
 pub(crate) fn topic_name(namespace: &str, topic: &str) -> Result<Name, LiveError> {
     let full = format!("{}{}", namespace.trim_end_matches('/'), topic);
@@ -227,14 +238,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     let com = nalgebra::Vector3::from(config.drive_unit.center_of_mass);
 
     // DDS.
-    let context =
-        Context::with_options(ContextOptions::new().domain_id(options.domain_id)).map_err(dds)?;
-    let mut node: Node = context
-        .new_node(
-            NodeName::new("/", &options.node_name).map_err(dds)?,
-            NodeOptions::new().enable_rosout(true),
-        )
-        .map_err(dds)?;
+    let mut node = create_node(options.domain_id, &options.node_name, true)?;
     let publisher = |node: &mut Node, topic: &str| -> Result<Publisher<WrenchStamped>, LiveError> {
         let t = node
             .create_topic(

@@ -7,9 +7,9 @@ use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use ros2_client::{Context, ContextOptions, Node, NodeName, NodeOptions, Publisher};
+use ros2_client::Publisher;
 
-use super::live::{dds, publisher_qos, topic_name, wrench_type, LiveError};
+use super::live::{create_node, dds, publisher_qos, topic_name, wrench_type, LiveError};
 use super::messages::WrenchStamped;
 use crate::bag::cdr::decode_wrench_stamped;
 use crate::bag::schema::WRENCH_STAMPED;
@@ -63,14 +63,7 @@ pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayRe
             options.bag.display()
         )));
     }
-    let context =
-        Context::with_options(ContextOptions::new().domain_id(options.domain_id)).map_err(dds)?;
-    let mut node: Node = context
-        .new_node(
-            NodeName::new("/", &options.node_name).map_err(dds)?,
-            NodeOptions::new().enable_rosout(false),
-        )
-        .map_err(dds)?;
+    let mut node = create_node(options.domain_id, &options.node_name, false)?;
     let mut publishers: BTreeMap<String, Publisher<WrenchStamped>> = BTreeMap::new();
     for topic in topics.keys() {
         let t = node
