@@ -2,9 +2,11 @@
 //!
 //! Data flows through the modules in this order:
 //! [`config`] (the run as YAML) → [`model`] (bodies and bushings in the base frame) →
-//! [`linear`] (the exact small-motion reference: modes, frequency response, statics) →
-//! [`sensor`] (which transmitted wrench is read) → [`spectrum`] and [`report`] (peaks, bands,
-//! CSV, plots). [`design`] retunes a mount's resonance at unchanged stiffness.
+//! [`linear`] (the exact small-motion reference: modes, frequency response, statics) and
+//! [`engine`] (time-domain: exact ZOH or rapier, driven by [`excitation`]) → [`sensor`] (which
+//! transmitted wrench is read) → [`run`] and [`ros`] (offline runs; the live ROS 2 node) →
+//! [`bag`] (rosbag2 MCAP recordings) → [`spectrum`] and [`report`] (FFT, peaks, bands, CSV, plots,
+//! the paper reproduced). [`design`] retunes mounts and sweeps designs.
 
 pub mod bag;
 pub mod config;
