@@ -123,7 +123,7 @@ fn zoh_response_approaches_the_continuous_one_at_low_frequency() {
 }
 
 #[test]
-fn rapier_modes_match_the_exact_model_within_0_1_percent_or_the_integrator_dispersion() {
+fn rapier_modes_match_the_exact_model_within_0_1_percent_at_each_configs_substeps() {
     for name in ["a0", "a1", "b0", "c1"] {
         let config = config(name);
         let linear = LinearModel::new(&config);
@@ -141,19 +141,14 @@ fn rapier_modes_match_the_exact_model_within_0_1_percent_or_the_integrator_dispe
             exact.len(),
             "{name}: one discrete mode per coordinate"
         );
-        let substep = 1.0 / (RATE * f64::from(config.simulation.substeps));
         for (m, f) in identified.iter().zip(&exact) {
             let err = (m.frequency_hz - f).abs() / f;
-            // 0.1 %, except where symplectic Euler's own dispersion (ωh)²/24 is larger: at 8 substeps
-            // that is a1's and c1's ≈923 Hz modes (0.137 %); `--substeps auto` brings them under 0.1 %.
-            let dispersion = (2.0 * std::f64::consts::PI * f * substep).powi(2) / 24.0;
-            let tolerance = 1e-3_f64.max(1.1 * dispersion);
             assert!(
-                err < tolerance,
-                "{name}: engine {} Hz vs exact {f} Hz ({:.4} %, tolerance {:.4} %)",
+                err < 1e-3,
+                "{name} at {} substeps: engine {} Hz vs exact {f} Hz ({:.4} %)",
+                config.simulation.substeps,
                 m.frequency_hz,
-                100.0 * err,
-                100.0 * tolerance
+                100.0 * err
             );
         }
     }
