@@ -121,7 +121,10 @@ fn the_bag_says_what_produced_it() {
     let run = &meta[RUN_METADATA];
     assert_eq!(run["config_name"], "c1");
     assert_eq!(run["engine"], "rapier");
-    assert_eq!(run["substeps"], "10", "c1 asks for 10 substeps for its 923 Hz mode");
+    assert_eq!(
+        run["substeps"], "10",
+        "c1 asks for 10 substeps for its 923 Hz mode"
+    );
     let embedded = Config::from_yaml_str(&run["config"], "embedded").unwrap();
     assert_eq!(embedded, config);
     assert_eq!(meta["rosbag2"]["ROS_DISTRO"], "humble");
