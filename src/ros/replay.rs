@@ -123,8 +123,9 @@ pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayRe
             break;
         }
     }
-    // Let the reliable writers deliver their last samples before the node goes away.
-    std::thread::sleep(Duration::from_millis(500));
+    // Let the reliable writers deliver (and have acknowledged) their last samples before the node goes
+    // away: deleting a writer drops what is still unacknowledged.
+    std::thread::sleep(Duration::from_secs(2));
     drop(node);
     Ok(report)
 }

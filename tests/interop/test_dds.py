@@ -326,8 +326,11 @@ def test_replay_of_the_reference_bag_is_received_with_the_recorded_stamps_and_co
     )
     received = collect(reader, 4.0)
     out = finish(player)
-    for _ in range(10):
+    # The last samples may still be in flight when the player exits: keep reading a little.
+    deadline = time.monotonic() + 5
+    while len(received) < len(recorded) and time.monotonic() < deadline:
         received.extend(take(reader))
+        time.sleep(0.01)
     got = sorted((m.header.frame_id, stamp(m), m.wrench.force.z) for m in received)
     assert len(got) == len(recorded) == 36_000, (len(got), len(recorded), out)
     assert got == sorted(recorded), "stamps, frames and values as recorded"
