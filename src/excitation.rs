@@ -328,18 +328,22 @@ mod tests {
             },
             fs,
         );
-        // At t = 5 s the chirp is at 501 Hz: one period is ~1996 samples at 1 MHz. Count zero crossings
-        // over 0.1 s around it.
+        // At t = 5 s the chirp is at 501 Hz: one period is ~1996 samples at 1 MHz. Count upward zero
+        // crossings over 0.1 s around it.
         let start = (4.95 * fs) as u64;
-        let mut crossings: i64 = 0;
-        let mut last = chirp.sample(start)[2];
-        for k in start + 1..start + (0.1 * fs) as u64 {
-            let v = chirp.sample(k)[2];
-            if last <= 0.0 && v > 0.0 {
-                crossings += 1;
+        let cycles = |e: &mut Excitation, component: usize| -> i64 {
+            let mut crossings = 0;
+            let mut last = e.sample(start)[component];
+            for k in start + 1..start + (0.1 * fs) as u64 {
+                let v = e.sample(k)[component];
+                if last <= 0.0 && v > 0.0 {
+                    crossings += 1;
+                }
+                last = v;
             }
-            last = v;
-        }
+            crossings
+        };
+        let crossings = cycles(&mut chirp, 2);
         assert!(
             (crossings - 50).abs() <= 1,
             "{crossings} cycles in 0.1 s at 501 Hz"
@@ -363,15 +367,7 @@ mod tests {
             fs,
         );
         // At t = 5 s: 3000 rpm = 50 rev/s, 8th order = 400 Hz → 40 cycles in 0.1 s.
-        let mut crossings: i64 = 0;
-        let mut last = runup.sample(start)[3];
-        for k in start + 1..start + (0.1 * fs) as u64 {
-            let v = runup.sample(k)[3];
-            if last <= 0.0 && v > 0.0 {
-                crossings += 1;
-            }
-            last = v;
-        }
+        let crossings = cycles(&mut runup, 3);
         assert!((crossings - 40).abs() <= 1, "{crossings}");
 
         let mut tones = Excitation::single(

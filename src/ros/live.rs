@@ -165,6 +165,23 @@ pub(crate) fn create_node(domain_id: u16, name: &str, rosout: bool) -> Result<No
         .map_err(dds)
 }
 
+/// A WrenchStamped publisher on `namespace` + `topic` with the node's publisher QoS.
+pub(crate) fn wrench_publisher(
+    node: &mut Node,
+    namespace: &str,
+    topic: &str,
+) -> Result<Publisher<WrenchStamped>, LiveError> {
+    let t = node
+        .create_topic(
+            &topic_name(namespace, topic)?,
+            wrench_type(),
+            &publisher_qos(),
+        )
+        .map_err(dds)?;
+    node.create_publisher::<WrenchStamped>(&t, None)
+        .map_err(dds)
+}
+
 /// `/ns` + `/mount/force` as a ros2-client topic name.
 pub(crate) fn topic_name(namespace: &str, topic: &str) -> Result<Name, LiveError> {
     let full = format!("{}{}", namespace.trim_end_matches('/'), topic);
@@ -239,17 +256,8 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
 
     // DDS.
     let mut node = create_node(options.domain_id, &options.node_name, true)?;
-    let publisher = |node: &mut Node, topic: &str| -> Result<Publisher<WrenchStamped>, LiveError> {
-        let t = node
-            .create_topic(
-                &topic_name(&options.namespace, topic)?,
-                wrench_type(),
-                &publisher_qos(),
-            )
-            .map_err(dds)?;
-        node.create_publisher::<WrenchStamped>(&t, None)
-            .map_err(dds)
-    };
+    let publisher =
+        |node: &mut Node, topic: &str| wrench_publisher(node, &options.namespace, topic);
     let force_pub = publisher(&mut node, MOUNT_FORCE)?;
     let total_pub = publisher(&mut node, TOTAL_FORCE)?;
     let applied_pub = publisher(&mut node, EXCITATION_APPLIED)?;

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use ros2_client::Publisher;
 
-use super::live::{create_node, dds, publisher_qos, topic_name, wrench_type, LiveError};
+use super::live::{create_node, dds, wrench_publisher, LiveError};
 use super::messages::WrenchStamped;
 use crate::bag::cdr::decode_wrench_stamped;
 use crate::bag::schema::WRENCH_STAMPED;
@@ -66,17 +66,9 @@ pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayRe
     let mut node = create_node(options.domain_id, &options.node_name, false)?;
     let mut publishers: BTreeMap<String, Publisher<WrenchStamped>> = BTreeMap::new();
     for topic in topics.keys() {
-        let t = node
-            .create_topic(
-                &topic_name(&options.namespace, topic)?,
-                wrench_type(),
-                &publisher_qos(),
-            )
-            .map_err(dds)?;
         publishers.insert(
             topic.clone(),
-            node.create_publisher::<WrenchStamped>(&t, None)
-                .map_err(dds)?,
+            wrench_publisher(&mut node, &options.namespace, topic)?,
         );
     }
     let spinner = node.spinner().map_err(dds)?;
