@@ -42,18 +42,24 @@ def record(tmp: Path, name: str, config: str, engine: str, seconds: float) -> Pa
     return bag
 
 
-def killed_and_recovered(tmp: Path) -> Path:
-    bag = tmp / "killed"
+def start_long_run(bag: Path, config: str, size: int) -> subprocess.Popen:
+    """A 10-minute offline recording, returned once its bag has grown past `size` bytes."""
     child = subprocess.Popen(
-        [mountsim(), "run", "c1", "--offline", "--duration", "600", "--record", str(bag)],
+        [mountsim(), "run", config, "--offline", "--duration", "600", "--record", str(bag)],
         stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
     )
-    file = bag / "killed_0.mcap"
+    file = bag / f"{bag.name}_0.mcap"
     deadline = time.monotonic() + 120
-    while not file.exists() or file.stat().st_size < 3_000_000:
+    while not file.exists() or file.stat().st_size < size:
         assert time.monotonic() < deadline, "the run did not grow its bag"
         time.sleep(0.05)
+    return child
+
+
+def killed_and_recovered(tmp: Path) -> Path:
+    bag = tmp / "killed"
+    child = start_long_run(bag, "c1", 3_000_000)
     child.send_signal(signal.SIGKILL)
     child.wait()
     run("bag", "recover", str(bag))
@@ -62,16 +68,7 @@ def killed_and_recovered(tmp: Path) -> Path:
 
 def interrupted(tmp: Path) -> Path:
     bag = tmp / "interrupted"
-    child = subprocess.Popen(
-        [mountsim(), "run", "b0", "--offline", "--duration", "600", "--record", str(bag)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-    )
-    file = bag / "interrupted_0.mcap"
-    deadline = time.monotonic() + 120
-    while not file.exists() or file.stat().st_size < 2_000_000:
-        assert time.monotonic() < deadline, "the run did not grow its bag"
-        time.sleep(0.05)
+    child = start_long_run(bag, "b0", 2_000_000)
     child.send_signal(signal.SIGINT)
     assert child.wait(timeout=60) == 0, child.stderr.read()
     return bag
