@@ -7,94 +7,10 @@
 use std::f64::consts::PI;
 
 use crate::config::{self, Component, Signal};
+use crate::signal::{Biquad, Gaussian};
 
 /// A wrench in (force N, torque N·m) order, base axes.
 pub type Wrench = [f64; 6];
-
-/// SplitMix64: a small, fast, well-mixed generator. Seeded runs must be reproducible on every
-/// machine, so we own the algorithm rather than depend on a crate's choice.
-#[derive(Debug, Clone)]
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in (0, 1].
-    fn uniform(&mut self) -> f64 {
-        ((self.next_u64() >> 11) as f64 + 1.0) / (1u64 << 53) as f64
-    }
-}
-
-/// Standard normal samples by Box–Muller, seeded.
-#[derive(Debug, Clone)]
-pub struct Gaussian {
-    rng: SplitMix64,
-    spare: Option<f64>,
-}
-
-impl Gaussian {
-    pub fn new(seed: u64) -> Self {
-        Gaussian {
-            rng: SplitMix64(seed),
-            spare: None,
-        }
-    }
-
-    pub fn sample(&mut self) -> f64 {
-        if let Some(v) = self.spare.take() {
-            return v;
-        }
-        let r = (-2.0 * self.rng.uniform().ln()).sqrt();
-        let theta = 2.0 * PI * self.rng.uniform();
-        self.spare = Some(r * theta.sin());
-        r * theta.cos()
-    }
-}
-
-/// A second-order IIR section (RBJ biquad), direct form I.
-#[derive(Debug, Clone, Copy)]
-struct Biquad {
-    b: [f64; 3],
-    a: [f64; 2],
-    x: [f64; 2],
-    y: [f64; 2],
-}
-
-impl Biquad {
-    /// Butterworth (Q = 1/√2) low- or high-pass at `f` Hz, sample rate `fs`.
-    fn butterworth(f: f64, fs: f64, high_pass: bool) -> Self {
-        let w0 = 2.0 * PI * f / fs;
-        let alpha = w0.sin() / (2.0 * std::f64::consts::FRAC_1_SQRT_2);
-        let cos = w0.cos();
-        let a0 = 1.0 + alpha;
-        let (b0, b1) = if high_pass {
-            ((1.0 + cos) / 2.0, -(1.0 + cos))
-        } else {
-            ((1.0 - cos) / 2.0, 1.0 - cos)
-        };
-        Biquad {
-            b: [b0 / a0, b1 / a0, b0 / a0],
-            a: [-2.0 * cos / a0, (1.0 - alpha) / a0],
-            x: [0.0; 2],
-            y: [0.0; 2],
-        }
-    }
-
-    fn process(&mut self, x: f64) -> f64 {
-        let y = self.b[0] * x + self.b[1] * self.x[0] + self.b[2] * self.x[1]
-            - self.a[0] * self.y[0]
-            - self.a[1] * self.y[1];
-        self.x = [x, self.x[0]];
-        self.y = [y, self.y[0]];
-        y
-    }
-}
 
 /// Gaussian noise through a 4th-order Butterworth band-pass (two high-pass and two low-pass
 /// sections), scaled so its stationary RMS is the requested one.

@@ -19,4 +19,5 @@ pub mod report;
 pub mod ros;
 pub mod run;
 pub mod sensor;
+pub mod signal;
 pub mod spectrum;

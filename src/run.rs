@@ -2,7 +2,8 @@
 //!
 //! Per tick the bag gets one `/mount/force` message per mount (frame_id = mount name), one
 //! `/mount/total_force` (frame `base`) and one `/excitation/applied` (frame `drive_unit`), all with the
-//! tick's stamp: start + tick × period, exactly.
+//! tick's stamp: start + tick × period, exactly. When a mount has a load-cell model, `/mount/force`
+//! is what the load cells read and `/mount/force_ideal` (same layout) keeps the ideal wrench.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -10,12 +11,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use crate::bag::{
-    BagError, BagWriter, TopicId, EXCITATION_APPLIED, MOUNT_FORCE, RUN_METADATA, TOTAL_FORCE,
+    BagError, BagWriter, TopicId, EXCITATION_APPLIED, MOUNT_FORCE, MOUNT_FORCE_IDEAL, RUN_METADATA,
+    TOTAL_FORCE,
 };
 use crate::config::Config;
 use crate::engine::{self, Engine, EngineError, EngineKind, Sample};
 use crate::excitation::Excitation;
 use crate::model::{BASE_FRAME, DRIVE_UNIT_FRAME};
+use crate::sensor::LoadCells;
 
 /// Offline runs start at this stamp (2023-11-14T22:13:20Z) so that the same run gives the same bag.
 pub const OFFLINE_EPOCH_NS: u64 = 1_700_000_000_000_000_000;
@@ -65,6 +68,8 @@ pub struct Recorder {
     mount_topic: TopicId,
     total_topic: TopicId,
     applied_topic: TopicId,
+    /// `/mount/force_ideal`, when the load cells make `/mount/force` differ from it.
+    ideal_topic: Option<TopicId>,
     mount_names: Vec<String>,
 }
 
@@ -80,6 +85,11 @@ impl Recorder {
         let mount_topic = writer.add_topic(MOUNT_FORCE)?;
         let total_topic = writer.add_topic(TOTAL_FORCE)?;
         let applied_topic = writer.add_topic(EXCITATION_APPLIED)?;
+        let ideal_topic = if config.has_load_cells() {
+            Some(writer.add_topic(MOUNT_FORCE_IDEAL)?)
+        } else {
+            None
+        };
         let mut entries = settings;
         entries.insert("config".into(), config.to_yaml());
         entries.insert("config_name".into(), config.name.clone());
@@ -94,6 +104,7 @@ impl Recorder {
             mount_topic,
             total_topic,
             applied_topic,
+            ideal_topic,
             mount_names: config.mounts.iter().map(|m| m.name.clone()).collect(),
         })
     }
@@ -103,6 +114,11 @@ impl Recorder {
         for (name, wrench) in self.mount_names.iter().zip(&sample.mounts) {
             self.writer
                 .write_wrench(self.mount_topic, stamp_ns, name, wrench)?;
+        }
+        if let Some(topic) = self.ideal_topic {
+            for (name, wrench) in self.mount_names.iter().zip(&sample.ideal) {
+                self.writer.write_wrench(topic, stamp_ns, name, wrench)?;
+            }
         }
         self.writer
             .write_wrench(self.total_topic, stamp_ns, BASE_FRAME, &sample.total)?;
@@ -333,6 +349,7 @@ impl OfflineRun<'_> {
         };
         let mut excitation = Excitation::new(&self.config.excitation, rate);
         let mut sample = Sample::new(engine.mounts());
+        let mut load_cells = LoadCells::new(self.config);
         let total = (self.duration_s * rate).round() as u64;
         let started = Instant::now();
         let mut ending = Ending::Completed;
@@ -347,6 +364,7 @@ impl OfflineRun<'_> {
                 failure = Some(e);
                 break;
             }
+            load_cells.measure(&mut sample);
             if let Some(r) = recorder.as_mut() {
                 r.record(OFFLINE_EPOCH_NS + tick * period_ns, &sample)?;
             }

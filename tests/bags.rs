@@ -453,3 +453,107 @@ fn bag_info_summarises() {
     );
     assert!(text.contains("messages:  8000"), "{text}");
 }
+
+#[test]
+fn load_cells_publish_what_a_sensor_reads_and_the_bag_keeps_the_ideal_force() {
+    use mountsim::bag::MOUNT_FORCE_IDEAL;
+    use mountsim::config::{ForceTorque, LoadCell};
+    use mountsim::sensor::LoadCells;
+    use mountsim::spectrum::from_bag::{welch_from_bag, Signal};
+
+    let mut config = config("b0");
+    config.mounts[0].sensor = Some(LoadCell {
+        bandwidth_hz: Some(500.0),
+        // Small next to the force spectrum's floor, so that H is estimated to 0.1 dB in 4 s
+        // where the coherence is above 0.9999 (statistical error ≈ √(1 − γ²)/√(2·segments) ≈ 0.03 dB).
+        noise_std: ForceTorque {
+            force: 1e-4,
+            torque: 1e-5,
+        },
+        bias: ForceTorque {
+            force: [0.0, 0.0, 3.0],
+            torque: [0.0; 3],
+        },
+    });
+    config.simulation.seed = 11;
+    // Stationary broadband excitation: a chirp's sweep would bias the ratio by the filter's delay.
+    config.excitation = serde_yaml::from_str(
+        "[{component: torque.x, signal: {type: noise, band_hz: [20.0, 1500.0], rms: 10.0, seed: 3}}]",
+    )
+    .unwrap();
+    let mut ideal_config = config.clone();
+    ideal_config.mounts[0].sensor = None;
+    let dir = tempfile::tempdir().unwrap();
+    let bag_dir = dir.path().join("cells");
+    record(&config, EngineKind::Linear, 4.0, &bag_dir);
+    let plain = dir.path().join("plain");
+    record(&ideal_config, EngineKind::Linear, 0.5, &plain);
+    assert!(
+        read_all(&plain)
+            .iter()
+            .all(|m| m.topic != MOUNT_FORCE_IDEAL),
+        "ideal sensors: no second topic"
+    );
+
+    let messages = read_all(&bag_dir);
+    let on =
+        |topic: &str| -> Vec<&Message> { messages.iter().filter(|m| m.topic == topic).collect() };
+    let (measured, ideal) = (on(MOUNT_FORCE), on(MOUNT_FORCE_IDEAL));
+    assert_eq!(measured.len(), ideal.len());
+    assert_eq!(measured.len(), 3 * 16_000);
+    // The ideal topic is the engine's output, as the sensor-free run records it on /mount/force.
+    let plain_forces: Vec<[f64; 6]> = read_all(&plain)
+        .into_iter()
+        .filter(|m| m.topic == MOUNT_FORCE)
+        .map(|m| m.wrench)
+        .collect();
+    for (i, (m, p)) in ideal.iter().zip(&plain_forces).enumerate() {
+        assert_eq!(m.wrench, *p, "ideal message {i}");
+    }
+    // Mounts without a sensor read the ideal force; mount_1's reading is the load cell applied to it.
+    let mut cells = LoadCells::new(&config);
+    let mut sample = Sample::new(3);
+    for (tick, (m, i)) in measured.chunks(3).zip(ideal.chunks(3)).enumerate() {
+        for k in 0..3 {
+            assert_eq!((m[k].stamp, &m[k].frame), (i[k].stamp, &i[k].frame));
+            sample.mounts[k] = i[k].wrench;
+        }
+        cells.measure(&mut sample);
+        for k in 0..3 {
+            assert_eq!(m[k].wrench, sample.mounts[k], "tick {tick} mount {k}");
+        }
+        assert_eq!(m[1].wrench, i[1].wrench);
+    }
+
+    // Offline FFT sees the load cell's low-pass: from ideal to measured force, H = the Butterworth's.
+    let bag = Bag::open(&bag_dir).unwrap();
+    let signal = |topic: &str| Signal {
+        topic: topic.into(),
+        frame_id: Some("mount_1".into()),
+        component: "force.z".parse().unwrap(),
+    };
+    let s = welch_from_bag(
+        &bag,
+        Some(&signal(MOUNT_FORCE_IDEAL)),
+        &signal(MOUNT_FORCE),
+        4096,
+    )
+    .unwrap()
+    .spectra;
+    let mut checked = 0;
+    for k in 0..s.frequencies_hz.len() {
+        let f = s.frequencies_hz[k];
+        if !(50.0..=1400.0).contains(&f) || s.coherence[k] < 0.9999 {
+            continue;
+        }
+        let exact = cells.gain(0, f, config.simulation.rate_hz);
+        let db = 20.0 * (s.h1[k].norm() / exact).log10();
+        assert!(
+            db.abs() < 0.1,
+            "{f} Hz: |H| {:.4}, exact {exact:.4}",
+            s.h1[k].norm()
+        );
+        checked += 1;
+    }
+    assert!(checked > 500, "only {checked} bins compared");
+}

@@ -15,6 +15,9 @@ pub use writer::{BagWriter, TopicId};
 
 /// Topic of each mount's transmitted wrench (frame_id = mount name).
 pub const MOUNT_FORCE: &str = "/mount/force";
+/// Topic of each mount's ideal transmitted wrench, recorded (and published) only when a mount has a
+/// load-cell model: then `/mount/force` carries what the load cells read.
+pub const MOUNT_FORCE_IDEAL: &str = "/mount/force_ideal";
 /// Topic of the sum over mounts (frame `base`, moments about the base origin).
 pub const TOTAL_FORCE: &str = "/mount/total_force";
 /// Topic of the wrench applied to the drive unit (frame `drive_unit`).

@@ -44,6 +44,13 @@ pub struct Config {
     pub simulation: Simulation,
 }
 
+impl Config {
+    /// Whether some mount has a load-cell model (so measured and ideal forces differ).
+    pub fn has_load_cells(&self) -> bool {
+        self.mounts.iter().any(|m| m.sensor.is_some())
+    }
+}
+
 /// Time-domain settings; the command line can override each.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -54,6 +61,13 @@ pub struct Simulation {
     /// Rapier steps per tick.
     #[serde(default = "Simulation::default_substeps")]
     pub substeps: u32,
+    /// Seed of the virtual sensors' noise: the same seed gives the same run.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub seed: u64,
+}
+
+fn is_zero(v: &u64) -> bool {
+    *v == 0
 }
 
 impl Simulation {
@@ -76,6 +90,7 @@ impl Default for Simulation {
         Simulation {
             rate_hz: Simulation::default_rate(),
             substeps: Simulation::default_substeps(),
+            seed: 0,
         }
     }
 }
@@ -173,6 +188,37 @@ pub struct Mount {
     pub base_bushing: Bushing,
     /// Element between the ring and the drive unit.
     pub unit_bushing: Bushing,
+    /// The mount's load cell: noise, bias and bandwidth of what `/mount/force` reads. Without it
+    /// the sensor is ideal.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sensor: Option<LoadCell>,
+}
+
+/// A load cell's imperfections, applied in the published axes (base axes, at the mount). Each is
+/// off when omitted. Order: low-pass, then bias, then noise (so `noise_std` is what you read).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LoadCell {
+    /// −3 dB bandwidth of a 2nd-order Butterworth low-pass (a conditioning amplifier's), Hz;
+    /// below half the tick rate.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bandwidth_hz: Option<f64>,
+    /// Standard deviation of white Gaussian noise on each component.
+    #[serde(default)]
+    pub noise_std: ForceTorque<f64>,
+    /// Constant offset of each component.
+    #[serde(default)]
+    pub bias: ForceTorque<[f64; 3]>,
+}
+
+/// A value for the force part (N) and one for the torque part (N·m) of a wrench.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ForceTorque<T> {
+    #[serde(default)]
+    pub force: T,
+    #[serde(default)]
+    pub torque: T,
 }
 
 /// A 6-DOF linear visco-elastic element, diagonal in the mount frame.

@@ -71,6 +71,25 @@ impl Checker {
         }
     }
 
+    fn load_cell(&mut self, field: &str, cell: &super::LoadCell, rate_hz: f64) {
+        if let Some(f) = cell.bandwidth_hz {
+            let field = format!("{field}.bandwidth_hz");
+            if self.finite(&field, f) && !(f > 0.0 && f < 0.5 * rate_hz) {
+                self.fail(
+                    field,
+                    format!(
+                        "must be above 0 and below half the tick rate ({} Hz), got {f}",
+                        0.5 * rate_hz
+                    ),
+                );
+            }
+        }
+        self.non_negative(&format!("{field}.noise_std.force"), cell.noise_std.force);
+        self.non_negative(&format!("{field}.noise_std.torque"), cell.noise_std.torque);
+        self.vector(&format!("{field}.bias.force"), &cell.bias.force);
+        self.vector(&format!("{field}.bias.torque"), &cell.bias.torque);
+    }
+
     fn vector(&mut self, field: &str, values: &[f64]) {
         for (i, v) in values.iter().enumerate() {
             self.finite(&format!("{field}[{i}]"), *v);
@@ -287,6 +306,9 @@ pub(super) fn validate(config: &Config) -> Vec<FieldError> {
         check.locked(&format!("{field}.locked"), &mount.locked);
         check.bushing(&format!("{field}.base_bushing"), &mount.base_bushing);
         check.bushing(&format!("{field}.unit_bushing"), &mount.unit_bushing);
+        if let Some(cell) = &mount.sensor {
+            check.load_cell(&format!("{field}.sensor"), cell, config.simulation.rate_hz);
+        }
     }
 
     let sim = &config.simulation;

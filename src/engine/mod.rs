@@ -27,7 +27,10 @@ pub struct Sample {
     /// Each mount's transmitted wrench: its base-side bushing's wrench on the base, base axes, at the
     /// mount's position (N, N·m).
     pub mounts: Vec<Wrench>,
-    /// Sum over mounts, moments about the base origin.
+    /// Each mount's ideal transmitted wrench, kept here when `mounts` holds what the load cells read
+    /// (see [`crate::sensor::LoadCells`]); engines do not write it.
+    pub ideal: Vec<Wrench>,
+    /// Sum over mounts of the ideal wrenches, moments about the base origin.
     pub total: Wrench,
     /// The wrench applied to the drive unit during this tick (drive_unit frame).
     pub applied: Wrench,
@@ -38,6 +41,7 @@ impl Sample {
         Sample {
             tick: 0,
             mounts: vec![[0.0; 6]; mounts],
+            ideal: vec![[0.0; 6]; mounts],
             total: [0.0; 6],
             applied: [0.0; 6],
         }

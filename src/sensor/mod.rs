@@ -71,3 +71,7 @@ impl FromStr for Sensor {
         })
     }
 }
+
+mod load_cell;
+
+pub use load_cell::LoadCells;
