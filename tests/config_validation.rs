@@ -215,3 +215,52 @@ fn unknown_file_or_model_is_an_error_not_a_panic() {
     let e = Config::from_yaml_str(": : :", "garbage.yaml").unwrap_err();
     assert!(e.to_string().starts_with("garbage.yaml"), "{e}");
 }
+
+const MOUNT_2: &str = "  - name: mount_2                      # rear left, high\n";
+
+fn with_sensor(sensor: &str) -> String {
+    format!("{MOUNT_2}    sensor: {sensor}\n")
+}
+
+#[test]
+fn load_cell_bandwidth_must_be_below_nyquist() {
+    let e = reject(MOUNT_2, &with_sensor("{bandwidth_hz: 2000.0}"));
+    assert_names(
+        &e,
+        "mounts[1].sensor.bandwidth_hz",
+        "below half the tick rate (2000 Hz)",
+    );
+    let e = reject(MOUNT_2, &with_sensor("{bandwidth_hz: .nan}"));
+    assert_names(&e, "mounts[1].sensor.bandwidth_hz", "finite");
+}
+
+#[test]
+fn load_cell_noise_and_bias_must_be_sound() {
+    let e = reject(MOUNT_2, &with_sensor("{noise_std: {force: -1.0}}"));
+    assert_names(&e, "mounts[1].sensor.noise_std.force", "negative");
+    let e = reject(MOUNT_2, &with_sensor("{bias: {torque: [0.0, .inf, 0.0]}}"));
+    assert_names(&e, "mounts[1].sensor.bias.torque[1]", "finite");
+    let e = reject(MOUNT_2, &with_sensor("{noise: 1.0}"));
+    assert!(e.to_string().contains("unknown field `noise`"), "{e}");
+}
+
+#[test]
+fn a_load_cell_config_loads_and_round_trips() {
+    let text = BASE.replacen(
+        MOUNT_2,
+        &with_sensor("{bandwidth_hz: 1000.0, noise_std: {force: 0.5, torque: 0.01}, bias: {force: [0.0, 0.0, 2.0]}}"),
+        1,
+    ) + "simulation: {seed: 42}\n";
+    let config = Config::from_yaml_str(&text, "sensor.yaml").unwrap();
+    let cell = config.mounts[1].sensor.unwrap();
+    assert_eq!(
+        (cell.bandwidth_hz, cell.noise_std.force, cell.bias.force[2]),
+        (Some(1000.0), 0.5, 2.0)
+    );
+    assert_eq!(config.simulation.seed, 42);
+    assert!(config.has_load_cells());
+    assert_eq!(
+        Config::from_yaml_str(&config.to_yaml(), "again").unwrap(),
+        config
+    );
+}
