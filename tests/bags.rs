@@ -519,8 +519,8 @@ fn load_cells_publish_what_a_sensor_reads_and_the_bag_keeps_the_ideal_force() {
             sample.mounts[k] = i[k].wrench;
         }
         cells.measure(&mut sample);
-        for k in 0..3 {
-            assert_eq!(m[k].wrench, sample.mounts[k], "tick {tick} mount {k}");
+        for (k, (m, expected)) in m.iter().zip(&sample.mounts).enumerate() {
+            assert_eq!(m.wrench, *expected, "tick {tick} mount {k}");
         }
         assert_eq!(m[1].wrench, i[1].wrench);
     }

@@ -4,6 +4,8 @@
 
 use std::path::Path;
 use std::process::Command;
+
+use anyhow::Context;
 use std::sync::atomic::AtomicBool;
 
 use mountsim::config::Config;
@@ -68,19 +70,65 @@ fn rss_mib(pid: u32) -> Option<f64> {
 
 /// The live node for a while, measured from outside. As root it runs in a private network namespace
 /// (loopback only), so the benchmark's DDS traffic stays on this machine.
+/// The machine's own floor: a thread that only sleeps to 250 µs absolute deadlines (1 µs timer
+/// slack, as the tick thread) — the share of wake-ups more than a period late, p99, p99.9, max (µs).
+fn bare_timer_floor(seconds: f64) -> (f64, f64, f64, f64) {
+    let handle = std::thread::spawn(move || {
+        // SAFETY: prctl with PR_SET_TIMERSLACK and a value.
+        unsafe {
+            libc::prctl(libc::PR_SET_TIMERSLACK, 1u64);
+        }
+        let period = std::time::Duration::from_micros(250);
+        let ticks = (seconds * 4000.0) as u32;
+        let mut late = Vec::with_capacity(ticks as usize);
+        let start = std::time::Instant::now();
+        for k in 0..ticks {
+            let deadline = start + period * k;
+            let now = std::time::Instant::now();
+            if now < deadline {
+                std::thread::sleep(deadline - now);
+            }
+            late.push(deadline.elapsed().as_secs_f64() * 1e6);
+        }
+        late
+    });
+    let mut late = handle.join().unwrap_or_default();
+    late.sort_by(f64::total_cmp);
+    let at = |p: f64| {
+        late.get(((p * late.len() as f64) as usize).min(late.len().saturating_sub(1)))
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
+    let over = late.iter().filter(|&&l| l > 250.0).count() as f64 / late.len().max(1) as f64;
+    (
+        over,
+        at(0.99),
+        at(0.999),
+        late.last().copied().unwrap_or(f64::NAN),
+    )
+}
+
 fn realtime(args: &BenchArgs) -> anyhow::Result<()> {
+    let floor_s = 10.0;
+    let (over, p99, p999, max) = bare_timer_floor(floor_s);
+    println!(
+        "machine floor ({floor_s} s, a thread that only sleeps to 250 µs deadlines): {:.3} % of wake-ups more \
+         than 250 µs late; p99 {p99:.0} µs, p99.9 {p999:.0} µs, max {max:.0} µs",
+        100.0 * over
+    );
     let scratch = tempfile::tempdir()?;
     let bag = scratch.path().join("live");
     let exe = std::env::current_exe()?;
+    let exe = exe.to_str().unwrap_or("mountsim");
     let seconds = args.realtime_seconds.to_string();
-    let run = [
-        exe.to_str().unwrap_or("mountsim"),
-        "run",
-        "--duration",
-        &seconds,
-        "--record",
-        bag.to_str().unwrap_or("live"),
-    ];
+    // The node, and beside it a loop-back controller answering mount_1's samples, so that the
+    // node measures the closed loop (sample stamp → tick applying the answer).
+    let script = format!(
+        "'{exe}' loopback --mount mount_1 --duration {} >/dev/null 2>&1 & \
+         exec '{exe}' run --duration {seconds} --record '{}' --json",
+        args.realtime_seconds + 5.0,
+        bag.display()
+    );
     let namespace = format!("mountsim-bench-{}", std::process::id());
     // SAFETY: getuid has no preconditions.
     let isolated = unsafe { libc::getuid() } == 0
@@ -100,15 +148,16 @@ fn realtime(args: &BenchArgs) -> anyhow::Result<()> {
             ])
             .status();
         let mut c = Command::new("ip");
-        c.args(["netns", "exec", &namespace]).args(run);
+        c.args(["netns", "exec", &namespace, "sh", "-c", &script]);
         c
     } else {
-        let mut c = Command::new(run[0]);
-        c.args(&run[1..]);
+        let mut c = Command::new("sh");
+        c.args(["-c", &script]);
         c
     };
     println!(
-        "live run of the default model for {seconds} s with publishing and recording{}",
+        "live run of the default model for {seconds} s with publishing, recording and a loop-back \
+         controller on mount_1{}",
         if isolated {
             " (in a private network namespace)"
         } else {
@@ -119,7 +168,7 @@ fn realtime(args: &BenchArgs) -> anyhow::Result<()> {
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::null())
         .spawn()?;
-    // The node's own pid (under `ip netns exec` it is exec'd in place, so the same pid).
+    // The node's own pid (`ip netns exec` and `sh -c … exec` both exec in place: the same pid).
     let pid = child.id();
     let started = std::time::Instant::now();
     let (mut first_rss, mut last_rss) = (None, None);
@@ -148,28 +197,53 @@ fn realtime(args: &BenchArgs) -> anyhow::Result<()> {
             .args(["netns", "del", &namespace])
             .status();
     }
-    print!("{out}");
-    let field = |after: &str, until: &str| -> Option<f64> {
-        out.split(after)
-            .nth(1)?
-            .split(until)
-            .next()?
-            .trim()
-            .parse()
-            .ok()
-    };
-    if let (Some(ticks), Some(overruns)) = (field(": ", " ticks"), field("µs; ", " overruns")) {
-        println!(
-            "ticks within one period (250 µs) of their deadline: {:.3} % ({} of {} late by more)",
-            100.0 * (1.0 - overruns / ticks.max(1.0)),
-            overruns,
-            ticks
-        );
-    }
-    if let Some(messages) = field("dropped; ", " messages") {
-        println!("messages/s: {:.0}", messages / args.realtime_seconds);
-    }
-    println!("CPU per thread over the run (% of one core; threads of one name summed):");
+    let r: serde_json::Value = serde_json::from_str(&out)
+        .with_context(|| format!("the live run printed no report: {out}"))?;
+    let f = |key: &str| r[key].as_f64().unwrap_or(f64::NAN);
+    let ticks = f("ticks");
+    println!(
+        "ticks: {ticks:.0} in {:.3} s ({:.2} Hz; deadlines are absolute, stamps start + k·250 µs: no drift)",
+        f("wall_s"),
+        ticks / f("wall_s"),
+    );
+    println!(
+        "tick wake-up lateness: p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; {:.3} % within 250 µs",
+        f("lateness_p50_us"),
+        f("lateness_p99_us"),
+        f("lateness_p999_us"),
+        f("lateness_max_us"),
+        100.0 * (1.0 - f("overruns") / ticks.max(1.0)),
+    );
+    println!(
+        "deadline → messages handed to DDS: p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; \
+         {:.3} % of ticks published within 250 µs (target ≥ 99.9 %)",
+        f("publish_p50_us"),
+        f("publish_p99_us"),
+        f("publish_p999_us"),
+        f("publish_max_us"),
+        100.0 * (1.0 - f("published_late") / ticks.max(1.0)),
+    );
+    println!(
+        "closed loop (force sample stamp → tick applying the answer), {:.0} commands: p50 {:.0}, p99 {:.0}, \
+         max {:.0} ticks (target p99 ≤ 2)",
+        f("loop_latency_samples"),
+        f("loop_latency_p50_ticks"),
+        f("loop_latency_p99_ticks"),
+        f("loop_latency_max_ticks")
+    );
+    println!(
+        "messages/s: {:.0}; dropped samples {:.0}; recorded {:.0} messages{}",
+        f("published") / f("wall_s"),
+        f("dropped"),
+        f("recorded"),
+        r["recording_error"]
+            .as_str()
+            .map(|e| format!(" (recording failed: {e})"))
+            .unwrap_or_default()
+    );
+    println!(
+        "CPU per thread of the node over the run (% of one core; threads of one name summed):"
+    );
     let mut by_name: std::collections::BTreeMap<&str, f64> = Default::default();
     for ((name, _), seconds) in &cpu {
         *by_name.entry(name.as_str()).or_insert(0.0) += seconds;

@@ -55,6 +55,20 @@ enum Command {
     Sweep(sweep::SweepArgs),
     /// Engine speed per launch config, recording cost and memory over run length (figures, not tests).
     Bench(bench::BenchArgs),
+    /// A loop-back controller: answers each force sample of one mount with a zero actuator command
+    /// carrying the sample's stamp, so the node measures its closed-loop latency (in /diagnostics
+    /// and its final report).
+    Loopback {
+        #[arg(long, default_value = "mount_1")]
+        mount: String,
+        /// Seconds to run.
+        #[arg(long, default_value_t = 60.0)]
+        duration: f64,
+        #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0)]
+        domain_id: u16,
+        #[arg(long, default_value = "")]
+        namespace: String,
+    },
     /// List the built-in models.
     Models,
 }
@@ -132,6 +146,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(Command::Bench(args)) => bench::bench(&args),
         Some(Command::Paper(args)) => paper::paper(&args),
         Some(Command::Sweep(args)) => sweep::run(&args),
+        Some(Command::Loopback {
+            mount,
+            duration,
+            domain_id,
+            namespace,
+        }) => {
+            anyhow::ensure!(
+                duration.is_finite() && duration > 0.0,
+                "--duration must be a positive number of seconds"
+            );
+            let stop = simulate::stop_on_signals()?;
+            let sent = mountsim::ros::echo::echo(
+                domain_id,
+                &namespace,
+                &mount,
+                std::time::Duration::from_secs_f64(duration),
+                &stop,
+            )?;
+            println!("answered {sent} force samples of {mount}");
+            Ok(())
+        }
         Some(Command::Models) => {
             for name in builtin_names() {
                 let config = load(Some(name))?;

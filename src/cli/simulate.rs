@@ -86,9 +86,25 @@ pub struct RunArgs {
     /// Live: inputs with a component beyond this magnitude are rejected (N, N·m).
     #[arg(long, default_value_t = 1.0e5)]
     input_limit: f64,
+    /// Live: inputs stamped up to this far ahead of the current tick wait for their tick (a
+    /// controller can send commands ahead of time, free of transport jitter), s.
+    #[arg(long, default_value_t = 1.0)]
+    schedule_horizon: f64,
     /// Live: SCHED_FIFO priority for the tick thread and locked memory, when permitted.
     #[arg(long)]
     rt_priority: Option<i32>,
+    /// Live: publish /mount/<name>/force (and force_ideal) per mount instead of one /mount/force.
+    #[arg(long)]
+    per_mount_topics: bool,
+    /// Live: stamp with simulation time from 0 and publish it on /clock (for use_sim_time nodes).
+    #[arg(long)]
+    sim_time: bool,
+    /// Live, with --sim-time: simulated seconds per wall-clock second.
+    #[arg(long, default_value_t = 1.0, requires = "sim_time")]
+    real_time_factor: f64,
+    /// Live: print the final report as JSON on stdout.
+    #[arg(long)]
+    json: bool,
 }
 
 /// The configuration with the command line's overrides applied and validated again.
@@ -111,13 +127,19 @@ fn effective_config(args: &RunArgs) -> anyhow::Result<Config> {
     Ok(Config::from_yaml_str(&config.to_yaml(), "command line")?)
 }
 
-pub fn run(args: &RunArgs) -> anyhow::Result<()> {
-    let config = effective_config(args)?;
+/// A flag that SIGINT and SIGTERM set: every long-running command stops cleanly on it.
+pub fn stop_on_signals() -> anyhow::Result<Arc<AtomicBool>> {
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop))
             .context("installing the signal handler")?;
     }
+    Ok(stop)
+}
+
+pub fn run(args: &RunArgs) -> anyhow::Result<()> {
+    let config = effective_config(args)?;
+    let stop = stop_on_signals()?;
     if !args.offline {
         return live(args, &config, stop);
     }
@@ -184,27 +206,65 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
         input_limit: args.input_limit,
         rt_priority: args.rt_priority,
         builtin_excitation: !args.no_excitation,
+        schedule_horizon_s: args.schedule_horizon,
+        per_mount_topics: args.per_mount_topics,
+        sim_time: args.sim_time,
+        real_time_factor: args.real_time_factor,
     };
+    anyhow::ensure!(
+        args.schedule_horizon.is_finite() && args.schedule_horizon >= 0.0,
+        "--schedule-horizon must be a non-negative number of seconds"
+    );
+    let ns = args.namespace.trim_end_matches('/');
+    let forces = if args.per_mount_topics {
+        format!("{ns}/mount/<name>/force")
+    } else {
+        format!("{ns}/mount/force")
+    };
+    let ideal = if config.has_load_cells() {
+        ", force_ideal"
+    } else {
+        ""
+    };
+    let clock = if args.sim_time { ", /clock" } else { "" };
     eprintln!(
-        "{}: node /{} on domain {}, publishing {}{{/mount/force, /mount/total_force, /excitation/applied}} at {} Hz; Ctrl-C stops",
-        config.name, args.node_name, args.domain_id, args.namespace, config.simulation.rate_hz
+        "{}: node /{} on domain {}, publishing {{{forces}{ideal}, {ns}/mount/total_force, {ns}/excitation/applied{clock}}} \
+         at {} Hz; Ctrl-C stops",
+        config.name, args.node_name, args.domain_id, config.simulation.rate_hz
     );
     let r = mountsim::ros::live::run_live(&options, stop)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        if let Some(e) = r.recording_error {
+            anyhow::bail!("the recording failed: {e}");
+        }
+        return Ok(());
+    }
     println!(
-        "{}: {} ticks in {:.3} s ({:.1} Hz); lateness p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs; {} overruns, {} dropped; \
-         {} messages published; inputs {} accepted, {} rejected{}",
+        "{}: {} ticks in {:.3} s ({:.1} Hz); lateness p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; \
+         {} overruns, {} dropped; {} messages published; inputs {} accepted, {} rejected, {} dropped{}{}",
         config.name,
         r.ticks,
         r.wall_s,
         r.ticks as f64 / r.wall_s.max(1e-9),
         r.lateness_p50_us,
         r.lateness_p99_us,
+        r.lateness_p999_us,
         r.lateness_max_us,
         r.overruns,
         r.dropped,
         r.published,
         r.inputs_accepted,
         r.inputs_rejected,
+        r.inputs_dropped,
+        if r.loop_latency_samples > 0 {
+            format!(
+                "; actuator loop latency p50 {:.0}, p99 {:.0}, max {:.0} ticks over {} commands",
+                r.loop_latency_p50_ticks, r.loop_latency_p99_ticks, r.loop_latency_max_ticks, r.loop_latency_samples
+            )
+        } else {
+            String::new()
+        },
         if r.rt_enabled { "; SCHED_FIFO" } else { "" }
     );
     if let Some(n) = r.recorded {
@@ -338,11 +398,7 @@ pub struct ReplayArgs {
 }
 
 pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
-    let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, Arc::clone(&stop))
-            .context("installing the signal handler")?;
-    }
+    let stop = stop_on_signals()?;
     let options = mountsim::ros::replay::ReplayOptions {
         bag: &args.bag,
         rate: args.rate,

@@ -128,3 +128,9 @@ pub struct DiagnosticArray {
     pub header: Header,
     pub status: Vec<DiagnosticStatus>,
 }
+
+/// `rosgraph_msgs/msg/Clock`: the simulation time, published on `/clock` with `--sim-time`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Clock {
+    pub clock: Time,
+}

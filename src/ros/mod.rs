@@ -6,11 +6,14 @@
 //!   queue, hands each sample to the publisher through a pool of preallocated samples. It never
 //!   allocates, locks a mutex, or does I/O; if the pool is exhausted the sample is dropped and counted.
 //! - **publisher**: turns samples into messages, publishes them, feeds the recorder.
-//! - **inputs**: takes excitation and actuator messages, validates them, queues them for the tick.
+//! - **inputs**: woken by DDS as excitation and actuator messages arrive; validates them, queues
+//!   them for the tick, which applies each at once or, stamped ahead, at its stamp's tick.
 //! - **spinner**: ros2-client's graph, parameter and discovery work.
 
+pub mod echo;
 pub mod live;
 pub mod messages;
+pub mod node;
 pub mod replay;
 
 pub use live::{LiveOptions, LiveReport};

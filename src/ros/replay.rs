@@ -9,8 +9,8 @@ use std::time::{Duration, Instant};
 
 use ros2_client::Publisher;
 
-use super::live::{create_node, dds, wrench_publisher, LiveError};
 use super::messages::WrenchStamped;
+use super::node::{create_node, dds, wrench_publisher, LiveError};
 use crate::bag::cdr::decode_wrench_stamped;
 use crate::bag::schema::WRENCH_STAMPED;
 use crate::bag::{Bag, BagError};

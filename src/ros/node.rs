@@ -1,0 +1,89 @@
+//! A ROS 2 node over ros2-client and what every publisher here shares: topic names under a
+//! namespace, the WrenchStamped type and the publisher QoS.
+
+use std::time::Duration;
+
+use ros2_client::qos::{Durability, History, WhenFull};
+use ros2_client::{
+    Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
+    QosProfile,
+};
+
+use super::messages::WrenchStamped;
+
+/// Why the node could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum LiveError {
+    #[error("ROS 2 / DDS: {0}")]
+    Dds(String),
+    #[error(transparent)]
+    Engine(#[from] crate::engine::EngineError),
+    #[error(transparent)]
+    Bag(#[from] crate::bag::BagError),
+    #[error("{0}")]
+    Invalid(String),
+}
+
+pub(crate) fn dds(e: impl std::fmt::Debug) -> LiveError {
+    LiveError::Dds(format!("{e:?}"))
+}
+
+/// A node on its own DDS participant in `domain_id`, with rosout when asked for.
+pub(crate) fn create_node(domain_id: u16, name: &str, rosout: bool) -> Result<Node, LiveError> {
+    let context = Context::with_options(ContextOptions::new().domain_id(domain_id)).map_err(dds)?;
+    context
+        .new_node(
+            NodeName::new("/", name).map_err(dds)?,
+            NodeOptions::new().enable_rosout(rosout),
+        )
+        .map_err(dds)
+}
+
+/// A publisher of `package/msg/Type` on `namespace` + `topic` with `qos`.
+pub(crate) fn publisher<M: serde::Serialize>(
+    node: &mut Node,
+    namespace: &str,
+    topic: &str,
+    (package, type_name): (&str, &str),
+    qos: &QosProfile,
+) -> Result<Publisher<M>, LiveError> {
+    let t = node
+        .create_topic(
+            &topic_name(namespace, topic)?,
+            MessageTypeName::new(package, type_name),
+            qos,
+        )
+        .map_err(dds)?;
+    node.create_publisher::<M>(&t, None).map_err(dds)
+}
+
+/// A WrenchStamped publisher on `namespace` + `topic` with the node's publisher QoS.
+pub(crate) fn wrench_publisher(
+    node: &mut Node,
+    namespace: &str,
+    topic: &str,
+) -> Result<Publisher<WrenchStamped>, LiveError> {
+    publisher(node, namespace, topic, WRENCH_STAMPED, &publisher_qos())
+}
+
+pub(crate) const WRENCH_STAMPED: (&str, &str) = ("geometry_msgs", "WrenchStamped");
+
+/// `/ns` + `/mount/force` as a ros2-client topic name.
+pub(crate) fn topic_name(namespace: &str, topic: &str) -> Result<Name, LiveError> {
+    let full = format!("{}{}", namespace.trim_end_matches('/'), topic);
+    let (ns, base) = full
+        .rsplit_once('/')
+        .ok_or_else(|| LiveError::Invalid(format!("bad topic `{full}`")))?;
+    let ns = if ns.is_empty() { "/" } else { ns };
+    Name::new(ns, base).map_err(|e| LiveError::Invalid(format!("topic `{full}`: {e:?}")))
+}
+
+/// Publishers: reliable (REP 2003: reliable and best-effort subscribers both match), a deep history
+/// so that RustDDS never evicts unsent samples at 4 kHz, and a bounded wait on a full window (only
+/// the publisher thread waits, never the tick).
+pub(crate) fn publisher_qos() -> QosProfile {
+    QosProfile::publisher_default()
+        .reliability_reliable(WhenFull::Wait(Duration::from_millis(20)))
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth: 4096 })
+}
