@@ -410,3 +410,130 @@ def test_diagnostics_and_tf_static():
     assert all(x.header.frame_id == "base" for x in transforms)
     m2 = frames["mount_2"].transform.translation
     assert (m2.x, m2.y, m2.z) == (-0.22, 0.30, -0.02)
+
+
+@dataclass
+class Clock_(IdlStruct, typename="rosgraph_msgs::msg::dds_::Clock_"):
+    clock: Time_
+
+
+def collect_all(readers: dict, seconds: float, first_timeout: float = 20.0) -> dict:
+    """Everything each reader receives over `seconds` after the first sample on any of them."""
+    received = {key: [] for key in readers}
+    deadline = time.monotonic() + first_timeout
+    end = None
+    while end is None or time.monotonic() < end:
+        got = False
+        for key, reader in readers.items():
+            batch = [s for s in reader.take(N=10_000) if hasattr(s, "header") or hasattr(s, "clock")]
+            received[key].extend(batch)
+            got = got or bool(batch)
+        if got and end is None:
+            end = time.monotonic() + seconds
+        assert end is not None or time.monotonic() < deadline, "no sample arrived"
+        if not got:
+            time.sleep(0.0005)
+    return received
+
+
+def test_per_mount_topics_and_sim_time_on_clock():
+    domain = 20
+    participant = DomainParticipant(domain)
+    qos = Qos(Policy.Reliability.BestEffort, Policy.History.KeepAll)
+    mounts = ["mount_1", "mount_2", "mount_3"]
+    readers = {m: DataReader(participant, Topic(participant, f"rt/mount/{m}/force", WrenchStamped_), qos=qos) for m in mounts}
+    readers["shared"] = DataReader(participant, Topic(participant, "rt/mount/force", WrenchStamped_), qos=qos)
+    readers["clock"] = DataReader(participant, Topic(participant, "rt/clock", Clock_), qos=qos)
+    node = start_node(domain, "b0", "--duration", "7", "--per-mount-topics", "--sim-time")
+    try:
+        got = collect_all(readers, 3.0)
+    finally:
+        finish(node)
+    assert got["shared"] == [], "with --per-mount-topics nothing goes to /mount/force"
+    clock = sorted(c.clock.sec * 1_000_000_000 + c.clock.nanosec for c in got["clock"])
+    assert clock and clock[-1] < 7_000_000_000, "sim time starts at 0"
+    assert {b - a for a, b in zip(clock, clock[1:])} == {PERIOD_NS}, "one /clock per tick"
+    for m in mounts:
+        frames = {s.header.frame_id for s in got[m]}
+        assert frames == {m}, f"{m}: {frames}"
+        stamps = sorted(stamp(s) for s in got[m])
+        assert len(stamps) > 3 * 4000 * 0.9, f"{m}: {len(stamps)}"
+        assert {b - a for a, b in zip(stamps, stamps[1:])} == {PERIOD_NS}, m
+        assert set(stamps) <= set(clock) or stamps[-1] > clock[-1], "force stamps are /clock times"
+
+
+def test_load_cells_publish_measured_and_ideal_forces(tmp_path):
+    domain = 21
+    base = (Path(__file__).resolve().parents[2] / "launch_configs" / "b0.yaml").read_text()
+    anchor = "  - name: mount_2                      # rear left, high\n"
+    assert anchor in base
+    config = tmp_path / "cells.yaml"
+    config.write_text(
+        base.replace("name: b0", "name: b0_cells", 1).replace(
+            anchor, anchor + "    sensor: {noise_std: {force: 0.5}, bias: {force: [0.0, 0.0, 3.0]}}\n"
+        ) + "simulation: {seed: 5}\n"
+    )
+    participant = DomainParticipant(domain)
+    qos = Qos(Policy.Reliability.BestEffort, Policy.History.KeepAll)
+    readers = {t: DataReader(participant, Topic(participant, f"rt/mount/{t}", WrenchStamped_), qos=qos)
+               for t in ("force", "force_ideal")}
+    node = start_node(domain, str(config), "--duration", "6")
+    try:
+        got = collect_all(readers, 2.0)
+    finally:
+        finish(node)
+    ideal = {(s.header.frame_id, stamp(s)): wrench(s) for s in got["force_ideal"]}
+    pairs = [(wrench(s), ideal[(s.header.frame_id, stamp(s))], s.header.frame_id)
+             for s in got["force"] if (s.header.frame_id, stamp(s)) in ideal]
+    assert len(pairs) > 3 * 4000, len(pairs)
+    other = [p for p in pairs if p[2] != "mount_2"]
+    assert all(m == i for m, i, _ in other), "mounts without a load cell read the ideal force"
+    dz = [m[2] - i[2] for m, i, frame in pairs if frame == "mount_2"]
+    mean = sum(dz) / len(dz)
+    std = math.sqrt(sum((d - mean) ** 2 for d in dz) / len(dz))
+    assert abs(mean - 3.0) < 5 * 0.5 / math.sqrt(len(dz)), mean
+    assert abs(std / 0.5 - 1.0) < 0.05, std
+
+
+def test_a_command_stamped_ahead_applies_exactly_at_its_tick():
+    domain = 22
+    participant = DomainParticipant(domain)
+    forces = DataReader(participant, Topic(participant, "rt/mount/force", WrenchStamped_),
+                        qos=Qos(Policy.Reliability.BestEffort, Policy.History.KeepAll))
+    writer = DataWriter(participant, Topic(participant, "rt/mount/mount_1/actuator", WrenchStamped_),
+                        qos=Qos(Policy.Reliability.Reliable(duration(seconds=1))))
+    node = start_node(domain, "b0", "--duration", "6", "--no-excitation")
+    try:
+        first = collect(forces, 0.5)
+        now = max(stamp(m) for m in first)
+        due = now + 2000 * PERIOD_NS  # half a second ahead: far more than the transport takes
+        writer.write(WrenchStamped_(Header_(Time_(due // 10**9, due % 10**9), "mount_1"),
+                                    Wrench_(Vector3_(0.0, 0.0, 100.0), Vector3_(0.0, 0.0, 0.0))))
+        later = collect(forces, 1.5)
+    finally:
+        out = finish(node)
+    fz = {stamp(m): m.wrench.force.z for m in first + later if m.header.frame_id == "mount_1"}
+    assert due in fz and due - PERIOD_NS in fz, "the samples around the due tick arrived"
+    before, at = fz[due - PERIOD_NS], fz[due]
+    assert abs((at - before) + 100.0) < 1.0, (before, at, out)
+    preload = fz[min(fz)]
+    assert all(abs(v - preload) < 1e-6 for s, v in fz.items() if s < due), "nothing before its tick"
+
+
+def test_the_node_measures_the_closed_loop_through_a_loopback_controller():
+    domain = 23
+    controller = subprocess.Popen(
+        [mountsim(), "loopback", "--mount", "mount_1", "--duration", "12", "--domain-id", str(domain)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    node = start_node(domain, "b0", "--duration", "6", "--json")
+    import json
+
+    report = json.loads(finish(node))
+    controller.terminate()
+    controller.communicate(timeout=30)
+    assert report["loop_latency_samples"] > 4000, report
+    # Causality: an answer can only apply on a tick after the sample it answers.
+    assert report["loop_latency_p50_ticks"] >= 1, report
+    assert report["loop_latency_max_ticks"] >= report["loop_latency_p99_ticks"] >= report["loop_latency_p50_ticks"]
+    assert report["dropped"] == 0 and report["ticks"] == 24_000, report

@@ -111,8 +111,9 @@ pub(super) fn forward(
 /// Commands waiting for their tick, per slot: at most this many.
 const PENDING: usize = 4096;
 
-/// One input as the tick holds it.
-#[derive(Debug, Clone)]
+/// One input as the tick holds it. Not `Clone`: a clone of the queue would lose its capacity and
+/// then allocate on the tick thread.
+#[derive(Debug)]
 pub(super) struct Held {
     /// The value in force, and the tick it took effect (for the stale timeout).
     pub wrench: Wrench,

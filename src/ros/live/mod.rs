@@ -317,8 +317,8 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
             let rt_enabled = rt_priority.is_some_and(enable_realtime);
             let lateness = Histogram::new(20_001);
             let mut sample = template;
-            let mut excitations = vec![Held::new(); excitation_count];
-            let mut actuators = vec![Held::new(); mounts];
+            let mut excitations: Vec<Held> = (0..excitation_count).map(|_| Held::new()).collect();
+            let mut actuators: Vec<Held> = (0..mounts).map(|_| Held::new()).collect();
             let (mut overruns, mut dropped) = (0u64, 0u64);
             let wall_period = Duration::from_nanos(wall_period_ns.round() as u64);
             let start = Instant::now();
