@@ -24,12 +24,12 @@ pub enum LiveError {
     Invalid(String),
 }
 
-pub(crate) fn dds(e: impl std::fmt::Debug) -> LiveError {
+pub fn dds(e: impl std::fmt::Debug) -> LiveError {
     LiveError::Dds(format!("{e:?}"))
 }
 
 /// A node on its own DDS participant in `domain_id`, with rosout when asked for.
-pub(crate) fn create_node(domain_id: u16, name: &str, rosout: bool) -> Result<Node, LiveError> {
+pub fn create_node(domain_id: u16, name: &str, rosout: bool) -> Result<Node, LiveError> {
     let context = Context::with_options(ContextOptions::new().domain_id(domain_id)).map_err(dds)?;
     context
         .new_node(
@@ -40,7 +40,7 @@ pub(crate) fn create_node(domain_id: u16, name: &str, rosout: bool) -> Result<No
 }
 
 /// A publisher of `package/msg/Type` on `namespace` + `topic` with `qos`.
-pub(crate) fn publisher<M: serde::Serialize>(
+pub fn publisher<M: serde::Serialize>(
     node: &mut Node,
     namespace: &str,
     topic: &str,
@@ -58,7 +58,7 @@ pub(crate) fn publisher<M: serde::Serialize>(
 }
 
 /// A WrenchStamped publisher on `namespace` + `topic` with the node's publisher QoS.
-pub(crate) fn wrench_publisher(
+pub fn wrench_publisher(
     node: &mut Node,
     namespace: &str,
     topic: &str,
@@ -66,10 +66,10 @@ pub(crate) fn wrench_publisher(
     publisher(node, namespace, topic, WRENCH_STAMPED, &publisher_qos())
 }
 
-pub(crate) const WRENCH_STAMPED: (&str, &str) = ("geometry_msgs", "WrenchStamped");
+pub const WRENCH_STAMPED: (&str, &str) = ("geometry_msgs", "WrenchStamped");
 
 /// `/ns` + `/mount/force` as a ros2-client topic name.
-pub(crate) fn topic_name(namespace: &str, topic: &str) -> Result<Name, LiveError> {
+pub fn topic_name(namespace: &str, topic: &str) -> Result<Name, LiveError> {
     let full = format!("{}{}", namespace.trim_end_matches('/'), topic);
     let (ns, base) = full
         .rsplit_once('/')
@@ -81,7 +81,7 @@ pub(crate) fn topic_name(namespace: &str, topic: &str) -> Result<Name, LiveError
 /// Publishers: reliable (REP 2003: reliable and best-effort subscribers both match), a deep history
 /// so that RustDDS never evicts unsent samples at 4 kHz, and a bounded wait on a full window (only
 /// the publisher thread waits, never the tick).
-pub(crate) fn publisher_qos() -> QosProfile {
+pub fn publisher_qos() -> QosProfile {
     QosProfile::publisher_default()
         .reliability_reliable(WhenFull::Wait(Duration::from_millis(20)))
         .durability(Durability::Volatile)

@@ -537,3 +537,30 @@ def test_the_node_measures_the_closed_loop_through_a_loopback_controller():
     assert report["loop_latency_p50_ticks"] >= 1, report
     assert report["loop_latency_max_ticks"] >= report["loop_latency_p99_ticks"] >= report["loop_latency_p50_ticks"]
     assert report["dropped"] == 0 and report["ticks"] == 24_000, report
+
+
+def test_the_example_controller_removes_a_tonal_force():
+    domain = 24
+    example = Path(mountsim()).parent / "examples" / "active_notch"
+    assert example.exists(), f"{example}: build the examples (cargo build --examples)"
+    tone = "[{component: torque.x, signal: {type: sine, frequency_hz: 300, amplitude: 10}}]"
+    node = start_node(domain, "b0", "--excitation", tone, "--duration", "12")
+    controller = subprocess.run(
+        [str(example), "--mount", "mount_2", "--frequency", "300", "--off", "2", "--duration", "8",
+         "--domain-id", str(domain)],
+        capture_output=True, text=True, timeout=60,
+    )
+    out = finish(node)
+    assert controller.returncode == 0, controller.stderr
+    last = controller.stdout.strip().splitlines()[-1]
+    baseline = float(last.split(": ")[1].split(" N")[0])
+    removed = float(last.split("N at the end: ")[1].split(" dB")[0])
+    # With control off, the tone is what the exact (linear, viscous) model says for 10 N·m at 300 Hz.
+    import json
+
+    frf = subprocess.run([mountsim(), "frf", "b0", "--input", "torque.x", "--output", "mount_2.force.z",
+                          "--from", "300", "--to", "300", "--step", "1", "--damping", "viscous", "--json"],
+                         capture_output=True, text=True, check=True)
+    exact = 10.0 * json.loads(frf.stdout)["magnitude"][0]
+    assert abs(baseline / exact - 1.0) < 0.03, (baseline, exact)
+    assert removed > 20.0, (controller.stdout, out)
