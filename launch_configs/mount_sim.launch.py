@@ -36,6 +36,16 @@ def command(context):
         cmd += ["--substeps", str(params["substeps"])]
     if params.get("engine"):
         cmd += ["--engine", params["engine"]]
+    for topic in params.get("excitation_topics") or []:
+        cmd += ["--excitation-topic", topic]
+    for name, flag in (("stale_timeout", "--stale-timeout"), ("input_limit", "--input-limit"),
+                       ("schedule_horizon", "--schedule-horizon")):
+        if params.get(name) is not None:
+            cmd += [flag, str(params[name])]
+    if params.get("per_mount_topics"):
+        cmd += ["--per-mount-topics"]
+    if params.get("sim_time"):
+        cmd += ["--sim-time", "--real-time-factor", str(params.get("real_time_factor", 1.0))]
     if get("record"):
         cmd += ["--record", get("record")]
     return [ExecuteProcess(cmd=cmd, output="screen", sigterm_timeout="10")]

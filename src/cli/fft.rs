@@ -11,7 +11,7 @@ use mountsim::config::Component;
 use mountsim::engine::linear::DiscreteModel;
 use mountsim::linear::LinearModel;
 use mountsim::report::plot::{Curve, Figure};
-use mountsim::sensor::{Location, Sensor};
+use mountsim::sensor::{LoadCells, Location, Sensor};
 use mountsim::spectrum::from_bag::{welch_from_bag, Signal};
 use mountsim::spectrum::{antiresonances, peaks, to_db};
 
@@ -159,11 +159,28 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
         if let (Some(input), Some(config)) = (args.input, &result.config) {
             let exact = DiscreteModel::new(&LinearModel::new(config), result.rate_hz)?
                 .frf(input, &sensor, &freqs)?;
+            // /mount/force of a mount with a load cell is what the sensor read: the exact
+            // reference then includes the sensor's low-pass.
+            let cell = config
+                .mounts
+                .iter()
+                .position(|m| m.name == args.mount && m.sensor.is_some())
+                .filter(|_| output.topic == MOUNT_FORCE);
+            let cells = LoadCells::new(config);
+            let gain = |f: f64| cell.map_or(1.0, |i| cells.gain(i, f, result.rate_hz));
             curves.push(
                 Curve::new(
-                    format!("exact model of {} (viscous, ZOH)", config.name),
+                    format!(
+                        "exact model of {} (viscous, ZOH){}",
+                        config.name,
+                        if cell.is_some() { " × load cell" } else { "" }
+                    ),
                     freqs.clone(),
-                    exact.iter().map(|h| to_db(h.norm())).collect(),
+                    exact
+                        .iter()
+                        .zip(&freqs)
+                        .map(|(h, f)| to_db(h.norm() * gain(*f)))
+                        .collect(),
                 )
                 .dashed(),
             );

@@ -56,6 +56,23 @@ def test_launch_file_starts_the_binary_with_the_chosen_config():
     assert cmd[cmd.index("--engine") + 1] == "rapier"
 
 
+def test_every_parameter_reaches_the_command_line(tmp_path):
+    params = yaml.safe_load((LAUNCH_CONFIGS / "mount_sim_params.yaml").read_text())
+    p = params["mount_sim"]["ros__parameters"]
+    p.update(per_mount_topics=True, sim_time=True, real_time_factor=2.0,
+             excitation_topics=["/a/torque", "/b/torque"], schedule_horizon=0.25)
+    custom = tmp_path / "params.yaml"
+    custom.write_text(yaml.safe_dump(params))
+    module = load_launch_file({"config": "b0", "params": str(custom), "mountsim": "mountsim"})
+    (process,) = module.command(context=None)
+    cmd = process.kwargs["cmd"]
+    assert "--per-mount-topics" in cmd and "--sim-time" in cmd
+    assert cmd[cmd.index("--real-time-factor") + 1] == "2.0"
+    assert cmd[cmd.index("--schedule-horizon") + 1] == "0.25"
+    assert cmd[cmd.index("--stale-timeout") + 1] == "0.5"
+    assert [cmd[i + 1] for i, a in enumerate(cmd) if a == "--excitation-topic"] == ["/a/torque", "/b/torque"]
+
+
 def test_parameters_file_parses():
     params = yaml.safe_load((LAUNCH_CONFIGS / "mount_sim_params.yaml").read_text())["mount_sim"]["ros__parameters"]
     assert params["engine"] in ("rapier", "linear")
