@@ -163,21 +163,61 @@ def test_every_mount_force_arrives_at_4_khz_without_loss(reliability):
     assert "0 dropped" in out, out
 
 
-def test_the_node_is_visible_in_ros_discovery_info():
-    domain = 13
+@dataclass
+class HumbleGid_(IdlStruct, typename="rmw_dds_common::msg::dds_::Gid_"):
+    data: t.array[t.uint8, 24]
+
+
+@dataclass
+class HumbleNodeEntitiesInfo_(IdlStruct, typename="rmw_dds_common::msg::dds_::NodeEntitiesInfo_"):
+    node_namespace: str
+    node_name: str
+    reader_gid_seq: t.sequence[HumbleGid_]
+    writer_gid_seq: t.sequence[HumbleGid_]
+
+
+@dataclass
+class HumbleParticipantEntitiesInfo_(IdlStruct, typename="rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_"):
+    gid: HumbleGid_
+    node_entities_info_seq: t.sequence[HumbleNodeEntitiesInfo_]
+
+
+def discovered_nodes(domain: int, info_type, binary: str) -> set:
+    """Node names a ros_discovery_info reader of `info_type` decodes while `binary` runs."""
     participant = DomainParticipant(domain)
-    topic = Topic(participant, "ros_discovery_info", ParticipantEntitiesInfo_)
+    topic = Topic(participant, "ros_discovery_info", info_type)
     qos = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.TransientLocal, Policy.History.KeepLast(10))
     reader = DataReader(participant, topic, qos=qos)
-    node = start_node(domain, "b0", "--duration", "4")
+    node = subprocess.Popen([binary, "run", "b0", "--duration", "4", "--domain-id", str(domain)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     names = set()
     deadline = time.monotonic() + 15
     while time.monotonic() < deadline and "mount_sim" not in names:
-        for info in take(reader):
-            names.update(n.node_name for n in info.node_entities_info_seq)
+        try:
+            for info in take(reader):
+                names.update(n.node_name for n in info.node_entities_info_seq)
+        except Exception:  # a sample of the other distribution's layout does not decode
+            pass
         time.sleep(0.05)
     finish(node)
-    assert "mount_sim" in names, names
+    return names
+
+
+def test_the_node_is_visible_in_ros_discovery_info():
+    assert "mount_sim" in discovered_nodes(13, ParticipantEntitiesInfo_, mountsim())
+
+
+def test_the_humble_build_announces_humble_gids():
+    """Humble's rmw_dds_common/Gid is 24 bytes (16 from Iron on): a Humble graph only sees a node
+    whose ros_discovery_info decodes with it. .ci/test builds the `humble` feature for this."""
+    binary = os.environ.get("MOUNTSIM_HUMBLE_BIN")
+    if not binary:
+        if os.environ.get("CI") == "true":
+            pytest.fail("MOUNTSIM_HUMBLE_BIN must name a `--features humble` build under CI")
+        pytest.skip("MOUNTSIM_HUMBLE_BIN not set (the Humble build; .ci/test sets it)")
+    assert "mount_sim" in discovered_nodes(25, HumbleParticipantEntitiesInfo_, binary)
+    # And a Humble reader does not mistake the default (Jazzy) build for one of its own.
+    assert "mount_sim" not in discovered_nodes(26, HumbleParticipantEntitiesInfo_, mountsim())
 
 
 def publish_for(writer, seconds: float, rate: float, value) -> None:
