@@ -38,8 +38,18 @@ pub struct TopicMetadata {
     #[serde(rename = "type")]
     pub type_name: String,
     pub serialization_format: String,
-    #[serde(default)]
+    /// Humble (version 5–8) writes the profiles as one YAML string, Jazzy (version 9) as a YAML
+    /// sequence: either reads, kept as YAML text.
+    #[serde(default, deserialize_with = "yaml_text")]
     pub offered_qos_profiles: String,
+}
+
+fn yaml_text<'de, D: serde::Deserializer<'de>>(deserializer: D) -> Result<String, D::Error> {
+    match serde_yaml::Value::deserialize(deserializer)? {
+        serde_yaml::Value::String(s) => Ok(s),
+        serde_yaml::Value::Null => Ok(String::new()),
+        other => serde_yaml::to_string(&other).map_err(serde::de::Error::custom),
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -185,3 +185,42 @@ def test_mountsim_reads_back_what_the_readers_read(bags):
     info = run("bag", "info", str(bags["reference"])).stdout
     assert "messages:  60000" in info
     assert "config:    b0" in info
+
+
+TONE_HZ = 437.0
+
+
+def write_foreign_bag(path: Path, seconds: float = 2.0) -> list:
+    """A bag written by rosbags' rosbag2 writer (MCAP storage, metadata version 9, as Jazzy's
+    `ros2 bag record` writes), on a topic and frame of its own: a 4 kHz load cell with a tone.
+    Returns the (stamp, frame, force z) it wrote."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    W = store.types["geometry_msgs/msg/WrenchStamped"]
+    H, T, V = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"], store.types["geometry_msgs/msg/Vector3"]
+    Wr = store.types["geometry_msgs/msg/Wrench"]
+    written = []
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        connection = writer.add_connection("/rig/load_cell", W.__msgtype__, typestore=store)
+        start = 1_765_000_000_000_000_000
+        for k in range(int(seconds * 4000)):
+            t = start + k * 250_000
+            fz = 5.0 * math.sin(2 * math.pi * TONE_HZ * k / 4000.0)
+            msg = W(H(T(t // 10**9, t % 10**9), "cell_a"), Wr(V(0.0, 0.0, fz), V(0.0, 0.0, 0.0)))
+            writer.write(connection, t, store.serialize_cdr(msg, W.__msgtype__))
+            written.append((t, "cell_a", fz))
+    return written
+
+
+def test_mountsim_analyses_a_bag_that_another_writer_recorded(tmp_path):
+    bag = tmp_path / "foreign"
+    write_foreign_bag(bag)
+    info = run("bag", "info", str(bag)).stdout
+    assert "/rig/load_cell" in info and "8000" in info, info
+    import json
+
+    out = run("fft", str(bag), "--output-topic", "/rig/load_cell", "--mount", "cell_a", "--output", "force.z",
+              "--band", "100", "1000", "--nperseg", "2048", "--json").stdout
+    peaks = [p["frequency_hz"] for p in json.loads(out)["peaks"]]
+    assert any(abs(f - TONE_HZ) < 2.0 for f in peaks), peaks

@@ -604,3 +604,26 @@ def test_the_example_controller_removes_a_tonal_force():
     exact = 10.0 * json.loads(frf.stdout)["magnitude"][0]
     assert abs(baseline / exact - 1.0) < 0.03, (baseline, exact)
     assert removed > 20.0, (controller.stdout, out)
+
+
+def test_replay_of_a_bag_another_writer_recorded(tmp_path):
+    """`mountsim replay` of a rosbag2 MCAP bag written by rosbags (metadata version 9, as Jazzy's
+    `ros2 bag record`), on a topic of its own: Cyclone receives every message with its stamp."""
+    from test_bags import write_foreign_bag
+
+    domain = 27
+    bag = tmp_path / "foreign"
+    written = write_foreign_bag(bag, seconds=1.0)
+    participant = DomainParticipant(domain)
+    reader = DataReader(participant, Topic(participant, "rt/rig/load_cell", WrenchStamped_),
+                        qos=Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepAll))
+    player = subprocess.Popen([mountsim(), "replay", str(bag), "--domain-id", str(domain)],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    received = collect(reader, 2.0)
+    finish(player)
+    deadline = time.monotonic() + 5
+    while len(received) < len(written) and time.monotonic() < deadline:
+        received.extend(take(reader))
+        time.sleep(0.01)
+    got = sorted((stamp(m), m.header.frame_id, m.wrench.force.z) for m in received)
+    assert got == sorted(written)
