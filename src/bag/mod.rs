@@ -58,10 +58,17 @@ impl BagError {
         }
     }
 
+    /// An MCAP error with its causes spelled out ("I/O error …: No space left on device").
     pub fn mcap(path: &Path, error: mcap::McapError) -> BagError {
+        let mut message = error.to_string();
+        let mut cause = std::error::Error::source(&error);
+        while let Some(e) = cause {
+            message = format!("{message}: {e}");
+            cause = e.source();
+        }
         BagError::Mcap {
             path: path.to_path_buf(),
-            message: error.to_string(),
+            message,
         }
     }
 }

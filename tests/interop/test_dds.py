@@ -327,12 +327,13 @@ def test_an_actuator_step_shows_in_that_mounts_transmitted_force(tmp_path):
     assert all(abs(v - preload) < 1e-6 for v in fz[:first]), "nothing before the step"
 
 
-def test_sigint_during_a_live_recording_leaves_a_valid_bag(tmp_path):
-    domain = 17
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_during_a_live_recording_leaves_a_valid_bag(tmp_path, sig):
+    domain = 17 if sig == signal.SIGINT else 28
     bag = tmp_path / "live"
     node = start_node(domain, "c1", "--record", str(bag))
     time.sleep(4.0)
-    node.send_signal(signal.SIGINT)
+    node.send_signal(sig)
     out = finish(node)
     assert "recorded" in out, out
     from rosbags.highlevel import AnyReader
@@ -627,3 +628,37 @@ def test_replay_of_a_bag_another_writer_recorded(tmp_path):
         time.sleep(0.01)
     got = sorted((stamp(m), m.header.frame_id, m.wrench.force.z) for m in received)
     assert got == sorted(written)
+
+
+def test_a_full_disk_stops_the_recording_not_the_node(tmp_path):
+    """The recording goes to a 1 MiB tmpfs, full after about a second: the node reports the
+    recording's failure and keeps publishing every tick; what reached the disk is recoverable."""
+    domain = 29
+    small = tmp_path / "small"
+    small.mkdir()
+    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(small)], check=True)
+    try:
+        participant = DomainParticipant(domain)
+        reader = DataReader(participant, Topic(participant, "rt/mount/total_force", WrenchStamped_),
+                            qos=Qos(Policy.Reliability.BestEffort, Policy.History.KeepAll))
+        node = start_node(domain, "b0", "--duration", "7", "--record", str(small / "bag"))
+        received = collect(reader, 4.0)
+        out, err = node.communicate(timeout=60)
+        assert node.returncode != 0, "a failed recording is an error"
+        assert "recording stopped" in err and "No space left" in err, err
+        assert " 28000 ticks" in out and "0 dropped" in out, out
+        stamps = sorted(stamp(m) for m in received)
+        assert {b - a for a, b in zip(stamps, stamps[1:])} == {PERIOD_NS}, "publishing went on without a gap"
+        kept = tmp_path / "kept"
+        kept.mkdir()
+        for f in (small / "bag").iterdir():
+            (kept / f.name).write_bytes(f.read_bytes())
+    finally:
+        subprocess.run(["umount", str(small)], check=True)
+    subprocess.run([mountsim(), "bag", "recover", str(kept)], check=True, capture_output=True)
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    with AnyReader([kept], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as bag:
+        count = sum(1 for _ in bag.messages())
+    assert count > 4000, count
