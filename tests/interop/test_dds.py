@@ -500,7 +500,9 @@ def test_per_mount_topics_and_sim_time_on_clock():
         stamps = sorted(stamp(s) for s in got[m])
         assert len(stamps) > 3 * 4000 * 0.9, f"{m}: {len(stamps)}"
         assert {b - a for a, b in zip(stamps, stamps[1:])} == {PERIOD_NS}, m
-        assert set(stamps) <= set(clock) or stamps[-1] > clock[-1], "force stamps are /clock times"
+        # The readers' windows start and end a little apart: compare where both received.
+        overlap = [s for s in stamps if clock[0] <= s <= clock[-1]]
+        assert len(overlap) > 3 * 4000 * 0.8 and set(overlap) <= set(clock), "force stamps are /clock times"
 
 
 def test_load_cells_publish_measured_and_ideal_forces(tmp_path):
@@ -512,23 +514,38 @@ def test_load_cells_publish_measured_and_ideal_forces(tmp_path):
     config.write_text(
         base.replace("name: b0", "name: b0_cells", 1).replace(
             anchor, anchor + "    sensor: {noise_std: {force: 0.5}, bias: {force: [0.0, 0.0, 3.0]}}\n"
+        ).replace(
+            "  - name: mount_3", "  - name: mount_3\n    sensor: {bandwidth_hz: 1000.0}", 1
         ) + "simulation: {seed: 5}\n"
     )
     participant = DomainParticipant(domain)
     qos = Qos(Policy.Reliability.BestEffort, Policy.History.KeepAll)
     readers = {t: DataReader(participant, Topic(participant, f"rt/mount/{t}", WrenchStamped_), qos=qos)
                for t in ("force", "force_ideal")}
-    node = start_node(domain, str(config), "--duration", "6")
+    bag = tmp_path / "bag"
+    node = start_node(domain, str(config), "--duration", "6", "--record", str(bag))
     try:
         got = collect_all(readers, 2.0)
     finally:
         finish(node)
+    # The low-pass starts settled at the static preload: no transient on the recording's first tick.
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    first = {}
+    with open(next(bag.glob("*.mcap")), "rb") as f:
+        for _, channel, _, m in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            if m.header.frame_id == "mount_3":
+                first.setdefault(channel.topic, m.wrench.force.z)
+            if len(first) == 2:
+                break
+    assert abs(first["/mount/force"] - first["/mount/force_ideal"]) < 1e-9 * abs(first["/mount/force_ideal"]), first
     ideal = {(s.header.frame_id, stamp(s)): wrench(s) for s in got["force_ideal"]}
     pairs = [(wrench(s), ideal[(s.header.frame_id, stamp(s))], s.header.frame_id)
              for s in got["force"] if (s.header.frame_id, stamp(s)) in ideal]
     assert len(pairs) > 3 * 4000, len(pairs)
-    other = [p for p in pairs if p[2] != "mount_2"]
-    assert all(m == i for m, i, _ in other), "mounts without a load cell read the ideal force"
+    other = [p for p in pairs if p[2] == "mount_1"]
+    assert other and all(m == i for m, i, _ in other), "a mount without a load cell reads the ideal force"
     dz = [m[2] - i[2] for m, i, frame in pairs if frame == "mount_2"]
     mean = sum(dz) / len(dz)
     std = math.sqrt(sum((d - mean) ** 2 for d in dz) / len(dz))

@@ -210,7 +210,8 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     // DDS.
     let mut node = crate::ros::node::create_node(options.domain_id, &options.node_name, true)?;
     let outputs = Outputs::create(&mut node, options)?;
-    let _tf = publish_static_frames(&mut node, config, wall_clock_ns())?;
+    let tf_stamp = if options.sim_time { 0 } else { wall_clock_ns() };
+    let _tf = publish_static_frames(&mut node, config, tf_stamp)?;
     let sources = subscribe(&mut node, options)?;
     let spinner = node.spinner().map_err(dds)?;
     std::thread::Builder::new()
@@ -243,9 +244,9 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
 
     // Publisher (and recorder), fed through a pool of preallocated samples.
     const POOL: usize = 8192;
-    let mut template = Sample::new(mounts);
+    // Sized for every mount (ideal wrenches included), so clones never allocate on the tick.
+    let template = Sample::new(mounts);
     let mut load_cells = LoadCells::new(config);
-    load_cells.measure(&mut template);
     let (to_publisher, samples) = sync_channel::<Outgoing>(POOL);
     let (to_free, free) = sync_channel::<Sample>(POOL);
     for _ in 0..POOL {
