@@ -33,6 +33,9 @@ pub struct BenchArgs {
     /// Length of the --realtime run, s.
     #[arg(long, default_value_t = 60.0)]
     realtime_seconds: f64,
+    /// Length of the --realtime closed-loop run (with a loop-back controller), s.
+    #[arg(long, default_value_t = 20.0)]
+    loop_seconds: f64,
 }
 
 /// ((thread name, tid), CPU seconds) of every thread of a process, from /proc.
@@ -108,25 +111,34 @@ fn bare_timer_floor(seconds: f64) -> (f64, f64, f64, f64) {
     )
 }
 
-fn realtime(args: &BenchArgs) -> anyhow::Result<()> {
-    let floor_s = 10.0;
-    let (over, p99, p999, max) = bare_timer_floor(floor_s);
-    println!(
-        "machine floor ({floor_s} s, a thread that only sleeps to 250 µs deadlines): {:.3} % of wake-ups more \
-         than 250 µs late; p99 {p99:.0} µs, p99.9 {p999:.0} µs, max {max:.0} µs",
-        100.0 * over
-    );
+/// What one live run printed and how it looked from outside.
+struct LiveMeasurement {
+    report: serde_json::Value,
+    /// CPU seconds per thread name, over `wall` seconds.
+    cpu: std::collections::BTreeMap<String, f64>,
+    wall: f64,
+    /// Resident memory 5 s in and at the end, MiB.
+    rss: Option<(f64, f64)>,
+}
+
+/// Runs `mountsim run` for `seconds` with recording (and `loopback`: a loop-back controller on
+/// mount_1 beside it), measuring the node's threads from /proc. As root in a private network
+/// namespace (loopback only), so the benchmark's DDS traffic stays on this machine.
+fn live_run(seconds: f64, loopback: bool) -> anyhow::Result<LiveMeasurement> {
     let scratch = tempfile::tempdir()?;
     let bag = scratch.path().join("live");
     let exe = std::env::current_exe()?;
     let exe = exe.to_str().unwrap_or("mountsim");
-    let seconds = args.realtime_seconds.to_string();
-    // The node, and beside it a loop-back controller answering mount_1's samples, so that the
-    // node measures the closed loop (sample stamp → tick applying the answer).
+    let controller = if loopback {
+        format!(
+            "'{exe}' loopback --mount mount_1 --duration {} >/dev/null 2>&1 & ",
+            seconds + 5.0
+        )
+    } else {
+        String::new()
+    };
     let script = format!(
-        "'{exe}' loopback --mount mount_1 --duration {} >/dev/null 2>&1 & \
-         exec '{exe}' run --duration {seconds} --record '{}' --json",
-        args.realtime_seconds + 5.0,
+        "{controller}exec '{exe}' run --duration {seconds} --record '{}' --json",
         bag.display()
     );
     let namespace = format!("mountsim-bench-{}", std::process::id());
@@ -156,8 +168,12 @@ fn realtime(args: &BenchArgs) -> anyhow::Result<()> {
         c
     };
     println!(
-        "live run of the default model for {seconds} s with publishing, recording and a loop-back \
-         controller on mount_1{}",
+        "\nlive run of the default model for {seconds} s with publishing and recording{}{}",
+        if loopback {
+            " and a loop-back controller on mount_1"
+        } else {
+            ""
+        },
         if isolated {
             " (in a private network namespace)"
         } else {
@@ -173,7 +189,7 @@ fn realtime(args: &BenchArgs) -> anyhow::Result<()> {
     let started = std::time::Instant::now();
     let (mut first_rss, mut last_rss) = (None, None);
     // Per thread the largest CPU time seen: threads end (and leave /proc) before the process does.
-    let mut cpu: std::collections::BTreeMap<(String, String), f64> = Default::default();
+    let mut per_thread: std::collections::BTreeMap<(String, String), f64> = Default::default();
     while child.try_wait()?.is_none() {
         std::thread::sleep(std::time::Duration::from_millis(500));
         if let Some(r) = rss_mib(pid) {
@@ -183,7 +199,7 @@ fn realtime(args: &BenchArgs) -> anyhow::Result<()> {
             last_rss = Some(r);
         }
         for (name, seconds) in thread_cpu(pid) {
-            let entry = cpu.entry(name).or_insert(0.0);
+            let entry = per_thread.entry(name).or_insert(0.0);
             *entry = entry.max(seconds);
         }
     }
@@ -197,67 +213,117 @@ fn realtime(args: &BenchArgs) -> anyhow::Result<()> {
             .args(["netns", "del", &namespace])
             .status();
     }
-    let r: serde_json::Value = serde_json::from_str(&out)
+    let report = serde_json::from_str(&out)
         .with_context(|| format!("the live run printed no report: {out}"))?;
-    let f = |key: &str| r[key].as_f64().unwrap_or(f64::NAN);
-    let ticks = f("ticks");
+    let mut cpu = std::collections::BTreeMap::new();
+    for ((name, _), seconds) in per_thread {
+        *cpu.entry(name).or_insert(0.0) += seconds;
+    }
+    Ok(LiveMeasurement {
+        report,
+        cpu,
+        wall,
+        rss: first_rss.zip(last_rss),
+    })
+}
+
+impl LiveMeasurement {
+    fn f(&self, key: &str) -> f64 {
+        self.report[key].as_f64().unwrap_or(f64::NAN)
+    }
+
+    fn print_timing(&self) {
+        let f = |k: &str| self.f(k);
+        let ticks = f("ticks");
+        println!(
+            "ticks: {ticks:.0} in {:.3} s ({:.2} Hz; deadlines are absolute, stamps start + k·250 µs: no drift)",
+            f("wall_s"),
+            ticks / f("wall_s"),
+        );
+        println!(
+            "tick wake-up lateness: p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; {:.3} % within 250 µs",
+            f("lateness_p50_us"),
+            f("lateness_p99_us"),
+            f("lateness_p999_us"),
+            f("lateness_max_us"),
+            100.0 * (1.0 - f("overruns") / ticks.max(1.0)),
+        );
+        println!(
+            "deadline → messages handed to DDS: p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; \
+             {:.3} % of ticks published within 250 µs (target ≥ 99.9 %)",
+            f("publish_p50_us"),
+            f("publish_p99_us"),
+            f("publish_p999_us"),
+            f("publish_max_us"),
+            100.0 * (1.0 - f("published_late") / ticks.max(1.0)),
+        );
+        println!(
+            "messages/s: {:.0}; dropped samples {:.0}; recorded {:.0} messages{}",
+            f("published") / f("wall_s"),
+            f("dropped"),
+            f("recorded"),
+            self.report["recording_error"]
+                .as_str()
+                .map(|e| format!(" (recording failed: {e})"))
+                .unwrap_or_default()
+        );
+    }
+
+    fn print_resources(&self) {
+        println!("CPU per thread of the node (% of one core; threads of one name summed):");
+        for (name, seconds) in &self.cpu {
+            if seconds / self.wall > 0.001 {
+                println!("  {name:<16} {:>6.1} %", 100.0 * seconds / self.wall);
+            }
+        }
+        let share = |names: &[&str]| -> f64 {
+            self.cpu
+                .iter()
+                .filter(|(n, _)| names.iter().any(|p| n.starts_with(p)))
+                .map(|(_, s)| s)
+                .sum::<f64>()
+                / self.wall
+        };
+        println!(
+            "  {:<16} {:>6.1} %  (publishing + recording: publisher, recorder, RustDDS; target < 30 %)",
+            "off the tick",
+            100.0 * share(&["publisher", "recorder", "RustDDS"])
+        );
+        println!(
+            "  {:<16} {:>6.1} %",
+            "all",
+            100.0 * self.cpu.values().sum::<f64>() / self.wall
+        );
+        if let Some((a, b)) = self.rss {
+            println!("resident memory: {a:.1} MiB after 5 s, {b:.1} MiB at the end (target < 100 MiB, flat)");
+        }
+    }
+}
+
+/// `bench --realtime`: the machine's floor, the node as the issue specifies it (publishing and
+/// recording), then the closed loop through a loop-back controller.
+fn realtime(args: &BenchArgs) -> anyhow::Result<()> {
+    let floor_s = 10.0;
+    let (over, p99, p999, max) = bare_timer_floor(floor_s);
     println!(
-        "ticks: {ticks:.0} in {:.3} s ({:.2} Hz; deadlines are absolute, stamps start + k·250 µs: no drift)",
-        f("wall_s"),
-        ticks / f("wall_s"),
+        "machine floor ({floor_s} s, a thread that only sleeps to 250 µs deadlines): {:.3} % of wake-ups more \
+         than 250 µs late; p99 {p99:.0} µs, p99.9 {p999:.0} µs, max {max:.0} µs",
+        100.0 * over
     );
-    println!(
-        "tick wake-up lateness: p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; {:.3} % within 250 µs",
-        f("lateness_p50_us"),
-        f("lateness_p99_us"),
-        f("lateness_p999_us"),
-        f("lateness_max_us"),
-        100.0 * (1.0 - f("overruns") / ticks.max(1.0)),
-    );
-    println!(
-        "deadline → messages handed to DDS: p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; \
-         {:.3} % of ticks published within 250 µs (target ≥ 99.9 %)",
-        f("publish_p50_us"),
-        f("publish_p99_us"),
-        f("publish_p999_us"),
-        f("publish_max_us"),
-        100.0 * (1.0 - f("published_late") / ticks.max(1.0)),
-    );
+    let plain = live_run(args.realtime_seconds, false)?;
+    plain.print_timing();
+    plain.print_resources();
+    let looped = live_run(args.loop_seconds, true)?;
+    looped.print_timing();
     println!(
         "closed loop (force sample stamp → tick applying the answer), {:.0} commands: p50 {:.0}, p99 {:.0}, \
          max {:.0} ticks (target p99 ≤ 2)",
-        f("loop_latency_samples"),
-        f("loop_latency_p50_ticks"),
-        f("loop_latency_p99_ticks"),
-        f("loop_latency_max_ticks")
+        looped.f("loop_latency_samples"),
+        looped.f("loop_latency_p50_ticks"),
+        looped.f("loop_latency_p99_ticks"),
+        looped.f("loop_latency_max_ticks")
     );
-    println!(
-        "messages/s: {:.0}; dropped samples {:.0}; recorded {:.0} messages{}",
-        f("published") / f("wall_s"),
-        f("dropped"),
-        f("recorded"),
-        r["recording_error"]
-            .as_str()
-            .map(|e| format!(" (recording failed: {e})"))
-            .unwrap_or_default()
-    );
-    println!(
-        "CPU per thread of the node over the run (% of one core; threads of one name summed):"
-    );
-    let mut by_name: std::collections::BTreeMap<&str, f64> = Default::default();
-    for ((name, _), seconds) in &cpu {
-        *by_name.entry(name.as_str()).or_insert(0.0) += seconds;
-    }
-    let total: f64 = by_name.values().sum();
-    for (name, seconds) in &by_name {
-        if seconds / wall > 0.001 {
-            println!("  {name:<16} {:>6.1} %", 100.0 * seconds / wall);
-        }
-    }
-    println!("  {:<16} {:>6.1} %", "all", 100.0 * total / wall);
-    if let (Some(a), Some(b)) = (first_rss, last_rss) {
-        println!("resident memory: {a:.1} MiB after 5 s, {b:.1} MiB at the end");
-    }
+    looped.print_resources();
     Ok(())
 }
 
