@@ -4,8 +4,9 @@
 //! [`config`] (the run as YAML) → [`model`] (bodies and bushings in the base frame) →
 //! [`linear`] (the exact small-motion reference: modes, frequency response, statics) and
 //! [`engine`] (time-domain: exact ZOH or rapier, driven by [`excitation`]) → [`sensor`] (which
-//! transmitted wrench is read) → [`run`] and [`ros`] (offline runs; the live ROS 2 node) →
-//! [`bag`] (rosbag2 MCAP recordings) → [`spectrum`] and [`report`] (FFT, peaks, bands, CSV, plots,
+//! transmitted wrench is read, and what a load cell would read of it; both use [`signal`]) →
+//! [`run`] and [`ros`] (offline runs; the live ROS 2 node) → [`bag`] (rosbag2 MCAP recordings) →
+//! [`spectrum`] and [`report`] (FFT, peaks, bands, CSV, plots,
 //! the paper reproduced). [`design`] retunes mounts and sweeps designs.
 
 pub mod bag;

@@ -8,7 +8,7 @@
 //! - **mount frame**: per mount, origin at the mount's position, axes rotated from the base axes by the
 //!   mount's `orientation_deg`. Bushing stiffness and damping and the ring's inertia are given in it.
 //!
-//! Loading is [`Config::from_yaml_str`] / [`Config::load`]; both validate (see [`validate`]), so a
+//! Loading is [`Config::from_yaml_str`] / [`Config::load`]; both validate (see `validate.rs`), so a
 //! `Config` you hold has passed every check.
 
 mod builtin;

@@ -209,7 +209,7 @@ impl Model {
     }
 }
 
-/// The 6×6 map that moves a wrench at `point` to the base origin: [[I, 0], [[p]×, I]].
+/// The 6×6 map that moves a wrench at `point` to the base origin: `[[I, 0], [[p]×, I]]`.
 pub fn wrench_shift(point: &Vector3<f64>) -> Matrix6<f64> {
     let mut s = Matrix6::identity();
     s.fixed_view_mut::<3, 3>(3, 0)

@@ -9,6 +9,9 @@
 //! - **inputs**: woken by DDS as excitation and actuator messages arrive; validates them, queues
 //!   them for the tick, which applies each at once or, stamped ahead, at its stamp's tick.
 //! - **spinner**: ros2-client's graph, parameter and discovery work.
+//!
+//! [`node`] holds what every publisher here shares (topic names, QoS); [`replay`] republishes bags;
+//! [`echo`] is the loop-back controller that lets the node measure its closed loop.
 
 pub mod echo;
 pub mod live;

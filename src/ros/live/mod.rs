@@ -1,7 +1,7 @@
 //! `mountsim run` live: the engine stepped in real time, its samples published as ROS 2 topics.
 //!
-//! [`run_live`] wires four threads (see the [`crate::ros`] module): [`inputs`] validates what
-//! arrives, the tick thread here steps the engine against absolute deadlines, [`outputs`] publishes
+//! [`run_live`] wires four threads (see the [`crate::ros`] module): `inputs` validates what
+//! arrives, the tick thread here steps the engine against absolute deadlines, `outputs` publishes
 //! and records, and ros2-client's spinner does graph and discovery work.
 
 mod inputs;
