@@ -27,8 +27,8 @@ pub struct Sample {
     /// Each mount's transmitted wrench: its base-side bushing's wrench on the base, base axes, at the
     /// mount's position (N, N·m).
     pub mounts: Vec<Wrench>,
-    /// Each mount's ideal transmitted wrench, kept here when `mounts` holds what the load cells read
-    /// (see [`crate::sensor::LoadCells`]); engines do not write it.
+    /// Each mount's ideal transmitted wrench, kept here when a mount has a load cell and `mounts`
+    /// holds what the load cells read (see [`crate::sensor::LoadCells`]); engines do not write it.
     pub ideal: Vec<Wrench>,
     /// Sum over mounts of the ideal wrenches, moments about the base origin.
     pub total: Wrench,

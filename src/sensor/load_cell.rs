@@ -80,8 +80,12 @@ impl LoadCells {
     }
 
     /// Keeps the engine's wrenches in `sample.ideal` and replaces `sample.mounts` by what the
-    /// load cells read. Allocates nothing.
+    /// load cells read. Allocates nothing. Without any load cell it does nothing (`ideal` is then
+    /// not written: `mounts` is the ideal wrench).
     pub fn measure(&mut self, sample: &mut Sample) {
+        if self.cells.iter().all(Option::is_none) {
+            return;
+        }
         sample.ideal.copy_from_slice(&sample.mounts);
         for ((cell, ideal), out) in self
             .cells
