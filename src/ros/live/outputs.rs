@@ -53,7 +53,10 @@ impl MountTopics {
 
     fn publish(&self, stamp: u64, names: &[String], wrenches: &[Wrench]) {
         for (i, (name, w)) in names.iter().zip(wrenches).enumerate() {
-            let publisher = &self.publishers[i.min(self.publishers.len() - 1)];
+            let publisher = match self.publishers.as_slice() {
+                [shared] => shared,
+                per_mount => &per_mount[i],
+            };
             // A full reliable window only makes this thread wait (bounded); the tick never does.
             let _ = publisher.publish(WrenchStamped::new(stamp, name, w));
         }
