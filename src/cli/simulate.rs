@@ -242,7 +242,7 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
     }
     println!(
         "{}: {} ticks in {:.3} s ({:.1} Hz); lateness p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; \
-         {} overruns, {} dropped; {} messages published; inputs {} accepted, {} rejected, {} dropped{}{}",
+         {} overruns, {} dropped; {} messages published, {} undelivered; inputs {} accepted, {} rejected, {} dropped{}{}",
         config.name,
         r.ticks,
         r.wall_s,
@@ -254,6 +254,7 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
         r.overruns,
         r.dropped,
         r.published,
+        r.undelivered,
         r.inputs_accepted,
         r.inputs_rejected,
         r.inputs_dropped,
@@ -416,6 +417,11 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
         r.passes,
         if r.passes == 1 { "" } else { "es" },
         r.final_lag_ms
+    );
+    anyhow::ensure!(
+        r.undelivered == 0,
+        "{} messages were not delivered: a reliable subscriber did not acknowledge for 5 s",
+        r.undelivered
     );
     Ok(())
 }

@@ -68,6 +68,34 @@ pub fn wrench_publisher(
 
 pub const WRENCH_STAMPED: (&str, &str) = ("geometry_msgs", "WrenchStamped");
 
+/// Publishes `message`, trying again while a reliable subscriber's window stays full (each try
+/// already waits the QoS's blocking time), for at most `patience` or until `stop`. Returns whether
+/// it was published: a reliable writer drops what it cannot admit, so giving up loses the message.
+pub fn publish_patiently<M>(
+    publisher: &Publisher<M>,
+    message: M,
+    patience: Duration,
+    stop: &std::sync::atomic::AtomicBool,
+) -> bool
+where
+    M: serde::Serialize,
+{
+    let give_up = std::time::Instant::now() + patience;
+    let mut message = message;
+    loop {
+        match publisher.publish(message) {
+            Ok(()) => return true,
+            Err(ros2_client::WriteError::WouldBlock { data })
+                if std::time::Instant::now() < give_up
+                    && !stop.load(std::sync::atomic::Ordering::Relaxed) =>
+            {
+                message = data;
+            }
+            Err(_) => return false,
+        }
+    }
+}
+
 /// `/ns` + `/mount/force` as a ros2-client topic name.
 pub fn topic_name(namespace: &str, topic: &str) -> Result<Name, LiveError> {
     let full = format!("{}{}", namespace.trim_end_matches('/'), topic);

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use ros2_client::Publisher;
 
 use super::messages::WrenchStamped;
-use super::node::{create_node, dds, wrench_publisher, LiveError};
+use super::node::{create_node, dds, publish_patiently, wrench_publisher, LiveError};
 use crate::bag::cdr::decode_wrench_stamped;
 use crate::bag::schema::WRENCH_STAMPED;
 use crate::bag::{Bag, BagError};
@@ -33,6 +33,8 @@ pub struct ReplayOptions<'a> {
 #[derive(Debug, Clone, Default)]
 pub struct ReplayReport {
     pub published: u64,
+    /// Messages no subscriber's window admitted within 5 s (lost).
+    pub undelivered: u64,
     pub passes: u32,
     /// How late the last message of the last pass left against the recorded timing.
     pub final_lag_ms: f64,
@@ -102,8 +104,14 @@ pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayRe
             let w = decode_wrench_stamped(m.data).map_err(|e| {
                 BagError::Message(format!("{} at {} ns: {e}", m.topic(), m.log_time))
             })?;
-            let _ = publisher.publish(WrenchStamped::new(w.stamp_ns(), w.frame_id, &w.wrench));
-            report.published += 1;
+            // A replay must not lose what a slow reliable subscriber has not acknowledged yet: wait
+            // for its window (the recorded timing slips meanwhile), give up only after 5 s.
+            let message = WrenchStamped::new(w.stamp_ns(), w.frame_id, &w.wrench);
+            if publish_patiently(publisher, message, Duration::from_secs(5), stop) {
+                report.published += 1;
+            } else {
+                report.undelivered += 1;
+            }
             Ok(())
         });
         match result {

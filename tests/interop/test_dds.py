@@ -160,7 +160,7 @@ def test_every_mount_force_arrives_at_4_khz_without_loss(reliability):
         assert steps == {PERIOD_NS}, f"{frame}: stamp steps {sorted(steps)[:5]} (a gap is a lost sample)"
         # 10 s at 4 kHz, give or take the edges of the window.
         assert len(stamps) >= 39_000, f"{frame}: {len(stamps)} samples in 10 s"
-    assert "0 dropped" in out, out
+    assert "0 dropped" in out and ", 0 undelivered" in out, out
 
 
 @dataclass

@@ -85,6 +85,8 @@ pub struct LiveReport {
     /// Samples the publisher could not take in time (its pool was exhausted).
     pub dropped: u64,
     pub published: u64,
+    /// Messages DDS did not take: a reliable subscriber's window stayed full for 20 ms.
+    pub undelivered: u64,
     pub inputs_accepted: u64,
     pub inputs_rejected: u64,
     /// Accepted inputs lost because a queue to the tick was full.
@@ -107,6 +109,7 @@ struct Counters {
     rejected: AtomicU64,
     schedule_full: AtomicU64,
     published: AtomicU64,
+    undelivered: AtomicU64,
     overruns: AtomicU64,
     dropped: AtomicU64,
 }
@@ -442,6 +445,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     let mut report = tick_result?;
     let load = |c: &AtomicU64| c.load(Ordering::Relaxed);
     report.published = load(&counters.published);
+    report.undelivered = load(&counters.undelivered);
     report.inputs_accepted = load(&counters.accepted);
     report.inputs_rejected = load(&counters.rejected);
     report.inputs_dropped = load(&counters.schedule_full);

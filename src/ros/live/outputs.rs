@@ -51,15 +51,22 @@ impl MountTopics {
         Ok(MountTopics { publishers })
     }
 
-    fn publish(&self, stamp: u64, names: &[String], wrenches: &[Wrench]) {
+    /// Returns how many messages DDS did not take.
+    fn publish(&self, stamp: u64, names: &[String], wrenches: &[Wrench]) -> u64 {
+        let mut failed = 0;
         for (i, (name, w)) in names.iter().zip(wrenches).enumerate() {
             let publisher = match self.publishers.as_slice() {
                 [shared] => shared,
                 per_mount => &per_mount[i],
             };
             // A full reliable window only makes this thread wait (bounded); the tick never does.
-            let _ = publisher.publish(WrenchStamped::new(stamp, name, w));
+            failed += u64::from(
+                publisher
+                    .publish(WrenchStamped::new(stamp, name, w))
+                    .is_err(),
+            );
         }
+        failed
     }
 }
 
@@ -120,22 +127,25 @@ impl Outputs {
         mounts * (1 + u64::from(self.ideal.is_some())) + 2 + u64::from(self.clock.is_some())
     }
 
-    fn publish(&self, stamp: u64, sample: &Sample) {
+    /// Publishes one tick; returns how many messages DDS did not take (a reliable subscriber's
+    /// window stayed full for the QoS's blocking time).
+    fn publish(&self, stamp: u64, sample: &Sample) -> u64 {
+        let mut failed = 0;
         if let Some(clock) = &self.clock {
-            let _ = clock.publish(Clock {
+            let tick = Clock {
                 clock: Time::from_ns(stamp),
-            });
+            };
+            failed += u64::from(clock.publish(tick).is_err());
         }
-        self.forces.publish(stamp, &self.names, &sample.mounts);
+        failed += self.forces.publish(stamp, &self.names, &sample.mounts);
         if let Some(ideal) = &self.ideal {
-            ideal.publish(stamp, &self.names, &sample.ideal);
+            failed += ideal.publish(stamp, &self.names, &sample.ideal);
         }
-        let _ = self
-            .total
-            .publish(WrenchStamped::new(stamp, BASE_FRAME, &sample.total));
-        let _ = self
-            .applied
-            .publish(WrenchStamped::new(stamp, DRIVE_UNIT_FRAME, &sample.applied));
+        let total = WrenchStamped::new(stamp, BASE_FRAME, &sample.total);
+        failed += u64::from(self.total.publish(total).is_err());
+        let applied = WrenchStamped::new(stamp, DRIVE_UNIT_FRAME, &sample.applied);
+        failed += u64::from(self.applied.publish(applied).is_err());
+        failed
     }
 }
 
@@ -220,7 +230,10 @@ pub(super) fn publish_samples(
     let (mut last_seen, mut last_overruns) = (0u64, 0u64);
     for (stamp, late_us, deadline, sample) in samples {
         second.add(late_us);
-        cx.outputs.publish(stamp, &sample);
+        let failed = cx.outputs.publish(stamp, &sample);
+        if failed > 0 {
+            cx.counters.undelivered.fetch_add(failed, Ordering::Relaxed);
+        }
         cx.publish_lateness
             .add(deadline.elapsed().as_secs_f64() * 1e6);
         for (w, peak) in sample.mounts.iter().zip(peaks.iter_mut()) {
@@ -251,7 +264,11 @@ pub(super) fn publish_samples(
                 (None, true) => "recording",
                 (None, false) => "off",
             };
-            let worrying = overruns > last_overruns || dropped > 0 || recording_error.is_some();
+            let undelivered = cx.counters.undelivered.load(Ordering::Relaxed);
+            let worrying = overruns > last_overruns
+                || dropped > 0
+                || undelivered > 0
+                || recording_error.is_some();
             let load = |c: &std::sync::atomic::AtomicU64| c.load(Ordering::Relaxed).to_string();
             let kv = |k: &str, v: String| KeyValue {
                 key: k.into(),
@@ -271,6 +288,7 @@ pub(super) fn publish_samples(
                     load(&cx.counters.schedule_full),
                 ),
                 kv("messages_published", load(&cx.counters.published)),
+                kv("messages_undelivered", load(&cx.counters.undelivered)),
                 kv("recording", recording_state.into()),
             ];
             if cx.loop_latency.count() > 0 {
