@@ -2,9 +2,9 @@
 //! allocate nothing of ours. Counted with a global allocator that tallies this thread's
 //! allocations.
 //!
-//! rapier 0.36 itself allocates in every step, and nothing public avoids it: `take_modified()`
-//! hands the modified-bodies list to the pipeline, so the next `bodies[h]` access (applying the
-//! bushing forces) grows a new one, and the staged island solver builds a `StageSync` per solve; in
+//! rapier 0.36 itself allocates in every step: `take_modified()` hands the modified-bodies list to
+//! the pipeline, so the next `bodies[h]` access (applying the bushing forces) grows a new one, and
+//! the staged island solver builds a `StageSync` per solve (not avoidable from outside); in
 //! builds with debug assertions the narrow phase's `debug_validate_body_qualify_info` adds one more.
 //! The rapier test pins those down, so that any allocation of ours shows.
 
