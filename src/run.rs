@@ -237,10 +237,16 @@ impl RecorderThread {
             match self.free.try_recv() {
                 Ok(block) => Some(block),
                 Err(std::sync::mpsc::TryRecvError::Empty) => {
-                    let _ = self.join();
+                    // Do not wait for the writer: it is stuck on the disk, and so would the caller
+                    // be. Closing its queue lets it write what it holds and finish the bag on its
+                    // own if the disk recovers; if the process ends first, `bag recover` keeps
+                    // every complete chunk.
+                    self.to_writer = None;
+                    self.writer = None;
                     return Err(BagError::Message(
-                        "the recording fell a second behind (is the disk stalled or full?); what was \
-                         written before stays valid"
+                        "the recording fell a second behind (is the disk stalled or full?); the \
+                         writer finishes what it holds if the disk recovers, else `mountsim bag \
+                         recover` keeps every complete chunk"
                             .into(),
                     ));
                 }
