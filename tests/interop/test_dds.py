@@ -65,23 +65,30 @@ class WrenchStamped_(IdlStruct, typename="geometry_msgs::msg::dds_::WrenchStampe
     wrench: Wrench_
 
 
-@dataclass
-class Gid_(IdlStruct, typename="rmw_dds_common::msg::dds_::Gid_"):
-    data: t.array[t.uint8, 16]
+def discovery_info_type(gid_bytes: int):
+    """rmw_dds_common/ParticipantEntitiesInfo with GIDs of `gid_bytes`: 24 on Humble, 16 from Iron on."""
+
+    @dataclass
+    class Gid_(IdlStruct, typename="rmw_dds_common::msg::dds_::Gid_"):
+        data: t.array[t.uint8, gid_bytes]
+
+    @dataclass
+    class NodeEntitiesInfo_(IdlStruct, typename="rmw_dds_common::msg::dds_::NodeEntitiesInfo_"):
+        node_namespace: str
+        node_name: str
+        reader_gid_seq: t.sequence[Gid_]
+        writer_gid_seq: t.sequence[Gid_]
+
+    @dataclass
+    class ParticipantEntitiesInfo_(IdlStruct, typename="rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_"):
+        gid: Gid_
+        node_entities_info_seq: t.sequence[NodeEntitiesInfo_]
+
+    return ParticipantEntitiesInfo_
 
 
-@dataclass
-class NodeEntitiesInfo_(IdlStruct, typename="rmw_dds_common::msg::dds_::NodeEntitiesInfo_"):
-    node_namespace: str
-    node_name: str
-    reader_gid_seq: t.sequence[Gid_]
-    writer_gid_seq: t.sequence[Gid_]
-
-
-@dataclass
-class ParticipantEntitiesInfo_(IdlStruct, typename="rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_"):
-    gid: Gid_
-    node_entities_info_seq: t.sequence[NodeEntitiesInfo_]
+ParticipantEntitiesInfo_ = discovery_info_type(16)
+HumbleParticipantEntitiesInfo_ = discovery_info_type(24)
 
 
 def mountsim() -> str:
@@ -161,25 +168,6 @@ def test_every_mount_force_arrives_at_4_khz_without_loss(reliability):
         # 10 s at 4 kHz, give or take the edges of the window.
         assert len(stamps) >= 39_000, f"{frame}: {len(stamps)} samples in 10 s"
     assert "0 dropped" in out and ", 0 undelivered" in out, out
-
-
-@dataclass
-class HumbleGid_(IdlStruct, typename="rmw_dds_common::msg::dds_::Gid_"):
-    data: t.array[t.uint8, 24]
-
-
-@dataclass
-class HumbleNodeEntitiesInfo_(IdlStruct, typename="rmw_dds_common::msg::dds_::NodeEntitiesInfo_"):
-    node_namespace: str
-    node_name: str
-    reader_gid_seq: t.sequence[HumbleGid_]
-    writer_gid_seq: t.sequence[HumbleGid_]
-
-
-@dataclass
-class HumbleParticipantEntitiesInfo_(IdlStruct, typename="rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_"):
-    gid: HumbleGid_
-    node_entities_info_seq: t.sequence[HumbleNodeEntitiesInfo_]
 
 
 def discovered_nodes(domain: int, info_type, binary: str) -> set:
