@@ -193,12 +193,19 @@ fn top_peaks(frequencies: &[f64], magnitude: &[f64], lo: f64, hi: f64, count: us
     f
 }
 
+/// The values of `v` at the `frequencies` inside [lo, hi].
+fn in_band(frequencies: &[f64], v: &[f64], lo: f64, hi: f64) -> Vec<f64> {
+    frequencies
+        .iter()
+        .zip(v)
+        .filter(|(f, _)| **f >= lo && **f <= hi)
+        .map(|(_, x)| *x)
+        .collect()
+}
+
 /// Bands of `a` below `b` clipped to [lo, hi].
 fn bands_in(frequencies: &[f64], a: &[f64], b: &[f64], lo: f64, hi: f64) -> Vec<Band> {
-    let idx: Vec<usize> = (0..frequencies.len())
-        .filter(|&i| frequencies[i] >= lo && frequencies[i] <= hi)
-        .collect();
-    let pick = |v: &[f64]| idx.iter().map(|&i| v[i]).collect::<Vec<_>>();
+    let pick = |v: &[f64]| in_band(frequencies, v, lo, hi);
     bands_below(&pick(frequencies), &pick(a), &pick(b))
 }
 
@@ -456,21 +463,8 @@ pub fn reproduce(
 
     // C: 4-point.
     let c0z = measured("c0", "force.z");
-    let pick = |r: &Response, lo: f64, hi: f64| -> Vec<f64> {
-        r.frequencies_hz
-            .iter()
-            .zip(&r.measured)
-            .filter(|(f, _)| **f >= lo && **f <= hi)
-            .map(|(_, m)| *m)
-            .collect()
-    };
-    let fine_pick = |v: &[f64], lo: f64, hi: f64| -> Vec<f64> {
-        fine.iter()
-            .zip(v)
-            .filter(|(f, _)| **f >= lo && **f <= hi)
-            .map(|(_, m)| *m)
-            .collect()
-    };
+    let pick = |r: &Response, lo: f64, hi: f64| in_band(&r.frequencies_hz, &r.measured, lo, hi);
+    let fine_pick = |v: &[f64], lo: f64, hi: f64| in_band(&fine, v, lo, hi);
     add(
         "c0_fz_below_b0",
         "C0 total F_z below B0's (peaks over 300–1000 Hz)",
