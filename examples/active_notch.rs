@@ -20,12 +20,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use futures::{FutureExt, StreamExt};
-use ros2_client::qos::History;
-use ros2_client::{MessageTypeName, QosProfile};
+use futures::StreamExt;
 
 use mountsim::ros::messages::WrenchStamped;
-use mountsim::ros::node::{create_node, topic_name, wrench_publisher, WRENCH_STAMPED};
+use mountsim::ros::node::{create_node, next_within, wrench_publisher, wrench_subscription};
 
 struct Args {
     mount: String,
@@ -123,19 +121,7 @@ impl Tone {
 fn run(args: &Args) -> Result<(), String> {
     let err = |e: &dyn std::fmt::Debug| format!("{e:?}");
     let mut node = create_node(args.domain_id, "active_notch", false).map_err(|e| err(&e))?;
-    let sensor_qos = QosProfile::subscription_default()
-        .reliability_best_effort()
-        .history(History::KeepLast { depth: 1000 });
-    let forces = node
-        .create_topic(
-            &topic_name("", "/mount/force").map_err(|e| err(&e))?,
-            MessageTypeName::new(WRENCH_STAMPED.0, WRENCH_STAMPED.1),
-            &sensor_qos,
-        )
-        .map_err(|e| err(&e))?;
-    let subscription = node
-        .create_subscription::<WrenchStamped>(&forces, None)
-        .map_err(|e| err(&e))?;
+    let subscription = wrench_subscription(&mut node, "", "/mount/force").map_err(|e| err(&e))?;
     let actuator = format!("/mount/{}/actuator", args.mount);
     let publisher = wrench_publisher(&mut node, "", &actuator).map_err(|e| err(&e))?;
     let spinner = node.spinner().map_err(|e| err(&e))?;
@@ -159,10 +145,7 @@ fn run(args: &Args) -> Result<(), String> {
     let mut arrivals = subscription.async_stream().boxed().fuse();
     smol::block_on(async {
         while start.elapsed().as_secs_f64() < args.duration_s && !stop.load(Ordering::Relaxed) {
-            let next = futures::select! {
-                next = arrivals.next() => next,
-                _ = FutureExt::fuse(smol::Timer::after(Duration::from_millis(100))) => continue,
-            };
+            let next = next_within(&mut arrivals, Duration::from_millis(100)).await;
             let Some(Ok((msg, _))) = next else { continue };
             if msg.header.frame_id != args.mount {
                 continue;

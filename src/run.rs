@@ -74,13 +74,30 @@ pub struct Recorder {
 }
 
 impl Recorder {
-    /// Creates the bag and records `config` (the effective configuration) and the run settings.
+    /// Creates the bag for a run of `engine` on `config`: it records the effective configuration
+    /// (with the engine's substeps) and the run settings (engine, rate, substeps, then `extra`).
     pub fn create(
         dir: &Path,
         overwrite: bool,
         config: &Config,
-        settings: BTreeMap<String, String>,
+        engine: EngineKind,
+        substeps: Option<u32>,
+        extra: &[(&str, String)],
     ) -> Result<Recorder, BagError> {
+        let mut effective = config.clone();
+        if let Some(n) = substeps {
+            effective.simulation.substeps = n;
+        }
+        let config = &effective;
+        let mut settings = BTreeMap::from([
+            ("engine".to_string(), engine.name().to_string()),
+            ("rate_hz".to_string(), config.simulation.rate_hz.to_string()),
+            (
+                "substeps".to_string(),
+                substeps.map_or("-".to_string(), |n| n.to_string()),
+            ),
+        ]);
+        settings.extend(extra.iter().map(|(k, v)| (k.to_string(), v.clone())));
         let mut writer = BagWriter::create(dir, overwrite)?;
         let mount_topic = writer.add_topic(MOUNT_FORCE)?;
         let total_topic = writer.add_topic(TOTAL_FORCE)?;
@@ -333,22 +350,17 @@ impl OfflineRun<'_> {
         let period_ns = self.config.simulation.period_ns();
         let mut engine: Box<dyn Engine> = engine::build(self.engine, self.config, self.substeps)?;
         let substeps = engine.substeps();
-        let mut effective = self.config.clone();
-        if let Some(n) = substeps {
-            effective.simulation.substeps = n;
-        }
         let mut recorder = match self.record {
             Some(dir) => {
-                let settings = BTreeMap::from([
-                    ("engine".to_string(), self.engine.name().to_string()),
-                    ("rate_hz".to_string(), rate.to_string()),
-                    (
-                        "substeps".to_string(),
-                        substeps.map_or("-".to_string(), |n| n.to_string()),
-                    ),
-                    ("start_ns".to_string(), OFFLINE_EPOCH_NS.to_string()),
-                ]);
-                let recorder = Recorder::create(dir, self.overwrite, &effective, settings)?;
+                let start = [("start_ns", OFFLINE_EPOCH_NS.to_string())];
+                let recorder = Recorder::create(
+                    dir,
+                    self.overwrite,
+                    self.config,
+                    self.engine,
+                    substeps,
+                    &start,
+                )?;
                 Some(RecorderThread::start(recorder, engine.mounts()))
             }
             None => None,

@@ -6,12 +6,12 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use futures::{FutureExt, StreamExt};
-use ros2_client::qos::History;
-use ros2_client::QosProfile;
+use futures::StreamExt;
 
 use super::messages::WrenchStamped;
-use super::node::{create_node, dds, topic_name, wrench_publisher, LiveError, WRENCH_STAMPED};
+use super::node::{
+    create_node, dds, next_within, wrench_publisher, wrench_subscription, LiveError,
+};
 use crate::bag::MOUNT_FORCE;
 
 /// Answers `mount`'s samples on `namespace`/mount/force for `duration` (or until `stop`);
@@ -24,19 +24,7 @@ pub fn echo(
     stop: &AtomicBool,
 ) -> Result<u64, LiveError> {
     let mut node = create_node(domain_id, "mountsim_echo", false)?;
-    let qos = QosProfile::subscription_default()
-        .reliability_best_effort()
-        .history(History::KeepLast { depth: 1000 });
-    let topic = node
-        .create_topic(
-            &topic_name(namespace, MOUNT_FORCE)?,
-            ros2_client::MessageTypeName::new(WRENCH_STAMPED.0, WRENCH_STAMPED.1),
-            &qos,
-        )
-        .map_err(dds)?;
-    let forces = node
-        .create_subscription::<WrenchStamped>(&topic, None)
-        .map_err(dds)?;
+    let forces = wrench_subscription(&mut node, namespace, MOUNT_FORCE)?;
     let commands = wrench_publisher(&mut node, namespace, &format!("/mount/{mount}/actuator"))?;
     let spinner = node.spinner().map_err(dds)?;
     std::thread::spawn(move || {
@@ -47,10 +35,7 @@ pub fn echo(
     let mut arrivals = forces.async_stream().boxed().fuse();
     smol::block_on(async {
         while !stop.load(Ordering::Relaxed) && Instant::now() < end {
-            let next = futures::select! {
-                next = arrivals.next() => next,
-                _ = FutureExt::fuse(smol::Timer::after(Duration::from_millis(50))) => continue,
-            };
+            let next = next_within(&mut arrivals, Duration::from_millis(50)).await;
             if let Some(Ok((msg, _))) = next {
                 if msg.header.frame_id == mount {
                     let answer = WrenchStamped::new(msg.header.stamp.to_ns(), mount, &[0.0; 6]);

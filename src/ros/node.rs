@@ -3,10 +3,12 @@
 
 use std::time::Duration;
 
+use futures::stream::FusedStream;
+use futures::{FutureExt, StreamExt};
 use ros2_client::qos::{Durability, History, WhenFull};
 use ros2_client::{
     Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
-    QosProfile,
+    QosProfile, Subscription,
 };
 
 use super::messages::WrenchStamped;
@@ -67,6 +69,44 @@ pub fn wrench_publisher(
 }
 
 pub const WRENCH_STAMPED: (&str, &str) = ("geometry_msgs", "WrenchStamped");
+
+/// A WrenchStamped subscription on `namespace` + `topic`: best effort, so it matches reliable and
+/// best-effort publishers alike, with a history deep enough for bursts at 4 kHz.
+pub fn wrench_subscription(
+    node: &mut Node,
+    namespace: &str,
+    topic: &str,
+) -> Result<Subscription<WrenchStamped>, LiveError> {
+    let qos = QosProfile::subscription_default()
+        .reliability_best_effort()
+        .history(History::KeepLast { depth: 1000 });
+    let t = node
+        .create_topic(
+            &topic_name(namespace, topic)?,
+            MessageTypeName::new(WRENCH_STAMPED.0, WRENCH_STAMPED.1),
+            &qos,
+        )
+        .map_err(dds)?;
+    node.create_subscription(&t, None).map_err(dds)
+}
+
+/// The next item of `stream`, or `None` when none came within `timeout` (or the stream has
+/// ended, after waiting `timeout` too), so that a loop can check its stop flag without spinning.
+pub async fn next_within<S>(stream: &mut S, timeout: Duration) -> Option<S::Item>
+where
+    S: FusedStream + Unpin,
+{
+    futures::select! {
+        next = stream.next() => match next {
+            Some(item) => Some(item),
+            None => {
+                smol::Timer::after(timeout).await;
+                None
+            }
+        },
+        _ = FutureExt::fuse(smol::Timer::after(timeout)) => None,
+    }
+}
 
 /// Publishes `message`, trying again while a reliable subscriber's window stays full (each try
 /// already waits the QoS's blocking time), for at most `patience` or until `stop`. Returns whether

@@ -6,12 +6,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::SyncSender;
 use std::time::Duration;
 
-use futures::{FutureExt, StreamExt};
+use futures::StreamExt;
 use ros2_client::Subscription;
 
 use super::Counters;
 use crate::excitation::Wrench;
 use crate::ros::messages::WrenchStamped;
+use crate::ros::node::next_within;
 
 /// Which input a message feeds.
 #[derive(Debug, Clone, Copy)]
@@ -69,18 +70,10 @@ pub(super) fn forward(
     let mut arrivals = futures::stream::select_all(streams);
     smol::block_on(async {
         while !stop.load(Ordering::Relaxed) {
-            let next = futures::select! {
-                next = arrivals.next() => next,
-                _ = FutureExt::fuse(smol::Timer::after(Duration::from_millis(50))) => continue,
-            };
-            let (source, msg) = match next {
-                Some((source, Ok((msg, _)))) => (source, msg),
-                Some((_, Err(_))) => continue,
-                // No subscriptions at all: nothing will arrive.
-                None => {
-                    smol::Timer::after(Duration::from_millis(50)).await;
-                    continue;
-                }
+            let Some((source, Ok((msg, _)))) =
+                next_within(&mut arrivals, Duration::from_millis(50)).await
+            else {
+                continue;
             };
             match reject_reason(&msg, &source.frames, limit) {
                 None => {

@@ -8,15 +8,13 @@ mod inputs;
 mod outputs;
 mod stats;
 
-use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{sync_channel, TrySendError};
 use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use ros2_client::qos::History;
-use ros2_client::{Node, QosProfile};
+use ros2_client::Node;
 
 use self::inputs::{Held, Input, Slot, Source};
 use self::outputs::{publish_samples, publish_static_frames, Outgoing, Outputs, PublisherContext};
@@ -26,7 +24,7 @@ use crate::engine::{self, EngineKind, Sample};
 use crate::excitation::Excitation;
 use crate::model::{wrench_shift, BASE_FRAME, DRIVE_UNIT_FRAME};
 pub use crate::ros::node::LiveError;
-use crate::ros::node::{dds, topic_name, WRENCH_STAMPED};
+use crate::ros::node::{dds, wrench_subscription};
 use crate::run::{Recorder, RecorderThread};
 use crate::sensor::LoadCells;
 
@@ -114,12 +112,6 @@ struct Counters {
     dropped: AtomicU64,
 }
 
-fn subscription_qos() -> QosProfile {
-    QosProfile::subscription_default()
-        .reliability_best_effort()
-        .history(History::KeepLast { depth: 1000 })
-}
-
 /// Tries to run this thread with SCHED_FIFO at `priority` and lock the process's memory.
 fn enable_realtime(priority: i32) -> bool {
     // SAFETY: plain syscalls with valid arguments; failure only means "not permitted".
@@ -144,16 +136,9 @@ fn wall_clock_ns() -> u64 {
 fn subscribe(node: &mut Node, options: &LiveOptions<'_>) -> Result<Vec<Source>, LiveError> {
     let mut subscribe =
         |topic: &str, slot: Slot, frames: Vec<String>| -> Result<Source, LiveError> {
-            let t = node
-                .create_topic(
-                    &topic_name(&options.namespace, topic)?,
-                    ros2_client::MessageTypeName::new(WRENCH_STAMPED.0, WRENCH_STAMPED.1),
-                    &subscription_qos(),
-                )
-                .map_err(dds)?;
             Ok(Source {
                 slot,
-                subscription: node.create_subscription(&t, None).map_err(dds)?,
+                subscription: wrench_subscription(node, &options.namespace, topic)?,
                 frames,
             })
         };
@@ -257,24 +242,16 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     }
     let recorder = match options.record {
         Some(dir) => {
-            let mut effective = config.clone();
-            if let Some(n) = engine.substeps() {
-                effective.simulation.substeps = n;
-            }
-            let settings = BTreeMap::from([
-                ("engine".to_string(), options.engine.name().to_string()),
-                ("rate_hz".to_string(), rate.to_string()),
-                (
-                    "substeps".to_string(),
-                    engine.substeps().map_or("-".into(), |n| n.to_string()),
-                ),
-                ("mode".to_string(), "live".to_string()),
-                (
-                    "clock".to_string(),
-                    if options.sim_time { "sim" } else { "wall" }.into(),
-                ),
-            ]);
-            let r = Recorder::create(dir, options.overwrite, &effective, settings)?;
+            let clock = if options.sim_time { "sim" } else { "wall" };
+            let extra = [("mode", "live".to_string()), ("clock", clock.to_string())];
+            let r = Recorder::create(
+                dir,
+                options.overwrite,
+                config,
+                options.engine,
+                engine.substeps(),
+                &extra,
+            )?;
             Some(RecorderThread::start_nonblocking(r, mounts))
         }
         None => None,
