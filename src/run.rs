@@ -320,6 +320,61 @@ impl RecorderThread {
     }
 }
 
+/// The longest run accepted, s (115 days): longer is a typo, not an experiment.
+pub const MAX_DURATION_S: f64 = 1e7;
+/// What one recorded message costs on disk, bytes: a 76-byte WrenchStamped, its record header and
+/// index entry, after zstd level 1 (measured: 53 bytes on b0; rounded up).
+pub const BAG_BYTES_PER_MESSAGE: u64 = 64;
+
+/// The bag size a run of `ticks` ticks of `config` will write, bytes (an estimate).
+pub fn estimated_bag_bytes(config: &Config, ticks: u64) -> u64 {
+    let mounts = config.mounts.len() as u64;
+    let per_tick = mounts * if config.has_load_cells() { 2 } else { 1 } + 2;
+    ticks
+        .saturating_mul(per_tick)
+        .saturating_mul(BAG_BYTES_PER_MESSAGE)
+}
+
+/// Refuses a recording of `bytes` into `dir` that the file system there cannot hold.
+pub fn check_free_space(dir: &Path, bytes: u64) -> Result<(), RunError> {
+    // The nearest existing folder: the bag's own may not exist yet.
+    let mut at = dir;
+    while !at.exists() {
+        match at.parent() {
+            Some(p) if !p.as_os_str().is_empty() => at = p,
+            _ => {
+                at = Path::new(".");
+                break;
+            }
+        }
+    }
+    let Some(free) = free_bytes(at) else {
+        return Ok(());
+    };
+    if bytes > free {
+        return Err(RunError::Invalid(format!(
+            "{}: the recording needs about {:.1} MB and the file system has {:.1} MB free; \
+             record a shorter run or elsewhere",
+            dir.display(),
+            bytes as f64 / 1e6,
+            free as f64 / 1e6
+        )));
+    }
+    Ok(())
+}
+
+/// Bytes an unprivileged writer may still use on the file system holding `path`.
+fn free_bytes(path: &Path) -> Option<u64> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(path.as_os_str().as_bytes()).ok()?;
+    // SAFETY: statvfs writes into the zeroed struct we own; the path is NUL-terminated.
+    let mut stat: libc::statvfs = unsafe { std::mem::zeroed() };
+    if unsafe { libc::statvfs(c.as_ptr(), &mut stat) } != 0 {
+        return None;
+    }
+    Some((stat.f_bavail as u64).saturating_mul(stat.f_frsize as u64))
+}
+
 /// Settings of an offline run.
 #[derive(Debug, Clone)]
 pub struct OfflineRun<'a> {
@@ -333,6 +388,24 @@ pub struct OfflineRun<'a> {
 }
 
 impl OfflineRun<'_> {
+    /// The ticks the run will simulate; an error for a duration that is not a positive number of
+    /// seconds up to [`MAX_DURATION_S`].
+    pub fn ticks(&self) -> Result<u64, RunError> {
+        if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
+            return Err(RunError::Invalid(format!(
+                "the duration must be a positive number of seconds, got {}",
+                self.duration_s
+            )));
+        }
+        if self.duration_s > MAX_DURATION_S {
+            return Err(RunError::Invalid(format!(
+                "a duration of {} s is beyond the limit of {MAX_DURATION_S} s",
+                self.duration_s
+            )));
+        }
+        Ok((self.duration_s * self.config.simulation.rate_hz).round() as u64)
+    }
+
     /// Runs to the end, or until `stop` is set, calling `progress(tick, total_ticks)` now and then.
     /// An engine error stops the run after finishing the bag, then is returned.
     pub fn run(
@@ -340,11 +413,15 @@ impl OfflineRun<'_> {
         stop: &AtomicBool,
         mut progress: impl FnMut(u64, u64),
     ) -> Result<RunReport, RunError> {
-        if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
+        let total = self.ticks()?;
+        if total == 0 {
             return Err(RunError::Invalid(format!(
-                "--duration must be a positive number of seconds, got {}",
-                self.duration_s
+                "a duration of {} s is less than one tick at {} Hz",
+                self.duration_s, self.config.simulation.rate_hz
             )));
+        }
+        if let Some(dir) = self.record {
+            check_free_space(dir, estimated_bag_bytes(self.config, total))?;
         }
         let rate = self.config.simulation.rate_hz;
         let period_ns = self.config.simulation.period_ns();
@@ -368,7 +445,6 @@ impl OfflineRun<'_> {
         let mut excitation = Excitation::new(&self.config.excitation, rate);
         let mut sample = Sample::new(engine.mounts());
         let mut load_cells = LoadCells::new(self.config);
-        let total = (self.duration_s * rate).round() as u64;
         let started = Instant::now();
         let mut ending = Ending::Completed;
         let mut failure = None;

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use mountsim::bag::cdr::decode_wrench_stamped;
 use mountsim::bag::schema::WRENCH_STAMPED;
-use mountsim::bag::{Bag, EXCITATION_APPLIED, MOUNT_FORCE, RUN_METADATA, TOTAL_FORCE};
+use mountsim::bag::{Bag, ReadMode, EXCITATION_APPLIED, MOUNT_FORCE, RUN_METADATA, TOTAL_FORCE};
 use mountsim::config::{builtin, Config};
 use mountsim::engine::{build, EngineKind, Sample};
 use mountsim::excitation::Excitation;
@@ -248,6 +248,7 @@ fn a_killed_recording_is_recovered_up_to_its_last_chunk() {
         "a killed run leaves no metadata.yaml"
     );
 
+    let original = std::fs::read(bag_dir.join("killed_0.mcap")).unwrap();
     let out = Command::new(BIN)
         .args(["bag", "recover", bag_dir.to_str().unwrap()])
         .output()
@@ -257,11 +258,17 @@ fn a_killed_recording_is_recovered_up_to_its_last_chunk() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let messages = read_all(&bag_dir);
+    assert_eq!(
+        std::fs::read(bag_dir.join("killed_0.mcap")).unwrap(),
+        original,
+        "recovery never modifies its input"
+    );
+    let recovered = dir.path().join("killed-recovered");
+    let messages = read_all(&recovered);
     // At ~1 MiB of uncompressed messages per chunk (~10 000 messages), at least two chunks were complete.
     assert!(messages.len() > 10_000, "recovered only {}", messages.len());
     assert_contiguous_prefix(&messages);
-    let info = Bag::open(&bag_dir).unwrap().info.unwrap();
+    let info = Bag::open(&recovered).unwrap().info.unwrap();
     assert_eq!(
         info.message_count,
         messages.len() as u64,
@@ -537,6 +544,7 @@ fn load_cells_publish_what_a_sensor_reads_and_the_bag_keeps_the_ideal_force() {
         Some(&signal(MOUNT_FORCE_IDEAL)),
         &signal(MOUNT_FORCE),
         4096,
+        ReadMode::Strict,
     )
     .unwrap()
     .spectra;

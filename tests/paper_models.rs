@@ -76,7 +76,7 @@ fn band_containing(bands: &[Band], inside: f64) -> Option<Band> {
 
 #[test]
 fn a1_isolates_better_than_a0_from_560_to_812_hz() {
-    let grid = frequency_grid(1.0, 1000.0, 0.01);
+    let grid = frequency_grid(1.0, 1000.0, 0.01).unwrap();
     let a0 = magnitude("a0", "force.z", "total.force.z", &grid);
     let a1 = magnitude("a1", "force.z", "total.force.z", &grid);
     let bands = bands_below(&grid, &a1, &a0);
@@ -110,7 +110,7 @@ fn b0_mount_modes_and_torque_leaks_into_vertical_force() {
     let near_650 = f.iter().filter(|&&f| (f - 650.0).abs() < 15.0).count();
     assert!(near_650 >= 3, "expected mount modes near 650 Hz, got {f:?}");
 
-    let grid = frequency_grid(300.0, 1000.0, 0.1);
+    let grid = frequency_grid(300.0, 1000.0, 0.1).unwrap();
     let fz = magnitude("b0", "torque.x", "total.force.z", &grid);
     let (i_peak, peak) = fz
         .iter()
@@ -131,7 +131,7 @@ fn b0_mount_modes_and_torque_leaks_into_vertical_force() {
 
 #[test]
 fn c0_vertical_force_is_at_the_noise_floor() {
-    let grid = frequency_grid(1.0, 1000.0, 0.5);
+    let grid = frequency_grid(1.0, 1000.0, 0.5).unwrap();
     let max = |m: &[f64]| m.iter().copied().fold(0.0, f64::max);
     let b0 = max(&magnitude("b0", "torque.x", "total.force.z", &grid));
     let c0 = max(&magnitude("c0", "torque.x", "total.force.z", &grid));
@@ -144,7 +144,7 @@ fn c0_vertical_force_is_at_the_noise_floor() {
 
 /// Bands of `a` below `b` restricted to [lo, hi].
 fn bands_in(name_a: &str, name_b: &str, output: &str, lo: f64, hi: f64) -> Vec<Band> {
-    let grid = frequency_grid(lo, hi, 0.1);
+    let grid = frequency_grid(lo, hi, 0.1).unwrap();
     let a = magnitude(name_a, "torque.x", output, &grid);
     let b = magnitude(name_b, "torque.x", output, &grid);
     bands_below(&grid, &a, &b)

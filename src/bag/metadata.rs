@@ -3,6 +3,9 @@
 
 use serde::{Deserialize, Serialize};
 
+/// The largest metadata.yaml read, bytes (one of a bag with a thousand topics is ~1 MB).
+pub const SIZE_LIMIT: usize = crate::config::yaml::MAX_BYTES;
+
 /// The offered QoS written for every topic, in Humble's integer enums (reliable, volatile, keep last
 /// 100, infinite durations). The same text goes into metadata.yaml and each channel's metadata:
 /// rosbags pairs them only when they are equal.
@@ -66,6 +69,27 @@ pub struct FileInfo {
     pub message_count: u64,
 }
 
+impl FileInfo {
+    /// A file of `message_count` messages logged over [start, end] ns (zeros when empty).
+    pub fn new(path: &str, start: u64, end: u64, message_count: u64) -> FileInfo {
+        let (start, duration) = if message_count == 0 {
+            (0, 0)
+        } else {
+            (start, end - start)
+        };
+        FileInfo {
+            path: path.to_string(),
+            starting_time: StartingTime {
+                nanoseconds_since_epoch: start,
+            },
+            duration: Nanoseconds {
+                nanoseconds: duration,
+            },
+            message_count,
+        }
+    }
+}
+
 /// The fields of `rosbag2_bagfile_information` (version 5; later versions' extra keys are ignored
 /// when reading).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -94,16 +118,26 @@ impl BagInfo {
     /// Metadata for one file whose messages span [start, end] ns, with per-topic counts.
     pub fn single_file(file: &str, start: u64, end: u64, topics: Vec<TopicCount>) -> BagInfo {
         let message_count = topics.iter().map(|t| t.message_count).sum();
-        let (start, duration) = if message_count == 0 {
-            (0, 0)
-        } else {
-            (start, end - start)
-        };
+        BagInfo::from_files(vec![FileInfo::new(file, start, end, message_count)], topics)
+    }
+
+    /// Metadata for a bag of several files (a split bag), in their order.
+    pub fn from_files(files: Vec<FileInfo>, topics: Vec<TopicCount>) -> BagInfo {
+        let message_count = topics.iter().map(|t| t.message_count).sum();
+        let with_messages = || files.iter().filter(|f| f.message_count > 0);
+        let start = with_messages()
+            .map(|f| f.starting_time.nanoseconds_since_epoch)
+            .min()
+            .unwrap_or(0);
+        let end = with_messages()
+            .map(|f| f.starting_time.nanoseconds_since_epoch + f.duration.nanoseconds)
+            .max()
+            .unwrap_or(0);
         BagInfo {
             version: 5,
             storage_identifier: "mcap".to_string(),
             duration: Nanoseconds {
-                nanoseconds: duration,
+                nanoseconds: end - start,
             },
             starting_time: StartingTime {
                 nanoseconds_since_epoch: start,
@@ -112,17 +146,8 @@ impl BagInfo {
             topics_with_message_count: topics,
             compression_format: String::new(),
             compression_mode: String::new(),
-            relative_file_paths: vec![file.to_string()],
-            files: vec![FileInfo {
-                path: file.to_string(),
-                starting_time: StartingTime {
-                    nanoseconds_since_epoch: start,
-                },
-                duration: Nanoseconds {
-                    nanoseconds: duration,
-                },
-                message_count,
-            }],
+            relative_file_paths: files.iter().map(|f| f.path.clone()).collect(),
+            files,
         }
     }
 
@@ -130,6 +155,6 @@ impl BagInfo {
         let file = MetadataFile {
             rosbag2_bagfile_information: self.clone(),
         };
-        serde_yaml::to_string(&file).unwrap_or_default()
+        crate::config::yaml::to_string(&file).unwrap_or_default()
     }
 }

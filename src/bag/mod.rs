@@ -10,7 +10,7 @@ pub mod writer;
 
 use std::path::{Path, PathBuf};
 
-pub use reader::Bag;
+pub use reader::{Bag, Damage, FileSummary, ReadMode};
 pub use writer::{BagWriter, TopicId};
 
 /// Topic of each mount's transmitted wrench (frame_id = mount name).
@@ -32,6 +32,8 @@ pub enum BagError {
     Exists(PathBuf),
     #[error("{0}: does not look like a rosbag2 bag (no metadata.yaml or .mcap files only)")]
     NotABag(PathBuf),
+    #[error("{path}: --force replaces only a rosbag2 bag, and {why}; nothing was deleted")]
+    NotReplaceable { path: PathBuf, why: String },
     #[error("{path}: {source}")]
     Io {
         path: PathBuf,

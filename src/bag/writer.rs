@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 
 use super::cdr::encode_wrench_stamped;
 use super::metadata::{BagInfo, TopicCount, TopicMetadata, OFFERED_QOS};
+use super::reader::read_metadata_yaml;
 use super::schema::{ros2msg, WRENCH_STAMPED};
 use super::BagError;
 use crate::excitation::Wrench;
@@ -59,20 +60,52 @@ pub fn file_name_for(dir: &Path) -> String {
     format!("{base}_0.mcap")
 }
 
-/// Whether a directory holds only what a bag holds (so `--force` may replace it).
-fn looks_like_a_bag(dir: &Path) -> std::io::Result<bool> {
-    for entry in fs::read_dir(dir)? {
-        let path = entry?.path();
-        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("");
-        if !(name == "metadata.yaml"
-            || name == ".metadata.yaml.tmp"
-            || name.ends_with(".mcap")
-            || name.ends_with(".mcap.recovering"))
-        {
-            return Ok(false);
+/// The files `--force` may delete to replace the bag in `dir`: its metadata.yaml and the MCAP
+/// files it lists, when that is all the folder holds. Anything else is refused with the reason:
+/// a folder is replaced only when it is a rosbag2 bag this reader can open.
+fn replaceable_bag(dir: &Path) -> Result<Vec<PathBuf>, String> {
+    let metadata = dir.join("metadata.yaml");
+    if !metadata.is_file() {
+        return Err(
+            "it has no metadata.yaml, so it is not a finished bag (a crashed \
+                    recording can be rebuilt with `mountsim bag recover`)"
+                .into(),
+        );
+    }
+    let info = read_metadata_yaml(&metadata).map_err(|e| format!("its {e}"))?;
+    let mut files = vec![metadata];
+    for name in &info.relative_file_paths {
+        let plain = Path::new(name).file_name().map(Path::new);
+        if plain != Some(Path::new(name)) {
+            return Err(format!(
+                "its metadata.yaml lists `{name}`, which is not a file in it"
+            ));
+        }
+        let path = dir.join(name);
+        let meta = fs::symlink_metadata(&path).map_err(|e| format!("`{name}`: {e}"))?;
+        let mut magic = [0u8; 8];
+        let is_mcap = meta.is_file()
+            && File::open(&path)
+                .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut magic))
+                .is_ok()
+            && magic == mcap::MAGIC;
+        if !is_mcap {
+            return Err(format!(
+                "`{name}`, which its metadata.yaml lists, is not an MCAP file"
+            ));
+        }
+        files.push(path);
+    }
+    for entry in fs::read_dir(dir).map_err(|e| e.to_string())? {
+        let path = entry.map_err(|e| e.to_string())?.path();
+        if !files.contains(&path) {
+            return Err(format!(
+                "it holds `{}`, which its metadata.yaml does not list",
+                path.file_name().and_then(|n| n.to_str()).unwrap_or("?")
+            ));
         }
     }
-    Ok(true)
+    Ok(files)
 }
 
 impl BagWriter {
@@ -85,10 +118,13 @@ impl BagWriter {
                 if !overwrite {
                     return Err(BagError::Exists(dir.to_path_buf()));
                 }
-                if !looks_like_a_bag(dir).map_err(io)? {
-                    return Err(BagError::NotABag(dir.to_path_buf()));
+                let files = replaceable_bag(dir).map_err(|why| BagError::NotReplaceable {
+                    path: dir.to_path_buf(),
+                    why,
+                })?;
+                for file in files {
+                    fs::remove_file(&file).map_err(|e| BagError::io(&file, e))?;
                 }
-                fs::remove_dir_all(dir).map_err(io)?;
             }
         }
         fs::create_dir_all(dir).map_err(io)?;

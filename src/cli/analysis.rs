@@ -105,14 +105,8 @@ fn extrema_json(frf: &Frf) -> serde_json::Value {
 
 pub fn frf(args: &FrfArgs) -> anyhow::Result<()> {
     let config = super::load(args.config.as_deref())?;
-    let grid = frequency_grid(args.from, args.to, args.step);
-    anyhow::ensure!(
-        !grid.is_empty() && args.from >= 0.0,
-        "--from {} --to {} --step {}: need 0 ≤ from ≤ to and a positive step",
-        args.from,
-        args.to,
-        args.step
-    );
+    let grid = frequency_grid(args.from, args.to, args.step)
+        .map_err(|e| anyhow::anyhow!("--from/--to/--step: {e}"))?;
     let compute = |config: &Config| {
         LinearModel::new(config)
             .frf(args.input, &args.output, &grid, args.damping)

@@ -50,14 +50,12 @@ pub struct FftArgs {
     plot: Option<PathBuf>,
     #[arg(long)]
     json: bool,
+    /// Skip damaged chunks (each reported with its offset) instead of failing on the first.
+    #[arg(long)]
+    skip_damaged: bool,
 }
 
 pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
-    anyhow::ensure!(
-        args.nperseg >= 16,
-        "--nperseg {}: need at least 16 samples per segment",
-        args.nperseg
-    );
     let bag = Bag::open(&args.bag)?;
     let total = args.mount == "total";
     let output = Signal {
@@ -73,8 +71,18 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
         frame_id: None,
         component,
     });
-    let result = welch_from_bag(&bag, input.as_ref(), &output, args.nperseg)
-        .with_context(|| format!("reading {}", args.bag.display()))?;
+    let result = welch_from_bag(
+        &bag,
+        input.as_ref(),
+        &output,
+        args.nperseg,
+        super::simulate::read_mode(args.skip_damaged),
+    )
+    .with_context(|| format!("reading {}", args.bag.display()))?;
+    super::simulate::report_damage(&result.files, &bag.files);
+    for warning in &result.warnings {
+        eprintln!("warning: {warning}");
+    }
     let s = &result.spectra;
     let nyquist = 0.5 * result.rate_hz;
     let (f0, f1) = match &args.band {
@@ -224,6 +232,7 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
             "peaks": found_peaks,
             "antiresonances": found_anti,
             "coherence_min_in_band": coherence_min,
+            "warnings": result.warnings,
         });
         println!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());

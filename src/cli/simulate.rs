@@ -6,8 +6,8 @@ use std::sync::Arc;
 
 use anyhow::Context;
 
-use mountsim::bag::{recover::recover, Bag, RUN_METADATA};
-use mountsim::config::{Config, Excitation};
+use mountsim::bag::{recover::recover, Bag, ReadMode, RUN_METADATA};
+use mountsim::config::{read_text_file, yaml, Config, Excitation};
 use mountsim::engine::EngineKind;
 use mountsim::run::{peak_rss_mib, Ending, OfflineRun};
 
@@ -111,13 +111,18 @@ pub struct RunArgs {
 fn effective_config(args: &RunArgs) -> anyhow::Result<Config> {
     let mut config = super::load(args.config.as_deref())?;
     if let Some(spec) = &args.excitation {
-        let text = match std::fs::read_to_string(spec) {
-            Ok(text) => text,
-            Err(_) => spec.clone(),
+        let path = std::path::Path::new(spec);
+        let looks_like_a_path = !spec.contains(['\n', '{', '[', ':'])
+            || spec.ends_with(".yaml")
+            || spec.ends_with(".yml");
+        let text = if path.exists() || looks_like_a_path {
+            read_text_file(path, yaml::MAX_BYTES)
+                .map_err(|e| anyhow::anyhow!("--excitation {spec}: {e}"))?
+        } else {
+            spec.clone()
         };
-        let deserializer = serde_yaml::Deserializer::from_str(&text);
-        let excitation: Vec<Excitation> = serde_path_to_error::deserialize(deserializer)
-            .map_err(|e| anyhow::anyhow!("--excitation: field `{}`: {}", e.path(), e.inner()))?;
+        let excitation: Vec<Excitation> = yaml::from_str(&text)
+            .map_err(|e| anyhow::anyhow!("--excitation: field `{}`: {}", e.path, e.message))?;
         config.excitation = excitation;
     }
     if let Some(rate) = args.rate {
@@ -151,6 +156,14 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         record: args.record.as_deref(),
         overwrite: args.force,
     };
+    if let Some(dir) = &args.record {
+        let bytes = mountsim::run::estimated_bag_bytes(&config, run.ticks()?);
+        eprintln!(
+            "recording about {:.1} MB to {}",
+            bytes as f64 / 1e6,
+            dir.display()
+        );
+    }
     let bar = indicatif::ProgressBar::new(0);
     bar.set_style(
         indicatif::ProgressStyle::with_template(
@@ -191,6 +204,25 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
         args.stale_timeout.is_finite() && args.stale_timeout > 0.0,
         "--stale-timeout must be a positive number of seconds"
     );
+    if let Some(d) = args.duration {
+        anyhow::ensure!(
+            d.is_finite() && d > 0.0 && d <= mountsim::run::MAX_DURATION_S,
+            "--duration {d}: must be a positive number of seconds up to {}",
+            mountsim::run::MAX_DURATION_S
+        );
+    }
+    if let Some(dir) = &args.record {
+        let per_second =
+            mountsim::run::estimated_bag_bytes(config, config.simulation.rate_hz as u64);
+        match args.duration {
+            Some(d) => mountsim::run::check_free_space(dir, (per_second as f64 * d) as u64)?,
+            None => eprintln!(
+                "recording to {} grows by about {:.1} MB a minute",
+                dir.display(),
+                per_second as f64 * 60.0 / 1e6
+            ),
+        }
+    }
     let options = mountsim::ros::LiveOptions {
         config,
         engine: args.engine,
@@ -285,35 +317,116 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
 
 #[derive(Debug, clap::Subcommand)]
 pub enum BagCommand {
-    /// Topics, counts, duration, rate and the embedded configuration's name.
-    Info { bag: PathBuf },
-    /// Rebuild a valid bag after a crash, keeping every message up to the last complete chunk.
-    Recover { bag: PathBuf },
+    /// Topics, counts, duration, rate and the embedded configuration's name; every CRC is checked.
+    Info {
+        bag: PathBuf,
+        /// Skip damaged chunks (each reported with its offset) instead of failing on the first.
+        #[arg(long)]
+        skip_damaged: bool,
+    },
+    /// Rebuild a damaged or unfinished bag into a new one; the original is never modified.
+    ///
+    /// Every chunk that verifies is kept, including those after a damaged one; what was dropped is
+    /// reported with its offset. The new bag is read back and compared before it is put in place.
+    Recover {
+        bag: PathBuf,
+        /// Where to write the rebuilt bag (default: NAME-recovered beside the input). It must not
+        /// exist.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
 }
 
 pub fn bag(command: &BagCommand) -> anyhow::Result<()> {
     match command {
-        BagCommand::Info { bag } => info(bag),
-        BagCommand::Recover { bag } => {
-            let recovered = recover(bag)?;
+        BagCommand::Info { bag, skip_damaged } => info(bag, read_mode(*skip_damaged)),
+        BagCommand::Recover { bag, out } => {
+            let r = recover(bag, out.as_deref())?;
+            for file in &r.files {
+                let source = file.source.display();
+                if let Some(why) = &file.not_read {
+                    println!("{source}: not read: {why}");
+                    continue;
+                }
+                let expected = match file.expected_messages {
+                    Some(n) => format!(
+                        " of the {n} its statistics count ({} lost)",
+                        n.saturating_sub(file.messages)
+                    ),
+                    None if file.complete => String::new(),
+                    None => " (the file has no summary: it was not finished)".to_string(),
+                };
+                println!(
+                    "{source}: kept {} messages in {} chunks{expected}{}",
+                    file.messages,
+                    file.chunks,
+                    file.output
+                        .as_ref()
+                        .map(|o| format!(" -> {o}"))
+                        .unwrap_or_default()
+                );
+                for damage in &file.damage {
+                    let verb = if damage.bytes > 0 {
+                        "dropped"
+                    } else {
+                        "noticed"
+                    };
+                    println!("  {verb} at {damage}");
+                }
+                if file.orphaned_messages > 0 {
+                    println!(
+                        "  dropped {} messages whose channel record did not survive",
+                        file.orphaned_messages
+                    );
+                }
+            }
             println!(
-                "recovered {} messages into {}",
-                recovered.messages,
+                "wrote {} with {} messages, verified by reading it back; {} was not modified",
+                r.output.display(),
+                r.messages,
                 bag.display()
             );
-            if let Some(why) = recovered.damaged_tail {
-                println!("dropped the damaged tail: {why}");
-            }
-            info(bag)
+            info(&r.output, ReadMode::Strict)
         }
     }
 }
 
-fn info(path: &std::path::Path) -> anyhow::Result<()> {
+/// `--skip-damaged` as a read mode.
+pub fn read_mode(skip_damaged: bool) -> ReadMode {
+    if skip_damaged {
+        ReadMode::SkipDamaged
+    } else {
+        ReadMode::Strict
+    }
+}
+
+/// Prints what a lenient pass skipped.
+pub fn report_damage(summaries: &[mountsim::bag::FileSummary], files: &[PathBuf]) {
+    for (summary, file) in summaries.iter().zip(files) {
+        for damage in &summary.damage {
+            eprintln!("warning: {}: skipped at {damage}", file.display());
+        }
+        if summary.orphaned_messages > 0 {
+            eprintln!(
+                "warning: {}: skipped {} messages whose channel record is damaged",
+                file.display(),
+                summary.orphaned_messages
+            );
+        }
+        if !summary.complete {
+            eprintln!(
+                "warning: {}: the file ends without a footer (an unfinished recording)",
+                file.display()
+            );
+        }
+    }
+}
+
+fn info(path: &std::path::Path, mode: ReadMode) -> anyhow::Result<()> {
     let bag = Bag::open(path)?;
     let mut counts: std::collections::BTreeMap<String, (String, u64, u64, u64)> =
         Default::default();
-    let summaries = bag.for_each_message(|m| {
+    let summaries = bag.for_each_message_in(mode, |m| {
         let entry = counts
             .entry(m.topic().to_string())
             .or_insert_with(|| (m.type_name().to_string(), 0, u64::MAX, 0));
@@ -322,6 +435,7 @@ fn info(path: &std::path::Path) -> anyhow::Result<()> {
         entry.3 = entry.3.max(m.log_time);
         Ok(())
     })?;
+    report_damage(&summaries, &bag.files);
     let start = counts.values().map(|c| c.2).min().unwrap_or(0);
     let end = counts.values().map(|c| c.3).max().unwrap_or(0);
     let duration = (end.saturating_sub(start)) as f64 * 1e-9;
@@ -372,7 +486,7 @@ fn info(path: &std::path::Path) -> anyhow::Result<()> {
             );
         }
     } else {
-        println!("warning: no metadata.yaml (ros2 bag play needs one: run `mountsim bag recover`)");
+        println!("warning: no metadata.yaml (ros2 bag play needs one: run `mountsim bag recover` to rebuild one)");
     }
     Ok(())
 }

@@ -13,6 +13,7 @@
 
 mod builtin;
 mod validate;
+pub mod yaml;
 
 use std::fmt;
 use std::path::Path;
@@ -21,6 +22,7 @@ use serde::{Deserialize, Serialize};
 
 pub use builtin::{builtin, builtin_names, DEFAULT_MODEL};
 pub use validate::FieldError;
+pub use yaml::read_text_file;
 
 /// A complete model of a drive unit on massive mounts plus the run's default excitation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -478,16 +480,11 @@ impl ConfigError {
 impl Config {
     /// Parses and validates YAML text. `origin` (a file name or `built-in b0`) prefixes every error.
     pub fn from_yaml_str(text: &str, origin: &str) -> Result<Config, ConfigError> {
-        let deserializer = serde_yaml::Deserializer::from_str(text);
-        let config: Config =
-            serde_path_to_error::deserialize(deserializer).map_err(|e| ConfigError::Parse {
-                origin: origin.to_string(),
-                field: match e.path().to_string() {
-                    p if p == "." => "(document)".to_string(),
-                    p => p,
-                },
-                message: e.inner().to_string(),
-            })?;
+        let config: Config = yaml::from_str(text).map_err(|e| ConfigError::Parse {
+            origin: origin.to_string(),
+            field: e.path,
+            message: e.message,
+        })?;
         let errors = validate::validate(&config);
         if errors.is_empty() {
             Ok(config)
@@ -502,9 +499,9 @@ impl Config {
     /// Reads, parses and validates a YAML file.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
         let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        let text = read_text_file(path, yaml::MAX_BYTES).map_err(|message| ConfigError::Io {
             origin: origin.clone(),
-            source,
+            source: std::io::Error::other(message),
         })?;
         Config::from_yaml_str(&text, &origin)
     }
@@ -537,7 +534,7 @@ impl Config {
 
     /// The configuration as YAML (for embedding in recordings and reports).
     pub fn to_yaml(&self) -> String {
-        serde_yaml::to_string(self).unwrap_or_default()
+        yaml::to_string(self).unwrap_or_default()
     }
 
     /// The mount with this name, if any.

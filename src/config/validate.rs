@@ -257,9 +257,24 @@ fn is_identifier(name: &str) -> bool {
         && chars.all(|c| c.is_ascii_alphanumeric() || c == '_')
 }
 
+/// The most mounts a configuration may have: the exact model's matrices grow with the square of
+/// 6 + 6·mounts coordinates (200 mounts: 1206, a 12 MB stiffness matrix and a 47 MB ZOH state map).
+pub const MAX_MOUNTS: usize = 200;
+
 /// Every problem found; empty when the configuration is usable.
 pub(super) fn validate(config: &Config) -> Vec<FieldError> {
     let mut check = Checker { errors: Vec::new() };
+    if config.mounts.len() > MAX_MOUNTS {
+        // Checked first and alone: every other check would already cost time and memory.
+        check.fail(
+            "mounts",
+            format!(
+                "{} mounts, more than the limit of {MAX_MOUNTS}",
+                config.mounts.len()
+            ),
+        );
+        return check.errors;
+    }
     if config.name.trim().is_empty() {
         check.fail("name", "must not be empty");
     }
@@ -314,11 +329,13 @@ pub(super) fn validate(config: &Config) -> Vec<FieldError> {
     let sim = &config.simulation;
     if check.finite("simulation.rate_hz", sim.rate_hz) {
         let period = 1e9 / sim.rate_hz;
-        if !(1.0..=1e9).contains(&sim.rate_hz) || (period - period.round()).abs() > 1e-6 {
+        // 1 MHz is 250 times the product's rate; beyond it every tick's setup (e.g. 20 s of a
+        // noise filter's impulse response) becomes billions of steps.
+        if !(1.0..=1e6).contains(&sim.rate_hz) || (period - period.round()).abs() > 1e-6 {
             check.fail(
                 "simulation.rate_hz",
                 format!(
-                    "must be between 1 Hz and 1 GHz with a whole-nanosecond period (4000 Hz → 250000 ns), got {}",
+                    "must be between 1 Hz and 1 MHz with a whole-nanosecond period (4000 Hz → 250000 ns), got {}",
                     sim.rate_hz
                 ),
             );

@@ -84,14 +84,33 @@ impl CylindricalMount {
         let length = (mass * self.youngs_modulus / (self.density * k)).sqrt();
         let area = k * length / self.youngs_modulus;
         let outer_diameter = (4.0 * area / (PI * (1.0 - self.alpha * self.alpha))).sqrt();
-        Ok(MountGeometry {
+        let geometry = MountGeometry {
             mass,
             length,
             outer_diameter,
             inner_diameter: self.alpha * outer_diameter,
             area,
             resonance_hz: (2.0 * k / mass).sqrt() / (2.0 * PI),
-        })
+        };
+        let results = [
+            geometry.mass,
+            geometry.length,
+            geometry.outer_diameter,
+            geometry.area,
+            geometry.resonance_hz,
+        ];
+        if results.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+            // Each input is finite, but together they leave the range of f64 (e.g. 1e308 N/m).
+            return Err(DesignError {
+                parameter: "stiffness",
+                reason: format!(
+                    "{k:e} N/m with E = {:e} Pa, ρ = {:e} kg/m³ and {target_hz} Hz gives a \
+                     geometry outside the range of numbers (mass {mass:e} kg, length {length:e} m)",
+                    self.youngs_modulus, self.density
+                ),
+            });
+        }
+        Ok(geometry)
     }
 }
 

@@ -45,6 +45,11 @@ impl std::str::FromStr for Variation {
             if n < 2 {
                 return Err(format!("`{s}`: need at least 2 values"));
             }
+            if n > MAX_DESIGNS {
+                return Err(format!(
+                    "`{s}`: {n} values, more than the limit of {MAX_DESIGNS} designs"
+                ));
+            }
             (0..n)
                 .map(|i| lo + (hi - lo) * i as f64 / (n - 1) as f64)
                 .collect()
@@ -140,8 +145,29 @@ pub fn apply(
     Config::from_yaml_str(&text, "design").map_err(|e| e.to_string())
 }
 
+/// The most designs one study evaluates (each is an exact frequency response).
+pub const MAX_DESIGNS: usize = 100_000;
+
 /// Every design point: the full grid, or the variations side by side when linked.
 fn design_points(variations: &[Variation], linked: bool) -> Result<Vec<Vec<f64>>, SweepError> {
+    let count = if linked {
+        variations[0].values.len()
+    } else {
+        variations
+            .iter()
+            .try_fold(1usize, |n, v| n.checked_mul(v.values.len()))
+            .unwrap_or(usize::MAX)
+    };
+    if count > MAX_DESIGNS {
+        return Err(SweepError::Invalid(format!(
+            "{} designs, more than the limit of {MAX_DESIGNS}",
+            if count == usize::MAX {
+                "too many to count".to_string()
+            } else {
+                count.to_string()
+            }
+        )));
+    }
     if linked {
         let n = variations[0].values.len();
         if variations.iter().any(|v| v.values.len() != n) {
@@ -175,7 +201,8 @@ pub fn sweep(
         ));
     }
     let [lo, hi] = study.band;
-    let grid = frequency_grid(lo, hi, study.step_hz);
+    let grid = frequency_grid(lo, hi, study.step_hz)
+        .map_err(|e| SweepError::Invalid(format!("the band: {e}")))?;
     if grid.len() < 2 {
         return Err(SweepError::Invalid(format!(
             "--band {lo} {hi} with step {}: an empty grid",

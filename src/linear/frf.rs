@@ -143,11 +143,27 @@ impl LinearModel {
     }
 }
 
-/// An evenly spaced grid from `from` to `to` inclusive (to within half a step), Hz.
-pub fn frequency_grid(from: f64, to: f64, step: f64) -> Vec<f64> {
-    if !(from.is_finite() && to.is_finite() && step.is_finite()) || step <= 0.0 || to < from {
-        return Vec::new();
+/// An evenly spaced grid from `from` to `to` inclusive (to within half a step), Hz; an error for
+/// a grid that is empty or larger than [`MAX_GRID_POINTS`].
+pub fn frequency_grid(from: f64, to: f64, step: f64) -> Result<Vec<f64>, String> {
+    if !(from.is_finite() && to.is_finite() && step.is_finite())
+        || step <= 0.0
+        || from < 0.0
+        || to < from
+    {
+        return Err(format!(
+            "from {from} Hz to {to} Hz in steps of {step} Hz: need 0 ≤ from ≤ to and a positive step"
+        ));
     }
-    let n = ((to - from) / step + 0.5).floor() as usize + 1;
-    (0..n).map(|i| from + i as f64 * step).collect()
+    let n = ((to - from) / step + 0.5).floor() + 1.0;
+    if n > MAX_GRID_POINTS as f64 {
+        return Err(format!(
+            "from {from} Hz to {to} Hz in steps of {step} Hz is {n:.0} frequencies, more than the \
+             limit of {MAX_GRID_POINTS}"
+        ));
+    }
+    Ok((0..n as usize).map(|i| from + i as f64 * step).collect())
 }
+
+/// The most frequencies one response is evaluated at (each costs a complex solve).
+pub const MAX_GRID_POINTS: usize = 1_000_000;

@@ -57,6 +57,12 @@ pub enum LinearError {
     MassNotPositive,
     #[error("the stiffness matrix is singular: the model is not held in every direction")]
     StiffnessSingular,
+    #[error("{what} is not finite ({value}): {cause}")]
+    NotFinite {
+        what: String,
+        value: f64,
+        cause: String,
+    },
 }
 
 /// Mass, stiffness and damping matrices of one configuration, and what they are built from.

@@ -24,6 +24,15 @@ pub struct StaticState {
 }
 
 impl LinearModel {
+    /// Why statics can leave the range of numbers: the gravity named as the input to blame.
+    fn gravity_cause(&self) -> String {
+        let g = self.model.gravity;
+        format!(
+            "gravity ({:e}, {:e}, {:e}) m/s² on these masses and stiffnesses leaves the range of numbers",
+            g[0], g[1], g[2]
+        )
+    }
+
     /// Generalised gravity force: m·g on each free translation.
     pub fn gravity_force(&self) -> DVector<f64> {
         let g = self.model.gravity;
@@ -49,7 +58,14 @@ impl LinearModel {
             .cholesky()
             .ok_or(LinearError::StiffnessSingular)?
             .solve(&f);
-        let mount_loads = self
+        if let Some(v) = displacement.iter().find(|v| !v.is_finite()) {
+            return Err(LinearError::NotFinite {
+                what: "the static displacement".into(),
+                value: *v,
+                cause: self.gravity_cause(),
+            });
+        }
+        let mount_loads: Vec<MountLoad> = self
             .mount_wrenches(&displacement)
             .iter()
             .zip(&self.model.mounts)
@@ -59,6 +75,20 @@ impl LinearModel {
                 torque: [w[3], w[4], w[5]],
             })
             .collect();
+        let unbounded = mount_loads.iter().find_map(|m: &MountLoad| {
+            m.force
+                .iter()
+                .chain(&m.torque)
+                .find(|v| !v.is_finite())
+                .map(|v| (m.name.clone(), *v))
+        });
+        if let Some((name, value)) = unbounded {
+            return Err(LinearError::NotFinite {
+                what: format!("the static load of {name}"),
+                value,
+                cause: self.gravity_cause(),
+            });
+        }
         Ok(StaticState {
             displacement,
             mount_loads,

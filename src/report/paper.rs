@@ -247,7 +247,7 @@ pub fn reproduce(
     };
     std::fs::create_dir_all(out.join("bags")).map_err(io(out))?;
     let stop = AtomicBool::new(false);
-    let fine = frequency_grid(1.0, 1000.0, 0.05);
+    let fine = frequency_grid(1.0, 1000.0, 0.05).expect("a fixed, valid grid");
 
     // Measured and exact responses per (model, output).
     let mut responses: BTreeMap<(String, String), Response> = BTreeMap::new();
@@ -291,6 +291,7 @@ pub fn reproduce(
                     component,
                 },
                 options.nperseg,
+                crate::bag::ReadMode::Strict,
             )
             .map_err(|e| model_error(name, e))?;
             let s = result.spectra;

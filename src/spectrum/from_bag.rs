@@ -3,11 +3,11 @@
 
 use std::collections::BTreeMap;
 
-use super::welch::{Spectra, Welch};
+use super::welch::{Spectra, Welch, MAX_NPERSEG};
 use crate::bag::cdr::decode_wrench_stamped;
 use crate::bag::schema::WRENCH_STAMPED;
-use crate::bag::{Bag, BagError, RUN_METADATA};
-use crate::config::{Component, Config};
+use crate::bag::{Bag, BagError, FileSummary, ReadMode, RUN_METADATA};
+use crate::config::{Component, Config, Signal as ExcitationSignal};
 
 /// One scalar signal in a bag: a component of the WrenchStamped messages on a topic, optionally only
 /// those with a given frame_id (the per-mount messages share `/mount/force`).
@@ -35,6 +35,10 @@ pub struct BagSpectra {
     pub irregular_steps: u64,
     /// The configuration embedded by mountsim, if the bag has one.
     pub config: Option<Config>,
+    /// What each file's pass saw (with [`ReadMode::SkipDamaged`], what it skipped).
+    pub files: Vec<FileSummary>,
+    /// What the reader should know about the estimate (e.g. a chirp the record cuts short).
+    pub warnings: Vec<String>,
 }
 
 /// Why a bag could not be analysed.
@@ -63,7 +67,26 @@ pub fn welch_from_bag(
     input: Option<&Signal>,
     output: &Signal,
     nperseg: usize,
+    mode: ReadMode,
 ) -> Result<BagSpectra, FftError> {
+    if !(16..=MAX_NPERSEG).contains(&nperseg) {
+        return Err(FftError::Signals(format!(
+            "{nperseg} samples per segment: must be 16 to {MAX_NPERSEG}"
+        )));
+    }
+    // Buffers are sized by the segment: refuse one longer than the bag's signal before allocating.
+    let recorded = bag.info.as_ref().and_then(|info| {
+        info.topics_with_message_count
+            .iter()
+            .find(|t| t.topic_metadata.name == output.topic)
+            .map(|t| t.message_count)
+    });
+    if let Some(count) = recorded.filter(|&c| (c as usize) < nperseg) {
+        return Err(FftError::Signals(format!(
+            "{} holds {count} messages (metadata.yaml): fewer than one segment of {nperseg}",
+            output.topic
+        )));
+    }
     let mut welch = Welch::new(nperseg);
     let mut pending_u: BTreeMap<u64, f64> = BTreeMap::new();
     let mut pending_y: BTreeMap<u64, f64> = BTreeMap::new();
@@ -88,7 +111,7 @@ pub fn welch_from_bag(
         samples += 1;
     };
 
-    let summaries = bag.for_each_message(|m| {
+    let summaries = bag.for_each_message_in(mode, |m| {
         let is_input = input.is_some_and(|s| s.topic == m.topic());
         let is_output = output.topic == m.topic();
         if !(is_input || is_output) {
@@ -106,8 +129,21 @@ pub fn welch_from_bag(
             BagError::Message(format!("{} at log time {} ns: {e}", m.topic(), m.log_time))
         })?;
         let stamp = msg.stamp_ns();
+        let value = |signal: &Signal| {
+            let v = msg.wrench[signal.component.index()];
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(BagError::Message(format!(
+                    "{} at log time {} ns: {} is {v}: a spectrum of it would be meaningless",
+                    m.topic(),
+                    m.log_time,
+                    signal.component
+                )))
+            }
+        };
         if let Some(s) = input.filter(|s| s.matches(m.topic(), msg.frame_id)) {
-            let u = msg.wrench[s.component.index()];
+            let u = value(s)?;
             match pending_y.remove(&stamp) {
                 Some(y) => push(stamp, u, y),
                 None => {
@@ -117,7 +153,7 @@ pub fn welch_from_bag(
         }
         if output.matches(m.topic(), msg.frame_id) {
             seen_output = true;
-            let y = msg.wrench[output.component.index()];
+            let y = value(output)?;
             match input {
                 None => push(stamp, 0.0, y),
                 Some(_) => match pending_u.remove(&stamp) {
@@ -165,14 +201,58 @@ pub fn welch_from_bag(
             "{samples} samples: fewer than one segment of {nperseg}"
         )));
     }
+    welch.finish();
     let rate_hz = 1e9 / step as f64;
-    let config = config_yaml
-        .and_then(|text| Config::from_yaml_str(&text, "the bag's embedded configuration").ok());
+    let mut warnings = Vec::new();
+    let config = match config_yaml {
+        Some(text) => match Config::from_yaml_str(&text, "the bag's embedded configuration") {
+            Ok(config) => Some(config),
+            Err(e) => {
+                warnings.push(format!("no model overlay: {e}"));
+                None
+            }
+        },
+        None => None,
+    };
+    if let Some(config) = &config {
+        warnings.extend(uncovered_sweeps(config, samples as f64 / rate_hz));
+    }
     Ok(BagSpectra {
         spectra: welch.spectra(rate_hz),
         rate_hz,
         samples,
         irregular_steps: irregular,
         config,
+        files: summaries,
+        warnings,
     })
+}
+
+/// Sweeping excitations of `config` that the analysed `seconds` cut short: the response above the
+/// frequency they reached is not excited in the record.
+fn uncovered_sweeps(config: &Config, seconds: f64) -> Vec<String> {
+    config
+        .excitation
+        .iter()
+        .filter_map(|e| match &e.signal {
+            ExcitationSignal::Chirp {
+                f0_hz,
+                f1_hz,
+                duration_s,
+                ..
+            } if *duration_s > seconds => {
+                let reached = f0_hz + (f1_hz - f0_hz) * seconds / duration_s;
+                Some(format!(
+                    "the {} chirp of {f0_hz}–{f1_hz} Hz over {duration_s} s reaches only \
+                     {reached:.0} Hz in the {seconds:.3} s analysed: above it the estimate is not excited",
+                    e.component
+                ))
+            }
+            ExcitationSignal::MotorRunup { duration_s, .. } if *duration_s > seconds => Some(format!(
+                "the {} run-up lasts {duration_s} s, the record {seconds:.3} s: its last orders are not in the record",
+                e.component
+            )),
+            _ => None,
+        })
+        .collect()
 }

@@ -7,6 +7,9 @@ use std::sync::Arc;
 use nalgebra::Complex;
 use rustfft::{Fft, FftPlanner};
 
+/// The longest segment accepted, samples (2^20: 16 MiB per buffer; 262 s at 4 kHz).
+pub const MAX_NPERSEG: usize = 1 << 20;
+
 /// Accumulates segments as samples arrive.
 pub struct Welch {
     n: usize,
@@ -41,9 +44,9 @@ pub struct Spectra {
 }
 
 impl Welch {
-    /// `nperseg` samples per segment (at least 16).
+    /// `nperseg` samples per segment (16 to [`MAX_NPERSEG`]).
     pub fn new(nperseg: usize) -> Welch {
-        let n = nperseg.max(16);
+        let n = nperseg.clamp(16, MAX_NPERSEG);
         let window: Vec<f64> = (0..n)
             .map(|i| 0.5 - 0.5 * (2.0 * std::f64::consts::PI * i as f64 / n as f64).cos())
             .collect();
@@ -104,6 +107,16 @@ impl Welch {
             self.suy[k] += u.conj() * y;
         }
         self.segments += 1;
+    }
+
+    /// Ends the stream: when samples arrived after the last segment, one more segment ending on
+    /// the last sample is averaged (overlapping its predecessor by more than half), so the whole
+    /// record is analysed and a chirp's last frequencies are not dropped.
+    pub fn finish(&mut self) {
+        if self.filled == self.n && self.since_segment > 0 {
+            self.segment();
+            self.since_segment = 0;
+        }
     }
 
     /// Segments averaged so far.

@@ -62,8 +62,8 @@ def killed_and_recovered(tmp: Path) -> Path:
     child = start_long_run(bag, "c1", 3_000_000)
     child.send_signal(signal.SIGKILL)
     child.wait()
-    run("bag", "recover", str(bag))
-    return bag
+    run("bag", "recover", str(bag), "--out", str(tmp / "recovered"))
+    return tmp / "recovered"
 
 
 def interrupted(tmp: Path) -> Path:

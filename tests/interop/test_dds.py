@@ -288,6 +288,64 @@ def test_malformed_inputs_are_rejected_and_counted_and_the_node_keeps_ticking():
     assert " 24000 ticks" in out, f"the node must keep ticking: {out}"
 
 
+@dataclass
+class Short_(IdlStruct, typename="geometry_msgs::msg::dds_::WrenchStamped_"):
+    """Same type name, another shape: 4 bytes where a WrenchStamped needs at least 64."""
+    sec: t.int32
+
+
+@dataclass
+class Bytes_(IdlStruct, typename="geometry_msgs::msg::dds_::WrenchStamped_"):
+    """Random bytes under the right name."""
+    data: t.sequence[t.uint8]
+
+
+@dataclass
+class LengthLie_(IdlStruct, typename="geometry_msgs::msg::dds_::WrenchStamped_"):
+    """A stamp, then a frame_id length of a gigabyte and nothing after it."""
+    sec: t.int32
+    nanosec: t.uint32
+    length: t.uint32
+
+
+def test_undecodable_inputs_are_rejected_counted_and_logged_briefly():
+    """Messages DDS delivers but that do not decode as a WrenchStamped are counted as rejected
+    (they used to vanish), each cause logged once and briefly, even a 100 kB frame id."""
+    domain = 41
+    import random
+    rng = random.Random(7)
+    writers = []
+    for kind in (Short_, Bytes_, LengthLie_, WrenchStamped_):
+        participant = DomainParticipant(domain)
+        topic = Topic(participant, "rt/excitation/torque", kind)
+        writers.append((kind, participant, DataWriter(participant, topic, qos=Qos(Policy.Reliability.BestEffort))))
+    node = start_node(domain, "b0", "--duration", "6")
+    time.sleep(2.5)
+    sent = 0
+    for _ in range(5):
+        for kind, _, writer in writers:
+            if kind is Short_:
+                writer.write(Short_(7))
+            elif kind is Bytes_:
+                writer.write(Bytes_([rng.randrange(256) for _ in range(rng.randrange(1, 200))]))
+            elif kind is LengthLie_:
+                writer.write(LengthLie_(1, 2, 1_000_000_000))
+            else:
+                s = time.time_ns()
+                writer.write(WrenchStamped_(Header_(Time_(s // 10**9, s % 10**9), "x" * 100_000),
+                                            Wrench_(Vector3_(0, 0, 1.0), Vector3_(0, 0, 0))))
+            sent += 1
+        time.sleep(0.1)
+    out, err = node.communicate(timeout=60)
+    assert node.returncode == 0, err
+    rejected = int(out.split("accepted, ")[1].split(" rejected")[0])
+    # Best effort on loopback: allow a lost sample or two, but not a cause going uncounted.
+    assert rejected >= sent - 4, (sent, out)
+    assert "undecodable" in err, err
+    assert max(len(line) for line in err.splitlines()) < 400, "a peer's text flooded the log"
+    assert " 24000 ticks" in out, f"the node must keep ticking: {out}"
+
+
 def test_an_actuator_step_shows_in_that_mounts_transmitted_force(tmp_path):
     domain = 16
     bag = tmp_path / "actuator"
@@ -660,10 +718,12 @@ def test_a_full_disk_stops_the_recording_not_the_node(tmp_path):
             (kept / f.name).write_bytes(f.read_bytes())
     finally:
         subprocess.run(["umount", str(small)], check=True)
-    subprocess.run([mountsim(), "bag", "recover", str(kept)], check=True, capture_output=True)
+    recovered = tmp_path / "recovered"
+    subprocess.run([mountsim(), "bag", "recover", str(kept), "--out", str(recovered)], check=True,
+                   capture_output=True)
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    with AnyReader([kept], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as bag:
+    with AnyReader([recovered], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as bag:
         count = sum(1 for _ in bag.messages())
     assert count > 4000, count

@@ -50,6 +50,17 @@ fn reject_reason(msg: &WrenchStamped, frames: &[String], limit: f64) -> Option<&
     }
 }
 
+/// How much of a peer's text (a frame id, a decoder's complaint) goes into one log line.
+const LOGGED_CHARS: usize = 120;
+
+/// `text` cut to `max` characters, saying how long it was.
+fn clip(text: &str, max: usize) -> std::borrow::Cow<'_, str> {
+    match text.char_indices().nth(max) {
+        None => text.into(),
+        Some((end, _)) => format!("{}… ({} bytes in all)", &text[..end], text.len()).into(),
+    }
+}
+
 /// Takes messages as they arrive (woken by DDS, not polled), validates them and queues them for
 /// the tick; logs each cause of rejection once. Returns when `stop` is set.
 pub(super) fn forward(
@@ -69,11 +80,28 @@ pub(super) fn forward(
     });
     let mut arrivals = futures::stream::select_all(streams);
     smol::block_on(async {
+        let mut reject = |reason: &'static str, detail: &str| {
+            counters.rejected.fetch_add(1, Ordering::Relaxed);
+            if logged.insert(reason) {
+                eprintln!(
+                    "warning: input rejected for {reason} ({}); further ones are only counted",
+                    clip(detail, LOGGED_CHARS)
+                );
+            }
+        };
         while !stop.load(Ordering::Relaxed) {
-            let Some((source, Ok((msg, _)))) =
+            let Some((source, arrival)) =
                 next_within(&mut arrivals, Duration::from_millis(50)).await
             else {
                 continue;
+            };
+            let msg = match arrival {
+                Ok((msg, _)) => msg,
+                // A struct of another shape, a truncated message, random bytes, a length lie.
+                Err(e) => {
+                    reject("an undecodable message", &e.to_string());
+                    continue;
+                }
             };
             match reject_reason(&msg, &source.frames, limit) {
                 None => {
@@ -87,15 +115,7 @@ pub(super) fn forward(
                         counters.schedule_full.fetch_add(1, Ordering::Relaxed);
                     }
                 }
-                Some(reason) => {
-                    counters.rejected.fetch_add(1, Ordering::Relaxed);
-                    if logged.insert(reason) {
-                        eprintln!(
-                            "warning: input rejected for {reason} (frame `{}`); further ones are only counted",
-                            msg.header.frame_id
-                        );
-                    }
-                }
+                Some(reason) => reject(reason, &format!("frame `{}`", msg.header.frame_id)),
             }
         }
     });
@@ -197,6 +217,18 @@ mod tests {
         assert_eq!(held.advance(10, at(10), 100).unwrap()[0], 4.0);
         // Stale after the timeout.
         assert_eq!(held.advance(111, at(111), 100), None);
+    }
+
+    #[test]
+    fn logged_peer_text_is_clipped() {
+        assert_eq!(clip("drive_unit", 120), "drive_unit");
+        let long = "é".repeat(100_000);
+        let clipped = clip(&long, 120);
+        assert_eq!(
+            clipped.chars().count(),
+            120 + " (200000 bytes in all)".len() + 1
+        );
+        assert!(clipped.ends_with("(200000 bytes in all)"));
     }
 
     #[test]

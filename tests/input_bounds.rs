@@ -1,0 +1,303 @@
+//! Inputs that would exhaust memory, time or the disk, or give non-finite results, are refused
+//! before any work with a message naming the input and the limit; the whole record is analysed.
+
+use std::path::Path;
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+use mountsim::bag::{BagWriter, MOUNT_FORCE, TOTAL_FORCE};
+use mountsim::excitation::Wrench;
+
+const BIN: &str = env!("CARGO_BIN_EXE_mountsim");
+
+/// Runs mountsim; a run that outlives `limit` is killed and fails the test (a hang).
+fn mountsim_within(args: &[&str], limit: Duration) -> Output {
+    let mut child = Command::new(BIN)
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > limit {
+            child.kill().unwrap();
+            panic!("mountsim {args:?} still running after {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    child.wait_with_output().unwrap()
+}
+
+fn mountsim(args: &[&str]) -> Output {
+    mountsim_within(args, Duration::from_secs(60))
+}
+
+/// The command failed cleanly (exit 1 or 2, not a panic or a signal) saying each of `words`.
+fn refused(args: &[&str], words: &[&str]) {
+    let out = mountsim(args);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        matches!(out.status.code(), Some(1) | Some(2)),
+        "{args:?}: exit {:?}: {stderr}",
+        out.status
+    );
+    for word in words {
+        assert!(stderr.contains(word), "{args:?}: `{word}` not in: {stderr}");
+    }
+}
+
+fn b0_with(dir: &Path, name: &str, edit: impl Fn(String) -> String) -> String {
+    let text = edit(std::fs::read_to_string("launch_configs/b0.yaml").unwrap());
+    let path = dir.join(name);
+    std::fs::write(&path, text).unwrap();
+    path.to_str().unwrap().to_string()
+}
+
+#[test]
+fn sizes_are_checked_before_anything_is_allocated() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("short");
+    let out = mountsim(&[
+        "run",
+        "a0",
+        "--offline",
+        "--engine",
+        "linear",
+        "--duration",
+        "0.5",
+        "--record",
+        bag.to_str().unwrap(),
+    ]);
+    assert!(out.status.success());
+    let bag = bag.to_str().unwrap();
+    refused(
+        &["fft", bag, "--nperseg", "18446744073709551615"],
+        &["samples per segment", "1048576"],
+    );
+    refused(
+        &["fft", bag, "--nperseg", "1000000"],
+        &["fewer than one segment"],
+    );
+    refused(
+        &["frf", "--step", "1e-6"],
+        &["more than the limit of 1000000"],
+    );
+    refused(
+        &[
+            "sweep",
+            "b0",
+            "--vary",
+            "mounts.mount_1.mass=0.5..1.5:1000000000000",
+        ],
+        &["limit"],
+    );
+    refused(
+        &[
+            "sweep",
+            "b0",
+            "--vary",
+            "mounts.mount_1.mass=0.5..1.5:100000",
+            "--vary",
+            "mounts.mount_2.mass=0.5..1.5:100000",
+        ],
+        &["10000000000 designs", "limit of 100000"],
+    );
+    // Many mounts: refused by count, before the exact model's matrices (10 000 mounts would need
+    // 28.8 GB; their 6 MB file is already refused by its size).
+    let mut config: serde_json::Value =
+        serde_json::to_value(mountsim::config::builtin("b0").unwrap().unwrap()).unwrap();
+    let mount = config["mounts"][0].clone();
+    config["mounts"] = serde_json::Value::Array(
+        (0..300)
+            .map(|i| {
+                let mut m = mount.clone();
+                m["name"] = format!("m{i}").into();
+                m
+            })
+            .collect(),
+    );
+    let path = dir.path().join("many.yaml");
+    std::fs::write(&path, serde_json::to_string(&config).unwrap()).unwrap();
+    refused(
+        &["check", path.to_str().unwrap()],
+        &["mounts", "300 mounts", "limit of 200"],
+    );
+    let huge = dir.path().join("huge.yaml");
+    std::fs::write(&huge, "x".repeat(6 << 20)).unwrap();
+    refused(&["check", huge.to_str().unwrap()], &["4194304-byte limit"]);
+}
+
+#[test]
+fn time_and_disk_are_bounded() {
+    let dir = tempfile::tempdir().unwrap();
+    // b0's chirp replaced by band noise, whose setup filters 20 s of samples at the rate.
+    let noisy = b0_with(dir.path(), "noisy.yaml", |t| {
+        let head = t.split("\nexcitation:").next().unwrap().to_string();
+        head + "\nsimulation: {rate_hz: 1.0e9}\nexcitation:\n  - component: torque.x\n    \
+                signal: {type: noise, band_hz: [20.0, 1000.0], rms: 1.0, seed: 1}\n"
+    });
+    refused(&["check", &noisy], &["simulation.rate_hz", "1 MHz"]);
+    refused(
+        &["run", "--offline", "--rate", "1e9"],
+        &["simulation.rate_hz"],
+    );
+    refused(
+        &["run", "b0", "--offline", "--duration", "1e308"],
+        &["duration", "limit"],
+    );
+    let bag = dir.path().join("huge");
+    refused(
+        &[
+            "run",
+            "b0",
+            "--offline",
+            "--duration",
+            "9000000",
+            "--record",
+            bag.to_str().unwrap(),
+        ],
+        &["needs about", "MB free"],
+    );
+    assert!(!bag.exists(), "nothing is written for a refused run");
+    refused(
+        &["run", "b0", "--offline", "--duration", "1e-6"],
+        &["less than one tick"],
+    );
+}
+
+#[test]
+fn only_regular_files_of_bounded_size_and_depth_are_read() {
+    let dir = tempfile::tempdir().unwrap();
+    refused(
+        &["check", "/dev/zero"],
+        &["/dev/zero", "not a regular file"],
+    );
+    let fifo = dir.path().join("fifo.yaml");
+    let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+    // SAFETY: a NUL-terminated path we own.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    refused(&["check", fifo.to_str().unwrap()], &["not a regular file"]);
+    let deep = dir.path().join("deep.yaml");
+    std::fs::write(&deep, "[".repeat(80_000) + &"]".repeat(80_000)).unwrap();
+    refused(&["check", deep.to_str().unwrap()], &["nested", "limit"]);
+    let deep_block = dir.path().join("deep_block.yaml");
+    let text: String = (0..2_000)
+        .map(|i| format!("{}k{i}:\n", " ".repeat(i)))
+        .collect();
+    std::fs::write(&deep_block, text).unwrap();
+    refused(&["check", deep_block.to_str().unwrap()], &["nested"]);
+    let big = dir.path().join("big.yaml");
+    std::fs::write(&big, "# padding\n".repeat(600_000)).unwrap();
+    refused(&["check", big.to_str().unwrap()], &["limit"]);
+    // The excitation option's file goes through the same reader.
+    refused(
+        &["run", "--offline", "--excitation", "/dev/zero"],
+        &["--excitation", "not a regular file"],
+    );
+}
+
+#[test]
+fn non_finite_results_are_errors_that_name_their_cause() {
+    let dir = tempfile::tempdir().unwrap();
+    let heavy = b0_with(dir.path(), "heavy.yaml", |t| {
+        t.replace("gravity: true", "gravity: [0.0, 0.0, -1.0e308]")
+    });
+    assert!(std::fs::read_to_string(&heavy)
+        .unwrap()
+        .contains("-1.0e308"));
+    refused(&["check", &heavy], &["gravity", "not finite"]);
+    refused(
+        &[
+            "design-mount",
+            "--stiffness",
+            "1e308",
+            "--youngs-modulus",
+            "5e6",
+            "--density",
+            "1100",
+            "--target-hz",
+            "600",
+        ],
+        &["stiffness", "range of numbers"],
+    );
+    // One NaN sample in a bag: fft says where, instead of returning empty peaks.
+    let bag = dir.path().join("nan");
+    let mut writer = BagWriter::create(&bag, false).unwrap();
+    let total = writer.add_topic(TOTAL_FORCE).unwrap();
+    let _ = writer.add_topic(MOUNT_FORCE).unwrap();
+    for k in 0..20_000u64 {
+        let mut w: Wrench = [0.0; 6];
+        w[2] = (k as f64 * 0.3).sin();
+        if k == 12_345 {
+            w[2] = f64::NAN;
+        }
+        writer
+            .write_wrench(total, 1_700_000_000_000_000_000 + k * 250_000, "base", &w)
+            .unwrap();
+    }
+    writer.finish().unwrap();
+    refused(
+        &["fft", bag.to_str().unwrap()],
+        &["/mount/total_force", "NaN"],
+    );
+}
+
+#[test]
+fn fft_covers_the_whole_record() {
+    // A 10 s a1 chirp (1–1000 Hz) recorded for 10 s: with 8192-sample segments the last full
+    // segment of a plain 50 % overlap ends at 9.216 s, before the chirp reaches the 923 Hz mode.
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("a1");
+    let out = mountsim(&[
+        "run",
+        "a1",
+        "--offline",
+        "--engine",
+        "linear",
+        "--duration",
+        "10",
+        "--record",
+        bag.to_str().unwrap(),
+    ]);
+    assert!(out.status.success());
+    let bag = bag.to_str().unwrap();
+    let out = mountsim(&["fft", bag, "--input", "force.z", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let peaks: Vec<f64> = json["peaks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| p["frequency_hz"].as_f64().unwrap())
+        .collect();
+    assert!(
+        peaks.iter().any(|f| (f - 922.8).abs() < 5.0),
+        "no 923 Hz peak in {peaks:?}"
+    );
+    assert!(peaks.iter().any(|f| (f - 533.1).abs() < 5.0), "{peaks:?}");
+    assert!(json["warnings"].as_array().unwrap().is_empty());
+
+    // A record shorter than the chirp is analysed, with a warning that says what is not excited.
+    let short = dir.path().join("short");
+    let out = mountsim(&[
+        "run",
+        "a1",
+        "--offline",
+        "--engine",
+        "linear",
+        "--duration",
+        "5",
+        "--record",
+        short.to_str().unwrap(),
+    ]);
+    assert!(out.status.success());
+    let out = mountsim(&["fft", short.to_str().unwrap(), "--input", "force.z"]);
+    assert!(out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("reaches only"), "{stderr}");
+}
