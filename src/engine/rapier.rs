@@ -320,6 +320,30 @@ impl RapierEngine {
         Ok(())
     }
 
+    /// Rapier locks an axis at the velocity level: the angular velocity about it stays zero, but
+    /// rotations about the free axes do not commute, so the attitude about a locked axis drifts
+    /// (coning) and nothing restores it. On b0 with rz locked, the mount preloads drifted by 120 N in
+    /// a 10 s chirp. In the exact model a locked rotation is a coordinate held at zero: hold it there.
+    fn hold_locked_rotations(&mut self) {
+        for (props, &h) in self.props.iter().zip(&self.handles) {
+            let locked = &props.locked[3..];
+            // None locked: nothing to hold; all locked: the attitude cannot change at all.
+            if !locked.contains(&true) || !locked.contains(&false) {
+                continue;
+            }
+            let rb = &mut self.world.bodies[h];
+            let mut r = rotation_vector(*rb.rotation());
+            let mut drifted = false;
+            for (i, _) in locked.iter().enumerate().filter(|(_, &l)| l) {
+                drifted |= r[i] != 0.0;
+                r[i] = 0.0;
+            }
+            if drifted {
+                rb.set_rotation(Rotation::from_scaled_axis(r), false);
+            }
+        }
+    }
+
     /// Applies the bushing forces and the input; records the base-side wrenches into `out` if given.
     ///
     /// Rapier's symplectic Euler holds velocities half a step behind positions, which makes an
@@ -481,6 +505,7 @@ impl Engine for RapierEngine {
         for substep in 0..self.substeps {
             self.apply_forces(input, (substep == 0).then_some(&mut *out));
             self.world.step();
+            self.hold_locked_rotations();
         }
         out.sum_mounts(&self.mount_positions);
         self.tick += 1;
