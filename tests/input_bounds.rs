@@ -54,22 +54,31 @@ fn b0_with(dir: &Path, name: &str, edit: impl Fn(String) -> String) -> String {
     path.to_str().unwrap().to_string()
 }
 
-#[test]
-fn sizes_are_checked_before_anything_is_allocated() {
-    let dir = tempfile::tempdir().unwrap();
-    let bag = dir.path().join("short");
+/// An offline linear-engine run of `model` for `seconds`, recorded to `bag`.
+fn record(model: &str, seconds: &str, bag: &Path) {
     let out = mountsim(&[
         "run",
-        "a0",
+        model,
         "--offline",
         "--engine",
         "linear",
         "--duration",
-        "0.5",
+        seconds,
         "--record",
         bag.to_str().unwrap(),
     ]);
-    assert!(out.status.success());
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn sizes_are_checked_before_anything_is_allocated() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("short");
+    record("a0", "0.5", &bag);
     let bag = bag.to_str().unwrap();
     refused(
         &["fft", bag, "--nperseg", "18446744073709551615"],
@@ -249,18 +258,7 @@ fn fft_covers_the_whole_record() {
     // segment of a plain 50 % overlap ends at 9.216 s, before the chirp reaches the 923 Hz mode.
     let dir = tempfile::tempdir().unwrap();
     let bag = dir.path().join("a1");
-    let out = mountsim(&[
-        "run",
-        "a1",
-        "--offline",
-        "--engine",
-        "linear",
-        "--duration",
-        "10",
-        "--record",
-        bag.to_str().unwrap(),
-    ]);
-    assert!(out.status.success());
+    record("a1", "10", &bag);
     let bag = bag.to_str().unwrap();
     let out = mountsim(&["fft", bag, "--input", "force.z", "--json"]);
     assert!(
@@ -284,18 +282,7 @@ fn fft_covers_the_whole_record() {
 
     // A record shorter than the chirp is analysed, with a warning that says what is not excited.
     let short = dir.path().join("short");
-    let out = mountsim(&[
-        "run",
-        "a1",
-        "--offline",
-        "--engine",
-        "linear",
-        "--duration",
-        "5",
-        "--record",
-        short.to_str().unwrap(),
-    ]);
-    assert!(out.status.success());
+    record("a1", "5", &short);
     let out = mountsim(&["fft", short.to_str().unwrap(), "--input", "force.z"]);
     assert!(out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
