@@ -15,7 +15,7 @@ use crate::bag::{
     TOTAL_FORCE,
 };
 use crate::config::Config;
-use crate::engine::{self, Engine, EngineError, EngineKind, Sample};
+use crate::engine::{self, BodyMotion, Engine, EngineError, EngineKind, Sample};
 use crate::excitation::Excitation;
 use crate::model::{BASE_FRAME, DRIVE_UNIT_FRAME};
 use crate::sensor::LoadCells;
@@ -53,6 +53,8 @@ pub struct RunReport {
     pub messages: u64,
     pub engine: EngineKind,
     pub substeps: Option<u32>,
+    /// Each body's largest motion over the run.
+    pub motion: Vec<BodyMotion>,
 }
 
 impl RunReport {
@@ -168,6 +170,23 @@ pub struct RecorderThread {
     to_writer: Option<std::sync::mpsc::SyncSender<Block>>,
     free: std::sync::mpsc::Receiver<Block>,
     writer: Option<std::thread::JoinHandle<Result<crate::bag::metadata::BagInfo, BagError>>>,
+    /// Metadata records the writer adds just before it finishes the bag (what the run measured).
+    closing: std::sync::mpsc::Sender<(String, BTreeMap<String, String>)>,
+}
+
+/// Name of the MCAP metadata record holding each body's largest motion over the run
+/// (`body: "translation_m,rotation_rad"`), written when the run ends.
+pub const MOTION_METADATA: &str = "mountsim_motion";
+
+/// A [`MOTION_METADATA`] record of `motion`.
+pub fn motion_record(motion: &[BodyMotion]) -> (String, BTreeMap<String, String>) {
+    (
+        MOTION_METADATA.to_string(),
+        motion
+            .iter()
+            .map(|m| (m.body.clone(), m.to_record()))
+            .collect(),
+    )
 }
 
 /// Ticks per block handed to the writer (64 ms at 4 kHz).
@@ -207,6 +226,8 @@ impl RecorderThread {
     fn spawn(mut recorder: Recorder, mounts: usize, blocking: bool) -> RecorderThread {
         let (to_writer, from_ticks) = std::sync::mpsc::sync_channel::<Block>(POOL_BLOCKS);
         let (to_free, free) = std::sync::mpsc::sync_channel::<Block>(POOL_BLOCKS);
+        let (closing, closing_records) =
+            std::sync::mpsc::channel::<(String, BTreeMap<String, String>)>();
         for _ in 1..POOL_BLOCKS {
             // Cannot fail: the pool channel has room for every block.
             let _ = to_free.send(Block::new(mounts));
@@ -222,6 +243,9 @@ impl RecorderThread {
                     // The stepping side may be gone already (it stopped): then the block is dropped.
                     let _ = to_free.send(block);
                 }
+                for (name, entries) in closing_records.try_iter() {
+                    recorder.writer.add_metadata(&name, entries)?;
+                }
                 recorder.finish()
             })
             .ok();
@@ -231,6 +255,7 @@ impl RecorderThread {
             to_writer: Some(to_writer),
             free,
             writer,
+            closing,
         }
     }
 
@@ -298,6 +323,16 @@ impl RecorderThread {
                 "the recorder thread could not be started".into(),
             )),
         }
+    }
+
+    /// Writes everything still queued, then `closing` metadata records, and finishes the bag.
+    pub fn finish_with(
+        self,
+        closing: (String, BTreeMap<String, String>),
+    ) -> Result<crate::bag::metadata::BagInfo, BagError> {
+        // Sent before the queue closes, so the writer sees it when its loop ends.
+        let _ = self.closing.send(closing);
+        self.finish()
     }
 
     /// Writes everything still queued and finishes the bag.
@@ -468,8 +503,9 @@ impl OfflineRun<'_> {
             }
         }
         progress(tick, total);
+        let motion = engine.motion().to_vec();
         let messages = match recorder {
-            Some(r) => r.finish()?.message_count,
+            Some(r) => r.finish_with(motion_record(&motion))?.message_count,
             None => 0,
         };
         if let Some(e) = failure {
@@ -483,6 +519,7 @@ impl OfflineRun<'_> {
             messages,
             engine: self.engine,
             substeps,
+            motion,
         })
     }
 }

@@ -215,7 +215,10 @@ fn non_finite_results_are_errors_that_name_their_cause() {
     assert!(std::fs::read_to_string(&heavy)
         .unwrap()
         .contains("-1.0e308"));
-    refused(&["check", &heavy], &["gravity", "not finite"]);
+    refused(
+        &["check", &heavy],
+        &["gravity[2]", "range this model is sound for"],
+    );
     refused(
         &[
             "design-mount",
@@ -287,4 +290,49 @@ fn fft_covers_the_whole_record() {
     assert!(out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("reaches only"), "{stderr}");
+}
+
+#[test]
+fn a_run_outside_small_motion_says_so_and_its_bag_keeps_it() {
+    // b0 without mount_3: two mounts leave a 0.6 Hz roll held only by the bushings' rotational
+    // stiffness, and b0's 10 N·m chirp swings it far beyond small motion.
+    let dir = tempfile::tempdir().unwrap();
+    let two = b0_with(dir.path(), "two.yaml", |t| {
+        let i = t.find("  - name: mount_3").unwrap();
+        let j = t.find("excitation:").unwrap();
+        format!("{}{}", &t[..i], &t[j..])
+    });
+    let bag = dir.path().join("two");
+    let out = mountsim(&[
+        "run",
+        &two,
+        "--offline",
+        "--engine",
+        "linear",
+        "--duration",
+        "4",
+        "--record",
+        bag.to_str().unwrap(),
+    ]);
+    assert!(out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("warning: drive_unit moved"), "{stderr}");
+    assert!(stderr.contains("does not describe this run"), "{stderr}");
+    let info = mountsim(&["bag", "info", bag.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&info.stdout).contains("largest motion: drive_unit"));
+    assert!(String::from_utf8_lossy(&info.stderr).contains("warning: drive_unit moved"));
+
+    // b0 itself stays within small motion: no warning.
+    let out = mountsim(&[
+        "run",
+        "b0",
+        "--offline",
+        "--engine",
+        "linear",
+        "--duration",
+        "2",
+    ]);
+    assert!(out.status.success());
+    assert!(String::from_utf8_lossy(&out.stdout).contains("largest motion: drive_unit"));
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("warning"));
 }

@@ -19,6 +19,7 @@ use mountsim::spectrum::{antiresonances, peaks, to_db};
 const MEASURED_PROMINENCE_DB: f64 = 3.0;
 
 #[derive(Debug, clap::Args)]
+#[command(allow_negative_numbers = true)]
 pub struct FftArgs {
     /// A bag directory or .mcap file (any rosbag2 MCAP bag with WrenchStamped topics).
     bag: PathBuf,

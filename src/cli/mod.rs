@@ -64,7 +64,8 @@ enum Command {
         /// Seconds to run.
         #[arg(long, default_value_t = 60.0)]
         duration: f64,
-        #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0)]
+        #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0,
+          value_parser = clap::value_parser!(u16).range(0..=232))]
         domain_id: u16,
         #[arg(long, default_value = "")]
         namespace: String,
@@ -74,6 +75,7 @@ enum Command {
 }
 
 #[derive(Debug, clap::Args)]
+#[command(allow_negative_numbers = true)]
 pub struct FrfArgs {
     config: Option<String>,
     /// Excitation component at the drive unit's centre of mass: force|torque.x|y|z.

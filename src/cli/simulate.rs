@@ -8,8 +8,9 @@ use anyhow::Context;
 
 use mountsim::bag::{recover::recover, Bag, ReadMode, RUN_METADATA};
 use mountsim::config::{read_text_file, yaml, Config, Excitation};
+use mountsim::engine::BodyMotion;
 use mountsim::engine::EngineKind;
-use mountsim::run::{peak_rss_mib, Ending, OfflineRun};
+use mountsim::run::{peak_rss_mib, Ending, OfflineRun, MOTION_METADATA};
 
 /// `--substeps N` or `--substeps auto`.
 #[derive(Debug, Clone, Copy)]
@@ -66,7 +67,8 @@ pub struct RunArgs {
     #[arg(long)]
     rate: Option<f64>,
     /// Live: DDS domain (ROS_DOMAIN_ID).
-    #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0)]
+    #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0,
+          value_parser = clap::value_parser!(u16).range(0..=232))]
     domain_id: u16,
     /// Live: prefix of every topic, e.g. /rig1.
     #[arg(long, default_value = "")]
@@ -132,6 +134,25 @@ fn effective_config(args: &RunArgs) -> anyhow::Result<Config> {
     Ok(Config::from_yaml_str(&config.to_yaml(), "command line")?)
 }
 
+/// Each body's largest motion, and a warning where the small-motion assumption breaks.
+fn print_motion(motion: &[BodyMotion]) {
+    let list: Vec<String> = motion
+        .iter()
+        .map(|m| {
+            format!(
+                "{} {:.4} mm {:.5} rad",
+                m.body,
+                m.translation_m * 1e3,
+                m.rotation_rad
+            )
+        })
+        .collect();
+    println!("largest motion: {}", list.join(", "));
+    for warning in motion.iter().filter_map(BodyMotion::small_motion_warning) {
+        eprintln!("warning: {warning}");
+    }
+}
+
 /// A flag that SIGINT and SIGTERM set: every long-running command stops cleanly on it.
 pub fn stop_on_signals() -> anyhow::Result<Arc<AtomicBool>> {
     let stop = Arc::new(AtomicBool::new(false));
@@ -190,6 +211,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         report.real_time_factor(),
         if report.ending == Ending::Interrupted { " (interrupted)" } else { "" }
     );
+    print_motion(&report.motion);
     if let Some(dir) = &args.record {
         println!("recorded {} messages to {}", report.messages, dir.display());
     }
@@ -209,6 +231,13 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
             d.is_finite() && d > 0.0 && d <= mountsim::run::MAX_DURATION_S,
             "--duration {d}: must be a positive number of seconds up to {}",
             mountsim::run::MAX_DURATION_S
+        );
+    }
+    if let Some(d) = args.duration {
+        anyhow::ensure!(
+            d * config.simulation.rate_hz >= 0.5,
+            "--duration {d}: less than one tick at {} Hz",
+            config.simulation.rate_hz
         );
     }
     if let Some(dir) = &args.record {
@@ -300,6 +329,7 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
         },
         if r.rt_enabled { "; SCHED_FIFO" } else { "" }
     );
+    print_motion(&r.motion);
     if let Some(n) = r.recorded {
         println!(
             "recorded {n} messages to {}",
@@ -463,6 +493,13 @@ fn info(path: &std::path::Path, mode: ReadMode) -> anyhow::Result<()> {
                 get("substeps")
             );
         }
+        if let Some(record) = first.metadata.get(MOTION_METADATA) {
+            let motion: Vec<BodyMotion> = record
+                .iter()
+                .filter_map(|(body, text)| BodyMotion::from_record(body, text))
+                .collect();
+            print_motion(&motion);
+        }
     }
     println!("duration:  {duration:.6} s");
     println!("messages:  {}", counts.values().map(|c| c.1).sum::<u64>());
@@ -504,7 +541,8 @@ pub struct ReplayArgs {
     /// Only these topics.
     #[arg(long, num_args = 1..)]
     topics: Vec<String>,
-    #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0)]
+    #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0,
+          value_parser = clap::value_parser!(u16).range(0..=232))]
     domain_id: u16,
     #[arg(long, default_value = "")]
     namespace: String,

@@ -13,6 +13,7 @@ use mountsim::report::plot::{Curve, Figure, HeatMap};
 use mountsim::sensor::Sensor;
 
 #[derive(Debug, clap::Args)]
+#[command(allow_negative_numbers = true)]
 pub struct SweepArgs {
     /// The baseline design (file or built-in name); each design is compared with it.
     config: String,

@@ -29,6 +29,7 @@ pub use yaml::read_text_file;
 #[serde(deny_unknown_fields)]
 pub struct Config {
     /// Short identifier, e.g. `b0`.
+    #[serde(deserialize_with = "a_string")]
     pub name: String,
     /// Free text: what the model is and where its numbers come from.
     #[serde(default)]
@@ -173,6 +174,7 @@ impl Inertia {
 #[serde(deny_unknown_fields)]
 pub struct Mount {
     /// Unique; letters, digits and `_` (it becomes a ROS frame id and topic name).
+    #[serde(deserialize_with = "a_string")]
     pub name: String,
     /// The mount's centre (ring centre of mass, and where both bushings act), base frame, m.
     pub position: [f64; 3],
@@ -442,6 +444,22 @@ pub struct Tone {
 pub struct Order {
     pub order: f64,
     pub amplitude: f64,
+}
+
+/// A name must be written as a string: YAML's `null`, `true` or `12` would otherwise become the
+/// names "null", "true" or "12".
+fn a_string<'de, D: serde::Deserializer<'de>>(deserializer: D) -> Result<String, D::Error> {
+    struct Text;
+    impl serde::de::Visitor<'_> for Text {
+        type Value = String;
+        fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+            f.write_str("a name (a string)")
+        }
+        fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<String, E> {
+            Ok(v.to_string())
+        }
+    }
+    deserializer.deserialize_any(Text)
 }
 
 /// Why a configuration could not be used. Every variant names where the problem is.

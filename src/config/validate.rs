@@ -65,6 +65,31 @@ impl Checker {
         }
     }
 
+    /// A finite value within [lo, hi]: beyond the physical range the exact model's matrices lose
+    /// their digits and every later diagnosis would name the wrong cause.
+    fn within(&mut self, field: &str, value: f64, lo: f64, hi: f64, unit: &str) {
+        if !self.finite(field, value) || (lo..=hi).contains(&value) {
+            return;
+        }
+        let message = if lo > 0.0 && value <= 0.0 {
+            format!("must be positive, got {value}")
+        } else if lo == 0.0 && value < 0.0 {
+            format!("must not be negative, got {value}")
+        } else {
+            format!(
+                "must lie within {lo:e}–{hi:e} {unit} (the range this model is sound for), got {value:e}"
+            )
+        };
+        self.fail(field, message);
+    }
+
+    /// Every component within ±`limit`.
+    fn bounded_vector(&mut self, field: &str, values: &[f64], limit: f64, unit: &str) {
+        for (i, v) in values.iter().enumerate() {
+            self.within(&format!("{field}[{i}]"), *v, -limit, limit, unit);
+        }
+    }
+
     fn non_negative(&mut self, field: &str, value: f64) {
         if self.finite(field, value) && value < 0.0 {
             self.fail(field, format!("must not be negative, got {value}"));
@@ -105,21 +130,26 @@ impl Checker {
             ("xz", inertia.xz),
             ("yz", inertia.yz),
         ];
-        let mut all_finite = true;
+        let errors = self.errors.len();
         for (name, value) in entries {
-            all_finite &= self.finite(&format!("{field}.{name}"), value);
+            let lo = if name.len() == 2 && name[..1] == name[1..] {
+                0.0
+            } else {
+                -MAX_INERTIA
+            };
+            self.within(&format!("{field}.{name}"), value, lo, MAX_INERTIA, "kg·m²");
         }
-        if !all_finite {
+        if self.errors.len() > errors {
             return;
         }
         let principal = SymmetricEigen::new(inertia.matrix()).eigenvalues;
         let (a, b, c) = (principal[0], principal[1], principal[2]);
-        if a.min(b).min(c) <= 0.0 {
+        if a.min(b).min(c) <= MIN_PRINCIPAL_INERTIA {
             self.fail(
                 field,
                 format!(
                     "not positive definite: principal moments {a:.6e}, {b:.6e}, {c:.6e} kg·m² \
-                     must all be positive"
+                     must all be above {MIN_PRINCIPAL_INERTIA:e}"
                 ),
             );
             return;
@@ -152,15 +182,25 @@ impl Checker {
         }
     }
 
-    fn axes6(&mut self, field: &str, axes: &Axes6) {
+    fn axes6(&mut self, field: &str, axes: &Axes6, limit: f64, unit: &str) {
         for (dof, value) in Dof::ALL.iter().zip(axes.to_array()) {
-            self.non_negative(&format!("{field}.{dof}"), value);
+            self.within(&format!("{field}.{dof}"), value, 0.0, limit, unit);
         }
     }
 
     fn bushing(&mut self, field: &str, bushing: &Bushing) {
-        self.axes6(&format!("{field}.stiffness"), &bushing.stiffness);
-        self.axes6(&format!("{field}.damping"), &bushing.damping);
+        self.axes6(
+            &format!("{field}.stiffness"),
+            &bushing.stiffness,
+            MAX_STIFFNESS,
+            "N/m or N·m/rad",
+        );
+        self.axes6(
+            &format!("{field}.damping"),
+            &bushing.damping,
+            MAX_DAMPING,
+            "N·s/m or N·m·s/rad",
+        );
         let eta = format!("{field}.loss_factor");
         if self.finite(&eta, bushing.loss_factor) && !(0.0..=2.0).contains(&bushing.loss_factor) {
             self.fail(
@@ -257,6 +297,16 @@ fn is_identifier(name: &str) -> bool {
         && chars.all(|c| c.is_ascii_alphanumeric() || c == '_')
 }
 
+/// Physical ranges: far beyond any drive unit, well inside what f64 matrices resolve.
+const MIN_MASS: f64 = 1e-6;
+const MAX_MASS: f64 = 1e6;
+const MAX_INERTIA: f64 = 1e6;
+const MIN_PRINCIPAL_INERTIA: f64 = 1e-12;
+const MAX_DISTANCE: f64 = 100.0;
+const MAX_STIFFNESS: f64 = 1e12;
+const MAX_DAMPING: f64 = 1e9;
+const MAX_GRAVITY: f64 = 1e4;
+
 /// The most mounts a configuration may have: the exact model's matrices grow with the square of
 /// 6 + 6·mounts coordinates (200 mounts: 1206, a 12 MB stiffness matrix and a 47 MB ZOH state map).
 pub const MAX_MOUNTS: usize = 200;
@@ -279,13 +329,18 @@ pub(super) fn validate(config: &Config) -> Vec<FieldError> {
         check.fail("name", "must not be empty");
     }
     if let super::Gravity::Vector(g) = &config.gravity {
-        check.vector("gravity", g);
+        check.bounded_vector("gravity", g, MAX_GRAVITY, "m/s²");
     }
 
     let du = &config.drive_unit;
-    check.positive("drive_unit.mass", du.mass);
+    check.within("drive_unit.mass", du.mass, MIN_MASS, MAX_MASS, "kg");
     check.inertia("drive_unit.inertia", &du.inertia);
-    check.vector("drive_unit.center_of_mass", &du.center_of_mass);
+    check.bounded_vector(
+        "drive_unit.center_of_mass",
+        &du.center_of_mass,
+        MAX_DISTANCE,
+        "m",
+    );
     check.locked("drive_unit.locked", &du.locked);
 
     if config.mounts.is_empty() {
@@ -314,9 +369,25 @@ pub(super) fn validate(config: &Config) -> Vec<FieldError> {
                 format!("duplicate mount name `{}`", mount.name),
             );
         }
-        check.vector(&format!("{field}.position"), &mount.position);
-        check.vector(&format!("{field}.orientation_deg"), &mount.orientation_deg);
-        check.positive(&format!("{field}.mass"), mount.mass);
+        check.bounded_vector(
+            &format!("{field}.position"),
+            &mount.position,
+            MAX_DISTANCE,
+            "m",
+        );
+        check.bounded_vector(
+            &format!("{field}.orientation_deg"),
+            &mount.orientation_deg,
+            360.0,
+            "°",
+        );
+        check.within(
+            &format!("{field}.mass"),
+            mount.mass,
+            MIN_MASS,
+            MAX_MASS,
+            "kg",
+        );
         check.inertia(&format!("{field}.inertia"), &mount.inertia);
         check.locked(&format!("{field}.locked"), &mount.locked);
         check.bushing(&format!("{field}.base_bushing"), &mount.base_bushing);

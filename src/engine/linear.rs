@@ -145,6 +145,11 @@ pub struct LinearEngine {
     u: DVector<f64>,
     y: DVector<f64>,
     tick: u64,
+    /// (body, translation?) of each coordinate and its static displacement, for the motion.
+    coordinates: Vec<(usize, bool, f64)>,
+    /// Per body: Σ translation², Σ rotation² of the current tick.
+    squares: Vec<[f64; 2]>,
+    motion: super::MotionTracker,
 }
 
 impl LinearEngine {
@@ -153,6 +158,16 @@ impl LinearEngine {
             DiscreteModel::new(linear, rate_hz).map_err(|e| EngineError::Model(e.to_string()))?;
         let n2 = model.ad.nrows();
         let outputs = model.output.nrows();
+        let statics = linear
+            .static_equilibrium()
+            .map_err(|e| EngineError::Model(e.to_string()))?;
+        let coordinates = linear
+            .coordinates
+            .iter()
+            .zip(statics.displacement.iter())
+            .map(|(c, q)| (c.body, c.dof.index() < 3, *q))
+            .collect();
+        let bodies = &linear.model.bodies;
         Ok(LinearEngine {
             model,
             x: DVector::zeros(n2),
@@ -160,6 +175,9 @@ impl LinearEngine {
             u: DVector::zeros(6),
             y: DVector::zeros(outputs),
             tick: 0,
+            coordinates,
+            squares: vec![[0.0; 2]; bodies.len()],
+            motion: super::MotionTracker::new(bodies.iter().map(|b| b.name.clone())),
         })
     }
 
@@ -192,6 +210,15 @@ impl Engine for LinearEngine {
         out.applied = *input;
         out.tick = self.tick;
 
+        // Small-motion coordinates: a rotation's angle is its coordinates' norm.
+        self.squares.iter_mut().for_each(|s| *s = [0.0; 2]);
+        for (&(body, translation, offset), q) in self.coordinates.iter().zip(self.x.iter()) {
+            self.squares[body][usize::from(!translation)] += (offset + q) * (offset + q);
+        }
+        for (body, [t, r]) in self.squares.iter().enumerate() {
+            self.motion.observe(body, t.sqrt(), r.sqrt());
+        }
+
         self.u.copy_from_slice(input);
         self.next.gemv(1.0, &self.model.ad, &self.x, 0.0);
         self.next.gemv(1.0, &self.model.bd, &self.u, 1.0);
@@ -210,6 +237,10 @@ impl Engine for LinearEngine {
 
     fn state(&self) -> DVector<f64> {
         self.x.clone()
+    }
+
+    fn motion(&self) -> &[super::BodyMotion] {
+        self.motion.motion()
     }
 
     fn set_state(&mut self, state: &DVector<f64>) {

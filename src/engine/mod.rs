@@ -139,6 +139,91 @@ pub trait Engine: Send {
 
     /// Sets the state (same layout as [`Engine::state`]); the tick counter is kept.
     fn set_state(&mut self, state: &DVector<f64>);
+
+    /// The largest motion of each body from its unloaded pose over the ticks stepped so far.
+    fn motion(&self) -> &[BodyMotion];
+}
+
+/// The exact model holds for small motions: beyond these a run's rapier and linear results part
+/// (finite rotations, moving lever arms), and the run says so.
+pub const SMALL_TRANSLATION_M: f64 = 1e-3;
+/// Rotation beyond which the small-angle assumption is reported as broken (0.57°), rad.
+pub const SMALL_ROTATION_RAD: f64 = 0.01;
+
+/// How far one body moved from its unloaded pose over a run (static sag included).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct BodyMotion {
+    pub body: String,
+    /// Largest |translation| of its centre of mass, m.
+    pub translation_m: f64,
+    /// Largest rotation angle, rad.
+    pub rotation_rad: f64,
+}
+
+impl BodyMotion {
+    /// Why this motion breaks the exact model's small-motion assumption, if it does.
+    pub fn small_motion_warning(&self) -> Option<String> {
+        let over_t = self.translation_m > SMALL_TRANSLATION_M;
+        let over_r = self.rotation_rad > SMALL_ROTATION_RAD;
+        (over_t || over_r).then(|| {
+            format!(
+                "{} moved {:.3} mm and turned {:.4} rad (small motion: up to {} mm and {} rad): \
+                 the exact (linear) model does not describe this run, and the engines may disagree",
+                self.body,
+                self.translation_m * 1e3,
+                self.rotation_rad,
+                SMALL_TRANSLATION_M * 1e3,
+                SMALL_ROTATION_RAD
+            )
+        })
+    }
+
+    /// `translation_m,rotation_rad`, as recorded in a bag's metadata.
+    pub fn to_record(&self) -> String {
+        format!("{:e},{:e}", self.translation_m, self.rotation_rad)
+    }
+
+    /// The inverse of [`BodyMotion::to_record`].
+    pub fn from_record(body: &str, text: &str) -> Option<BodyMotion> {
+        let (t, r) = text.split_once(',')?;
+        Some(BodyMotion {
+            body: body.to_string(),
+            translation_m: t.trim().parse().ok()?,
+            rotation_rad: r.trim().parse().ok()?,
+        })
+    }
+}
+
+/// Keeps the running maxima of [`BodyMotion`] without allocating per tick.
+#[derive(Debug, Clone)]
+pub(crate) struct MotionTracker {
+    bodies: Vec<BodyMotion>,
+}
+
+impl MotionTracker {
+    pub(crate) fn new(names: impl IntoIterator<Item = String>) -> MotionTracker {
+        MotionTracker {
+            bodies: names
+                .into_iter()
+                .map(|body| BodyMotion {
+                    body,
+                    translation_m: 0.0,
+                    rotation_rad: 0.0,
+                })
+                .collect(),
+        }
+    }
+
+    /// Takes one body's translation and rotation magnitudes at a tick.
+    pub(crate) fn observe(&mut self, body: usize, translation_m: f64, rotation_rad: f64) {
+        let b = &mut self.bodies[body];
+        b.translation_m = b.translation_m.max(translation_m);
+        b.rotation_rad = b.rotation_rad.max(rotation_rad);
+    }
+
+    pub(crate) fn motion(&self) -> &[BodyMotion] {
+        &self.bodies
+    }
 }
 
 /// Beyond these a run is declared diverged: mounts deflect by millimetres, not decimetres.

@@ -158,6 +158,7 @@ pub struct RapierEngine {
     substeps: u32,
     period: f64,
     tick: u64,
+    motion: super::MotionTracker,
 }
 
 impl RapierEngine {
@@ -278,6 +279,7 @@ impl RapierEngine {
             substeps,
             period,
             tick: 0,
+            motion: super::MotionTracker::new(model.bodies.iter().map(|b| b.name.clone())),
         };
         engine.settle(linear)?;
         Ok(engine)
@@ -447,9 +449,15 @@ impl RapierEngine {
     }
 
     /// A non-finite or runaway state, as the error that stops the run.
-    fn check_state(&self) -> Result<(), EngineError> {
+    fn check_state(&mut self) -> Result<(), EngineError> {
         let (tick, time_s) = (self.tick, self.tick as f64 * self.period);
-        for ((&h, name), rest) in self.handles.iter().zip(&self.names).zip(&self.rest) {
+        for (i, ((&h, name), rest)) in self
+            .handles
+            .iter()
+            .zip(&self.names)
+            .zip(&self.rest)
+            .enumerate()
+        {
             let rb = &self.world.bodies[h];
             let finite = rb.translation().is_finite()
                 && rb.linvel().is_finite()
@@ -464,6 +472,7 @@ impl RapierEngine {
             }
             let moved = (rb.translation() - *rest).length();
             let turned = rotation_vector(*rb.rotation()).length();
+            self.motion.observe(i, moved, turned);
             let diverged = |displacement, unit| EngineError::Diverged {
                 body: name.clone(),
                 tick,
@@ -497,6 +506,10 @@ impl Engine for RapierEngine {
 
     fn substeps(&self) -> Option<u32> {
         Some(self.substeps)
+    }
+
+    fn motion(&self) -> &[super::BodyMotion] {
+        self.motion.motion()
     }
 
     fn step(&mut self, input: &Wrench, out: &mut Sample) -> Result<(), EngineError> {

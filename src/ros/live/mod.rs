@@ -98,6 +98,8 @@ pub struct LiveReport {
     pub recording_error: Option<String>,
     pub recorded: Option<u64>,
     pub rt_enabled: bool,
+    /// Each body's largest motion from its unloaded pose.
+    pub motion: Vec<crate::engine::BodyMotion>,
 }
 
 /// Counters shared between threads (atomics: no locks).
@@ -256,6 +258,8 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
         }
         None => None,
     };
+    let motion = Arc::new(std::sync::OnceLock::new());
+    let tick_motion = Arc::clone(&motion);
     let publisher_thread = {
         let cx = PublisherContext {
             outputs,
@@ -263,6 +267,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
             loop_latency: Arc::clone(&loop_latency),
             publish_lateness: Arc::clone(&publish_lateness),
             recorder,
+            motion: Arc::clone(&motion),
             node_name: options.node_name.clone(),
             period_ns,
         };
@@ -396,6 +401,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
                 }
                 tick += 1;
             }
+            let _ = tick_motion.set(engine.motion().to_vec());
             Ok(LiveReport {
                 ticks: tick,
                 wall_s: start.elapsed().as_secs_f64(),
@@ -406,6 +412,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
                 overruns,
                 dropped,
                 rt_enabled,
+                motion: engine.motion().to_vec(),
                 ..LiveReport::default()
             })
         })

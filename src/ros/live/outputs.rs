@@ -204,6 +204,8 @@ pub(super) struct PublisherContext {
     /// From each tick's deadline to the moment its messages were handed to DDS, µs.
     pub publish_lateness: Arc<Histogram>,
     pub recorder: Option<RecorderThread>,
+    /// Each body's largest motion, set by the tick thread when it ends, recorded with the bag.
+    pub motion: Arc<std::sync::OnceLock<Vec<crate::engine::BodyMotion>>>,
     pub node_name: String,
     pub period_ns: u64,
 }
@@ -341,8 +343,9 @@ pub(super) fn publish_samples(
     if status {
         eprintln!();
     }
+    let motion = cx.motion.get().cloned().unwrap_or_default();
     let recorded = cx.recorder.map(|r| {
-        r.finish()
+        r.finish_with(crate::run::motion_record(&motion))
             .map(|info| info.message_count)
             .map_err(|e| e.to_string())
     });
