@@ -484,7 +484,7 @@ fn load_cells_publish_what_a_sensor_reads_and_the_bag_keeps_the_ideal_force() {
     });
     config.simulation.seed = 11;
     // Stationary broadband excitation: a chirp's sweep would bias the ratio by the filter's delay.
-    config.excitation = serde_yaml::from_str(
+    config.excitation = mountsim::config::yaml::from_str(
         "[{component: torque.x, signal: {type: noise, band_hz: [20.0, 1500.0], rms: 10.0, seed: 3}}]",
     )
     .unwrap();

@@ -48,10 +48,10 @@ pub struct TopicMetadata {
 }
 
 fn yaml_text<'de, D: serde::Deserializer<'de>>(deserializer: D) -> Result<String, D::Error> {
-    match serde_yaml::Value::deserialize(deserializer)? {
-        serde_yaml::Value::String(s) => Ok(s),
-        serde_yaml::Value::Null => Ok(String::new()),
-        other => serde_yaml::to_string(&other).map_err(serde::de::Error::custom),
+    match serde_json::Value::deserialize(deserializer)? {
+        serde_json::Value::String(s) => Ok(s),
+        serde_json::Value::Null => Ok(String::new()),
+        other => crate::config::yaml::to_string(&other).map_err(serde::de::Error::custom),
     }
 }
 

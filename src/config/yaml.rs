@@ -30,6 +30,9 @@ fn whole(message: impl Into<String>) -> YamlError {
 }
 
 /// Parses `text` as a `T`, naming the field of the first error.
+///
+/// serde-saphyr is panic-free and budgets what it parses (nesting to [`MAX_DEPTH`], nodes,
+/// aliases, scalar bytes): a pathological text is refused in linear time.
 pub fn from_str<T: DeserializeOwned>(text: &str) -> Result<T, YamlError> {
     if text.len() > MAX_BYTES {
         return Err(whole(format!(
@@ -37,64 +40,63 @@ pub fn from_str<T: DeserializeOwned>(text: &str) -> Result<T, YamlError> {
             text.len()
         )));
     }
-    let depth = nesting_depth(text);
-    if depth > MAX_DEPTH {
-        return Err(whole(format!(
-            "nested {depth} levels deep, more than the limit of {MAX_DEPTH}"
-        )));
-    }
-    let deserializer = serde_yaml::Deserializer::from_str(text);
-    serde_path_to_error::deserialize(deserializer).map_err(|e| YamlError {
-        path: match e.path().to_string() {
-            p if p == "." => "(document)".to_string(),
-            p => p,
-        },
-        message: e.inner().to_string(),
+    let mut budget = serde_saphyr::Budget::default();
+    budget.max_depth = MAX_DEPTH;
+    budget.flow_nesting_limit = MAX_DEPTH;
+    let mut options = serde_saphyr::Options::default();
+    options.budget = Some(budget);
+    options.with_snippet = false;
+    let mut path = None;
+    serde_saphyr::with_deserializer_from_str_with_options(text, options, |deserializer| {
+        serde_path_to_error::deserialize(deserializer).map_err(|e| {
+            path = Some(e.path().to_string());
+            e.into_inner()
+        })
     })
+    .map_err(|e| YamlError {
+        path: match path.as_deref() {
+            None | Some(".") => "(document)".to_string(),
+            Some(p) => p.to_string(),
+        },
+        message: describe(&e, text),
+    })
+}
+
+/// The parser's message, with the offending text where it leaves it out ("invalid floating
+/// point" says neither what was written nor that a number was expected).
+fn describe(error: &serde_saphyr::Error, text: &str) -> String {
+    let message = error.to_string();
+    if message.contains("recursion limit")
+        || matches!(error.original_error(), serde_saphyr::Error::Budget { .. })
+    {
+        return format!(
+            "nested or repeated beyond the parser's limits (at most {MAX_DEPTH} levels of \
+             nesting): {message}"
+        );
+    }
+    let serde_saphyr::Error::InvalidScalar { ty, location } = error.original_error() else {
+        return message;
+    };
+    let written = usize::try_from(location.line())
+        .ok()
+        .and_then(|line| text.lines().nth(line.checked_sub(1)?))
+        .and_then(|line| {
+            let column = usize::try_from(location.column()).ok()?.checked_sub(1)?;
+            let rest = line.get(column..)?;
+            let end = rest.find([',', ']', '}', '#']).unwrap_or(rest.len());
+            Some(rest[..end].trim().to_string())
+        })
+        .unwrap_or_default();
+    format!(
+        "invalid type: `{written}` where a {ty} number belongs, at line {}, column {}",
+        location.line(),
+        location.column()
+    )
 }
 
 /// Serialises `value` as YAML.
 pub fn to_string<T: Serialize>(value: &T) -> Result<String, String> {
-    serde_yaml::to_string(value).map_err(|e| e.to_string())
-}
-
-/// An upper bound of the nesting depth of a YAML text: flow brackets and block indentation
-/// levels, counted without parsing (so that a pathological text is refused in linear time).
-fn nesting_depth(text: &str) -> usize {
-    let mut deepest = 0usize;
-    let mut flow = 0usize;
-    let mut indents: Vec<usize> = Vec::new();
-    for line in text.lines() {
-        let content = line.trim_start_matches([' ', '-']);
-        if content.is_empty() || content.starts_with('#') {
-            continue;
-        }
-        // Block nesting: each deeper indentation (a `- ` counts as indentation) opens a level.
-        let indent = line.len() - content.len();
-        while indents.last().is_some_and(|&i| i >= indent) && flow == 0 {
-            indents.pop();
-        }
-        if flow == 0 {
-            indents.push(indent);
-        }
-        let dashes = line
-            .trim_start()
-            .bytes()
-            .take_while(|&b| b == b'-' || b == b' ');
-        let block = indents.len() + dashes.filter(|&b| b == b'-').count();
-        for b in content.bytes() {
-            match b {
-                b'[' | b'{' => {
-                    flow += 1;
-                    deepest = deepest.max(block + flow);
-                }
-                b']' | b'}' => flow = flow.saturating_sub(1),
-                _ => {}
-            }
-        }
-        deepest = deepest.max(block + flow);
-    }
-    deepest
+    serde_saphyr::to_string(value).map_err(|e| e.to_string())
 }
 
 /// Reads a text file of at most `limit` bytes; refuses anything but a regular file.
@@ -126,13 +128,15 @@ mod tests {
     use super::*;
 
     #[test]
-    fn depth_counts_blocks_and_flows() {
-        assert_eq!(nesting_depth("a: 1\nb: 2\n"), 1);
-        assert!(nesting_depth("a:\n  b:\n    c: 1\n") >= 3);
-        assert!(nesting_depth("a: [[[[1]]]]\n") >= 5);
+    fn deep_nesting_is_refused_by_the_parsers_budget() {
         let deep = "[".repeat(80_000) + &"]".repeat(80_000);
-        assert!(nesting_depth(&deep) > MAX_DEPTH);
-        let e = from_str::<serde_yaml::Value>(&deep).unwrap_err();
-        assert!(e.message.contains("nested"), "{e}");
+        let e = from_str::<serde_json::Value>(&deep).unwrap_err();
+        assert_eq!(e.path, "(document)");
+        let block: String = (0..2_000)
+            .map(|i| format!("{}k{i}:\n", " ".repeat(i)))
+            .collect();
+        assert!(from_str::<serde_json::Value>(&block).is_err());
+        let fine = "a:\n  b:\n    c: [1, [2, {d: 3}]]\n";
+        assert!(from_str::<serde_json::Value>(fine).is_ok());
     }
 }

@@ -4,7 +4,7 @@
 
 use rayon::prelude::*;
 use serde::Serialize;
-use serde_yaml::Value;
+use serde_json::Value;
 
 use crate::config::{Component, Config};
 use crate::linear::{frequency_grid, Damping, LinearModel};
@@ -102,15 +102,15 @@ pub enum SweepError {
     Invalid(String),
 }
 
-/// Sets `value` at a dotted path in a YAML tree.
+/// Sets `value` at a dotted path in the configuration's value tree.
 fn set_path(root: &mut Value, path: &str, value: f64) -> Result<(), String> {
     let mut node = root;
     for segment in path.split('.') {
         node = match node {
-            Value::Mapping(map) => map
+            Value::Object(map) => map
                 .get_mut(segment)
                 .ok_or_else(|| format!("no field `{segment}`"))?,
-            Value::Sequence(items) => {
+            Value::Array(items) => {
                 let index = match segment.parse::<usize>() {
                     Ok(i) => Some(i),
                     Err(_) => items
@@ -127,7 +127,9 @@ fn set_path(root: &mut Value, path: &str, value: f64) -> Result<(), String> {
     if !node.is_number() {
         return Err("does not name a number".to_string());
     }
-    *node = Value::from(value);
+    *node = serde_json::Number::from_f64(value)
+        .map(Value::Number)
+        .ok_or("a non-finite value")?;
     Ok(())
 }
 
@@ -137,11 +139,12 @@ pub fn apply(
     variations: &[Variation],
     values: &[f64],
 ) -> Result<Config, String> {
-    let mut tree = serde_yaml::to_value(baseline).map_err(|e| e.to_string())?;
+    let mut tree = serde_json::to_value(baseline).map_err(|e| e.to_string())?;
     for (v, x) in variations.iter().zip(values) {
         set_path(&mut tree, &v.path, *x).map_err(|reason| format!("{}: {reason}", v.path))?;
     }
-    let text = serde_yaml::to_string(&tree).map_err(|e| e.to_string())?;
+    // JSON is YAML: the edited tree is validated exactly as a file would be.
+    let text = serde_json::to_string(&tree).map_err(|e| e.to_string())?;
     Config::from_yaml_str(&text, "design").map_err(|e| e.to_string())
 }
 
@@ -212,7 +215,7 @@ pub fn sweep(
     // Paths are checked once on the baseline, so a typo is one clear error rather than N failures.
     for v in variations {
         let mut tree =
-            serde_yaml::to_value(baseline).map_err(|e| SweepError::Invalid(e.to_string()))?;
+            serde_json::to_value(baseline).map_err(|e| SweepError::Invalid(e.to_string()))?;
         set_path(&mut tree, &v.path, v.values[0]).map_err(|reason| SweepError::Path {
             path: v.path.clone(),
             reason,

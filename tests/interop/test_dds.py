@@ -695,21 +695,31 @@ def test_replay_of_a_bag_another_writer_recorded(tmp_path):
 
 def test_a_full_disk_stops_the_recording_not_the_node(tmp_path):
     """The recording goes to a 1 MiB tmpfs, full after about a second: the node reports the
-    recording's failure and keeps publishing every tick; what reached the disk is recoverable."""
+    recording's failure and keeps publishing every tick; what reached the disk is recoverable.
+    A run of known length that cannot fit is refused before it starts; one without a duration
+    (stopped by Ctrl-C) cannot be estimated, and that is the case a full disk meets."""
     domain = 29
     small = tmp_path / "small"
     small.mkdir()
     subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(small)], check=True)
     try:
+        refused = subprocess.run([mountsim(), "run", "b0", "--duration", "7", "--record", str(small / "bag"),
+                                  "--domain-id", str(domain)], capture_output=True, text=True, timeout=60)
+        assert refused.returncode != 0 and "MB free" in refused.stderr, refused.stderr
+        assert not (small / "bag").exists()
         participant = DomainParticipant(domain)
         reader = DataReader(participant, Topic(participant, "rt/mount/total_force", WrenchStamped_),
                             qos=Qos(Policy.Reliability.BestEffort, Policy.History.KeepAll))
-        node = start_node(domain, "b0", "--duration", "7", "--record", str(small / "bag"))
+        node = start_node(domain, "b0", "--record", str(small / "bag"))
+        started = time.monotonic()
         received = collect(reader, 4.0)
+        time.sleep(max(0.0, 7.0 - (time.monotonic() - started)))
+        node.send_signal(signal.SIGINT)
         out, err = node.communicate(timeout=60)
         assert node.returncode != 0, "a failed recording is an error"
         assert "recording stopped" in err and "No space left" in err, err
-        assert " 28000 ticks" in out and "0 dropped" in out, out
+        ticks = int(out.split(" ticks in ")[0].split()[-1])
+        assert ticks > 20_000 and "0 dropped" in out, out
         stamps = sorted(stamp(m) for m in received)
         assert {b - a for a, b in zip(stamps, stamps[1:])} == {PERIOD_NS}, "publishing went on without a gap"
         kept = tmp_path / "kept"
