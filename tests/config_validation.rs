@@ -264,3 +264,21 @@ fn a_load_cell_config_loads_and_round_trips() {
         config
     );
 }
+
+#[test]
+fn a_wrong_type_inside_a_signal_names_its_field() {
+    let e = reject("amplitude: 10.0}", "amplitude: loud}");
+    assert_names(&e, "excitation[0].signal", "field `amplitude`");
+    let e = reject("duration_s: 10.0,", "duration_s: 10.0, loudness: 3,");
+    assert_names(&e, "excitation[0].signal", "loudness");
+    let e = reject("type: chirp", "type: chirpy");
+    assert_names(&e, "excitation[0].signal", "chirpy");
+}
+
+#[test]
+fn a_name_must_be_a_string() {
+    let e = reject("name: b0", "name: null");
+    assert_names(&e, "name", "expected a name");
+    let e = reject("  - name: mount_1", "  - name: 12");
+    assert_names(&e, "mounts[0].name", "expected a name");
+}

@@ -393,10 +393,37 @@ pub struct Excitation {
     pub signal: Signal,
 }
 
-/// A time signal; `amplitude` is in N or N·m according to the component it drives.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
-pub enum Signal {
+/// Defines [`Signal`] and its by-name twin from one list of variants.
+macro_rules! signals {
+    ($( $(#[$doc:meta])* $variant:ident { $( $(#[$attr:meta])* $field:ident : $ty:ty ),* $(,)? } ),* $(,)?) => {
+        /// A time signal; `amplitude` is in N or N·m according to the component it drives.
+        /// Written `{type: chirp, f0_hz: …}`.
+        #[derive(Debug, Clone, PartialEq, Serialize)]
+        #[serde(tag = "type", rename_all = "snake_case")]
+        pub enum Signal {
+            $( $(#[$doc])* $variant { $( $(#[$attr])* $field: $ty ),* } ),*
+        }
+
+        /// The same signals keyed by name (`{chirp: {f0_hz: …}}`). serde reads an internally
+        /// tagged enum through a buffer that forgets field paths (an error inside named only
+        /// `excitation[0].signal`); an externally tagged one keeps them.
+        #[derive(Deserialize)]
+        #[serde(rename_all = "snake_case", deny_unknown_fields)]
+        enum SignalByName {
+            $( $variant { $( $(#[$attr])* $field: $ty ),* } ),*
+        }
+
+        impl From<SignalByName> for Signal {
+            fn from(signal: SignalByName) -> Signal {
+                match signal {
+                    $( SignalByName::$variant { $( $field ),* } => Signal::$variant { $( $field ),* } ),*
+                }
+            }
+        }
+    };
+}
+
+signals! {
     /// Linear chirp a·sin(2π(f0 t + (f1 − f0) t² / 2T)) for 0 ≤ t ≤ T, zero after.
     Chirp {
         f0_hz: f64,
@@ -425,7 +452,38 @@ pub enum Signal {
         speed_rpm: [f64; 2],
         duration_s: f64,
         orders: Vec<Order>,
-    },
+    }
+}
+
+impl<'de> Deserialize<'de> for Signal {
+    /// Reads `{type: NAME, …fields}` as `{NAME: {…fields}}`, so that an error names its field.
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Signal, D::Error> {
+        use serde::de::Error;
+        use serde_value::Value;
+        let Value::Map(mut fields) = Value::deserialize(deserializer)? else {
+            return Err(D::Error::custom(
+                "expected a mapping such as {type: chirp, f0_hz: 1.0, …}",
+            ));
+        };
+        let kind = fields
+            .remove(&Value::String("type".into()))
+            .ok_or_else(|| D::Error::missing_field("type"))?;
+        let by_name = Value::Map([(kind, Value::Map(fields))].into_iter().collect());
+        let deserializer =
+            serde_value::ValueDeserializer::<serde_value::DeserializerError>::new(by_name);
+        serde_path_to_error::deserialize::<_, SignalByName>(deserializer)
+            .map(Signal::from)
+            .map_err(|e| {
+                // The path starts with the variant's name: the field is what follows it.
+                let path = e.path().to_string();
+                match path.split_once('.') {
+                    Some((_, field)) if !field.is_empty() => {
+                        D::Error::custom(format!("field `{field}`: {}", e.inner()))
+                    }
+                    _ => D::Error::custom(e.inner()),
+                }
+            })
+    }
 }
 
 /// One tone of a multi-sine.
