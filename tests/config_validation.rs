@@ -282,3 +282,18 @@ fn a_name_must_be_a_string() {
     let e = reject("  - name: mount_1", "  - name: 12");
     assert_names(&e, "mounts[0].name", "expected a name");
 }
+
+#[test]
+fn a_mass_matrix_that_floating_point_cannot_factor_is_named_by_validation() {
+    // Principal moments 2e-12 and 1e6 kg·m² in a rotated frame: each check passes on its own, yet
+    // the modes' Cholesky factorisation fails; `check` used to call this valid.
+    let e = reject(
+        "inertia: &ring_inertia {xx: 7.0e-4, yy: 7.0e-4, zz: 1.0e-3}",
+        "inertia: &ring_inertia {xx: 2.0e-12, yy: 1.0e6, zz: 1.0e6}\n    orientation_deg: [30.0, 40.0, 50.0]",
+    );
+    assert_names(
+        &e,
+        "mounts[0].inertia",
+        "not positive definite in floating point",
+    );
+}

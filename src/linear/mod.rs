@@ -243,6 +243,9 @@ impl LinearModel {
     /// When the configuration leaves a rigid-body motion unresisted, the field to fix and why.
     pub fn unconstrained(config: &Config) -> Option<FieldError> {
         let linear = LinearModel::new(config);
+        if let Some(error) = linear.mass_problem() {
+            return Some(error);
+        }
         let (j, _) = linear.softest_coordinate()?;
         let c = linear.coordinates[j];
         let field = if c.body == DRIVE_UNIT {
@@ -257,6 +260,36 @@ impl LinearModel {
                 c.dof, linear.model.bodies[c.body].name
             ),
             field,
+        })
+    }
+}
+
+impl LinearModel {
+    /// The body whose block of the mass matrix is not positive definite in floating point (each
+    /// inertia is checked positive definite on its own, but a mass, an inertia and a centre of
+    /// mass orders of magnitude apart can still defeat the Cholesky factorisation the modes need).
+    fn mass_problem(&self) -> Option<FieldError> {
+        (0..self.model.bodies.len()).find_map(|body| {
+            let rows: Vec<usize> = (0..self.len())
+                .filter(|&j| self.coordinates[j].body == body)
+                .collect();
+            let block = self.mass.select_rows(&rows).select_columns(&rows);
+            if rows.is_empty() || block.cholesky().is_some() {
+                return None;
+            }
+            let field = if body == DRIVE_UNIT {
+                "drive_unit.inertia".to_string()
+            } else {
+                format!("mounts[{}].inertia", body - 1)
+            };
+            Some(FieldError {
+                reason: format!(
+                    "the mass matrix of {} is not positive definite in floating point: its mass, \
+                     inertia and centre of mass are too many orders of magnitude apart",
+                    self.model.bodies[body].name
+                ),
+                field,
+            })
         })
     }
 }
