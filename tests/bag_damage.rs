@@ -12,6 +12,9 @@ use mountsim::config::builtin;
 use mountsim::engine::EngineKind;
 use mountsim::run::OfflineRun;
 
+mod common;
+use common::Rng;
+
 const BIN: &str = env!("CARGO_BIN_EXE_mountsim");
 
 /// One stored message: topic, log time, payload.
@@ -345,14 +348,11 @@ fn every_single_bit_flip_is_detected_by_the_strict_reader() {
     let pristine = std::fs::read(&file).unwrap();
     let damaged = root.path().join("damaged.mcap");
     // Seeded positions over the whole file: header, chunks, indexes, summary, footer, magic.
-    let mut state = 0x9e37_79b9_7f4a_7c15u64;
+    let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
     let mut undetected = Vec::new();
     for _ in 0..300 {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        let offset = (state % pristine.len() as u64) as usize;
-        let bit = (state >> 40) % 8;
+        let offset = rng.below(pristine.len());
+        let bit = rng.below(8);
         let mut bytes = pristine.clone();
         bytes[offset] ^= 1 << bit;
         std::fs::write(&damaged, &bytes).unwrap();

@@ -6,29 +6,12 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+mod common;
+use common::Rng;
+
 const BIN: &str = env!("CARGO_BIN_EXE_mountsim");
 /// Longer than any of these commands needs on a loaded 2-core machine; beyond it, a hang.
 const LIMIT: Duration = Duration::from_secs(60);
-
-/// xorshift64*: the same cases on every machine.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
-    }
-
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n as u64) as usize
-    }
-
-    fn pick<'a>(&mut self, items: &[&'a str]) -> &'a str {
-        items[self.below(items.len())]
-    }
-}
 
 /// Runs mountsim and checks the contract; returns its exit code.
 fn check(args: &[String], inputs: &[&Path]) -> i32 {
@@ -217,7 +200,7 @@ fn damaged_bags_are_refused_cleanly_and_never_modified() {
                 let at = rng.below(bytes.len());
                 let n = (1 + rng.below(64)).min(bytes.len() - at);
                 for b in &mut bytes[at..at + n] {
-                    *b = rng.next() as u8;
+                    *b = rng.next_u64() as u8;
                 }
             }
         }

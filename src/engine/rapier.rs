@@ -139,6 +139,24 @@ fn accumulate(
     }
 }
 
+/// The inertia rapier must be given for a body with some rotations locked. Rapier locks an axis
+/// by zeroing it in the *inverse* inertia, which gives the free axes (J⁻¹)_ff; a constrained body
+/// really has (J_ff)⁻¹, as the exact model (which drops the locked coordinates) has it. The two
+/// differ whenever products of inertia couple free and locked axes (8.6 % of a mount force on a
+/// random layout with ry locked). Dropping those couplings makes them equal:
+/// [[J_ff, 0], [0, J_ll]]⁻¹ restricted to the free axes is (J_ff)⁻¹.
+fn effective_inertia(inertia: &Matrix3<f64>, locked: &[bool; 6]) -> Matrix3<f64> {
+    let mut j = *inertia;
+    for a in 0..3 {
+        for b in 0..3 {
+            if locked[3 + a] != locked[3 + b] {
+                j[(a, b)] = 0.0;
+            }
+        }
+    }
+    j
+}
+
 /// Rapier world for one configuration.
 pub struct RapierEngine {
     world: PhysicsWorld,
@@ -197,16 +215,17 @@ impl RapierEngine {
             }
             let e = equilibrium[i];
             let com = vec(&body.center_of_mass);
+            let j = effective_inertia(&body.inertia, &body.locked);
             let inertia = rapier3d_f64::math::Matrix::from_cols_array(&[
-                body.inertia[(0, 0)],
-                body.inertia[(1, 0)],
-                body.inertia[(2, 0)],
-                body.inertia[(0, 1)],
-                body.inertia[(1, 1)],
-                body.inertia[(2, 1)],
-                body.inertia[(0, 2)],
-                body.inertia[(1, 2)],
-                body.inertia[(2, 2)],
+                j[(0, 0)],
+                j[(1, 0)],
+                j[(2, 0)],
+                j[(0, 1)],
+                j[(1, 1)],
+                j[(2, 1)],
+                j[(0, 2)],
+                j[(1, 2)],
+                j[(2, 2)],
             ]);
             let builder = RigidBodyBuilder::dynamic()
                 .translation(com + Vector::new(e[0], e[1], e[2]))
@@ -259,7 +278,11 @@ impl RapierEngine {
             .iter()
             .map(|b| BodyProps {
                 inv_mass: 1.0 / b.mass,
-                inv_inertia: to_mat3(&b.inertia.try_inverse().unwrap_or_else(Matrix3::zeros)),
+                inv_inertia: to_mat3(
+                    &effective_inertia(&b.inertia, &b.locked)
+                        .try_inverse()
+                        .unwrap_or_else(Matrix3::zeros),
+                ),
                 locked: b.locked,
             })
             .collect();
