@@ -340,3 +340,20 @@ fn a_run_outside_small_motion_says_so_and_its_bag_keeps_it() {
     assert!(String::from_utf8_lossy(&out.stdout).contains("largest motion: drive_unit"));
     assert!(!String::from_utf8_lossy(&out.stderr).contains("warning"));
 }
+
+#[test]
+fn arguments_are_diagnosed_by_their_real_cause() {
+    // A negative number is a value (then refused by range), not an unknown flag.
+    refused(&["frf", "--from", "-5"], &["--from", "need 0 ≤ from ≤ to"]);
+    // A path that does not exist is said to be missing, not parsed as inline YAML.
+    refused(
+        &["run", "--offline", "--excitation", "/missing.yaml"],
+        &["--excitation /missing.yaml", "No such file"],
+    );
+    // DDS has no ports for a domain beyond 232.
+    refused(&["run", "--domain-id", "300"], &["300 is not in 0..=232"]);
+    refused(
+        &["replay", "bags/b0_chirp_3s", "--domain-id", "233"],
+        &["0..=232"],
+    );
+}
