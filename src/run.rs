@@ -410,6 +410,28 @@ fn free_bytes(path: &Path) -> Option<u64> {
     Some((stat.f_bavail as u64).saturating_mul(stat.f_frsize as u64))
 }
 
+/// The ticks a run of `duration_s` at `rate_hz` simulates: an error unless the duration is a
+/// positive number of seconds of at least one tick and at most [`MAX_DURATION_S`].
+pub fn ticks_for(duration_s: f64, rate_hz: f64) -> Result<u64, RunError> {
+    if !(duration_s.is_finite() && duration_s > 0.0) {
+        return Err(RunError::Invalid(format!(
+            "the duration must be a positive number of seconds, got {duration_s}"
+        )));
+    }
+    if duration_s > MAX_DURATION_S {
+        return Err(RunError::Invalid(format!(
+            "a duration of {duration_s} s is beyond the limit of {MAX_DURATION_S} s"
+        )));
+    }
+    let ticks = (duration_s * rate_hz).round() as u64;
+    if ticks == 0 {
+        return Err(RunError::Invalid(format!(
+            "a duration of {duration_s} s is less than one tick at {rate_hz} Hz"
+        )));
+    }
+    Ok(ticks)
+}
+
 /// Settings of an offline run.
 #[derive(Debug, Clone)]
 pub struct OfflineRun<'a> {
@@ -423,22 +445,9 @@ pub struct OfflineRun<'a> {
 }
 
 impl OfflineRun<'_> {
-    /// The ticks the run will simulate; an error for a duration that is not a positive number of
-    /// seconds up to [`MAX_DURATION_S`].
+    /// The ticks the run will simulate (see [`ticks_for`]).
     pub fn ticks(&self) -> Result<u64, RunError> {
-        if !(self.duration_s.is_finite() && self.duration_s > 0.0) {
-            return Err(RunError::Invalid(format!(
-                "the duration must be a positive number of seconds, got {}",
-                self.duration_s
-            )));
-        }
-        if self.duration_s > MAX_DURATION_S {
-            return Err(RunError::Invalid(format!(
-                "a duration of {} s is beyond the limit of {MAX_DURATION_S} s",
-                self.duration_s
-            )));
-        }
-        Ok((self.duration_s * self.config.simulation.rate_hz).round() as u64)
+        ticks_for(self.duration_s, self.config.simulation.rate_hz)
     }
 
     /// Runs to the end, or until `stop` is set, calling `progress(tick, total_ticks)` now and then.
@@ -449,12 +458,6 @@ impl OfflineRun<'_> {
         mut progress: impl FnMut(u64, u64),
     ) -> Result<RunReport, RunError> {
         let total = self.ticks()?;
-        if total == 0 {
-            return Err(RunError::Invalid(format!(
-                "a duration of {} s is less than one tick at {} Hz",
-                self.duration_s, self.config.simulation.rate_hz
-            )));
-        }
         if let Some(dir) = self.record {
             check_free_space(dir, estimated_bag_bytes(self.config, total))?;
         }

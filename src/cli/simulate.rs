@@ -226,29 +226,24 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
         args.stale_timeout.is_finite() && args.stale_timeout > 0.0,
         "--stale-timeout must be a positive number of seconds"
     );
-    if let Some(d) = args.duration {
-        anyhow::ensure!(
-            d.is_finite() && d > 0.0 && d <= mountsim::run::MAX_DURATION_S,
-            "--duration {d}: must be a positive number of seconds up to {}",
-            mountsim::run::MAX_DURATION_S
-        );
-    }
-    if let Some(d) = args.duration {
-        anyhow::ensure!(
-            d * config.simulation.rate_hz >= 0.5,
-            "--duration {d}: less than one tick at {} Hz",
-            config.simulation.rate_hz
-        );
-    }
+    let ticks = args
+        .duration
+        .map(|d| mountsim::run::ticks_for(d, config.simulation.rate_hz))
+        .transpose()
+        .context("--duration")?;
     if let Some(dir) = &args.record {
-        let per_second =
-            mountsim::run::estimated_bag_bytes(config, config.simulation.rate_hz as u64);
-        match args.duration {
-            Some(d) => mountsim::run::check_free_space(dir, (per_second as f64 * d) as u64)?,
+        match ticks {
+            Some(n) => {
+                mountsim::run::check_free_space(dir, mountsim::run::estimated_bag_bytes(config, n))?
+            }
             None => eprintln!(
                 "recording to {} grows by about {:.1} MB a minute",
                 dir.display(),
-                per_second as f64 * 60.0 / 1e6
+                mountsim::run::estimated_bag_bytes(
+                    config,
+                    (60.0 * config.simulation.rate_hz) as u64
+                ) as f64
+                    / 1e6
             ),
         }
     }
