@@ -870,6 +870,34 @@ fn resync(
     Ok(None)
 }
 
+/// The longest record other than a chunk that a resynchronising search reads as a candidate.
+const RESYNC_RECORD_LIMIT: u64 = 16 << 20;
+
+/// Whether the chunk header just after a record header (the file is positioned there) is
+/// consistent with a record of `length` bytes: a known compression, a plausible uncompressed size
+/// and a compressed size that fills the record exactly.
+fn chunk_header_fits(file: &mut File, length: u64) -> std::io::Result<bool> {
+    // start, end, uncompressed_size (u64 each), uncompressed_crc (u32), compression length (u32).
+    let mut head = [0u8; 32];
+    if length < 32 + 8 {
+        return Ok(false);
+    }
+    file.read_exact(&mut head)?;
+    let uncompressed = u64::from_le_bytes(head[16..24].try_into().expect("8 bytes"));
+    let name_len = u32::from_le_bytes(head[28..32].try_into().expect("4 bytes")) as u64;
+    if uncompressed > RECORD_LIMIT || name_len > 4 || 32 + name_len + 8 > length {
+        return Ok(false);
+    }
+    let mut name = [0u8; 4];
+    file.read_exact(&mut name[..name_len as usize])?;
+    if !matches!(&name[..name_len as usize], b"" | b"zstd" | b"lz4") {
+        return Ok(false);
+    }
+    let mut size = [0u8; 8];
+    file.read_exact(&mut size)?;
+    Ok(32 + name_len + 8 + u64::from_le_bytes(size) == length)
+}
+
 /// Reads the framing (opcode, length) of the record at `at`, if it fits in the file.
 fn framing_at(file: &mut File, at: u64, len: u64) -> std::io::Result<Option<(u8, u64)>> {
     if at + RECORD_HEADER > len {
@@ -896,6 +924,15 @@ fn verifies_at(
     let Some((opcode, length)) = framing_at(file, at, len)? else {
         return Ok(false);
     };
+    // Most candidates are chance bytes: check what a few bytes can tell before reading a body
+    // that a chance length field could make a gigabyte long.
+    if opcode == op::CHUNK && !chunk_header_fits(file, length)? {
+        return Ok(false);
+    }
+    if opcode != op::CHUNK && length > RESYNC_RECORD_LIMIT {
+        return Ok(false);
+    }
+    file.seek(SeekFrom::Start(at + RECORD_HEADER))?;
     body.resize(length as usize, 0);
     file.read_exact(body)?;
     let Ok(record) = mcap::parse_record(opcode, body) else {
