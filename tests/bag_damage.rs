@@ -336,9 +336,12 @@ fn a_failed_recovery_leaves_nothing_behind() {
     ]);
     assert!(!result.status.success());
     assert!(!inside.exists());
-    // Without --out, the rebuilt bag goes beside the input.
-    let result = recover(&good, &root.path().join("good-recovered"));
+    // Without --out, the rebuilt bag goes beside the input, named after it.
+    let result = mountsim(&["bag", "recover", good.to_str().unwrap()]);
     assert!(result.status.success(), "{}", text(&result));
+    let beside = root.path().join("good-recovered");
+    assert!(beside.join("good-recovered_0.mcap").is_file());
+    assert!(Bag::open(&beside).unwrap().info.is_some());
 }
 
 #[test]

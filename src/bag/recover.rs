@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 
 use super::metadata::{BagInfo, FileInfo, TopicCount, TopicMetadata};
 use super::reader::{mcap_files_in, read_file, read_metadata_yaml, Damage, MessageRef, ReadMode};
-use super::writer::{file_name_for, write_metadata_yaml, write_options};
+use super::writer::{bag_name, file_name_for, write_metadata_yaml, write_options};
 use super::BagError;
 
 /// What recovery found in one input file.
@@ -55,12 +55,7 @@ pub struct Recovered {
 
 /// Where [`recover`] writes when no output is named: `NAME-recovered` beside the input.
 pub fn default_output(input: &Path) -> PathBuf {
-    let stem = input
-        .file_stem()
-        .and_then(|n| n.to_str())
-        .filter(|n| !n.is_empty() && *n != "." && *n != "..")
-        .unwrap_or("bag");
-    let name = format!("{stem}-recovered");
+    let name = format!("{}-recovered", bag_name(input, Path::file_stem));
     match input.parent() {
         Some(parent) => parent.join(name),
         None => PathBuf::from(name),

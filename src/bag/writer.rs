@@ -50,14 +50,18 @@ pub(crate) fn write_options() -> mcap::WriteOptions {
         .compression_threads(0)
 }
 
-/// The bag's file name inside DIR: rosbag2 names it after the folder, `DIR_0.mcap`.
-pub fn file_name_for(dir: &Path) -> String {
-    let base = dir
-        .file_name()
+/// The name a bag derives from its path: the last component, or `bag` where there is none to use
+/// (`.`, `..`, not UTF-8).
+pub(crate) fn bag_name(path: &Path, component: fn(&Path) -> Option<&std::ffi::OsStr>) -> &str {
+    component(path)
         .and_then(|n| n.to_str())
         .filter(|n| !n.is_empty() && *n != "." && *n != "..")
-        .unwrap_or("bag");
-    format!("{base}_0.mcap")
+        .unwrap_or("bag")
+}
+
+/// The bag's file name inside DIR: rosbag2 names it after the folder, `DIR_0.mcap`.
+pub fn file_name_for(dir: &Path) -> String {
+    format!("{}_0.mcap", bag_name(dir, Path::file_name))
 }
 
 /// The files `--force` may delete to replace the bag in `dir`: its metadata.yaml and the MCAP
