@@ -88,7 +88,8 @@ fn matrices_are_symmetric_and_positive_definite() {
 fn drive_unit_rotational_stiffness_comes_from_lever_arms() {
     // Roll stiffness of the drive unit alone (rings held still): Σ over the unit-side bushings of
     // k_y z² + k_z y² plus the bushing's own rotational stiffness, with (y, z) the lever arm from the
-    // centre of mass. Written out here from the configuration, not from the assembly code.
+    // centre of mass. Written out here from the configuration, not from the assembly code. That
+    // is the stiffness of the layout as drawn; gravity's tilt and preloads come on top of it.
     let config = config("b0");
     let linear = LinearModel::new(&config);
     let rx = linear
@@ -102,7 +103,7 @@ fn drive_unit_rotational_stiffness_comes_from_lever_arms() {
         let r = Vector3::from(mount.position) - Vector3::from(config.drive_unit.center_of_mass);
         expected += k.y * r.z * r.z + k.z * r.y * r.y + k.rx;
     }
-    let got = linear.stiffness[(rx, rx)];
+    let got = linear.elastic_stiffness[(rx, rx)];
     assert!(
         (got - expected).abs() < 1e-9 * expected,
         "K[rx,rx] = {got}, by hand {expected}"
@@ -197,20 +198,31 @@ fn low_frequency_limit_is_static_equilibrium() {
         )
         .unwrap();
     assert!((h.values[0] - 1.0).norm() < 1e-6, "{}", h.values[0]);
+    // Under gravity the moment of the weights that the torque moves adds to it: Σ u_c × m g.
+    let mut weightless = config("b0");
+    weightless.gravity = mountsim::config::Gravity::Enabled(false);
+    for (b, expected) in [
+        (LinearModel::new(&weightless), Complex::new(1.0, 0.0)),
+        (
+            LinearModel::new(&config("b0")),
+            weight_moment_x(&config("b0")),
+        ),
+    ] {
+        let m = b
+            .frf(
+                "torque.x".parse().unwrap(),
+                &"total.torque.x".parse().unwrap(),
+                &[1e-3],
+                Damping::Viscous,
+            )
+            .unwrap();
+        assert!(
+            (m.values[0] - expected).norm() < 1e-6,
+            "total moment {}, expected {expected}",
+            m.values[0]
+        );
+    }
     let b = LinearModel::new(&config("b0"));
-    let m = b
-        .frf(
-            "torque.x".parse().unwrap(),
-            &"total.torque.x".parse().unwrap(),
-            &[1e-3],
-            Damping::Viscous,
-        )
-        .unwrap();
-    assert!(
-        (m.values[0] - 1.0).norm() < 1e-6,
-        "total moment {}",
-        m.values[0]
-    );
     let fz = b
         .frf(
             "torque.x".parse().unwrap(),
@@ -220,4 +232,27 @@ fn low_frequency_limit_is_static_equilibrium() {
         )
         .unwrap();
     assert!(fz.values[0].norm() < 1e-6, "net force {}", fz.values[0]);
+}
+
+/// 1 + Σ (u_c × m g)_x over the bodies, for the static displacement u of a unit torque about x.
+fn weight_moment_x(config: &Config) -> Complex<f64> {
+    let linear = LinearModel::new(config);
+    let q = linear
+        .stiffness
+        .clone()
+        .lu()
+        .solve(&linear.input_vector("torque.x".parse().unwrap()))
+        .unwrap();
+    let g = Vector3::from(config.gravity.acceleration());
+    let mut moment = 1.0;
+    for (body, b) in linear.model.bodies.iter().enumerate() {
+        let mut u = Vector3::zeros();
+        for (j, c) in linear.coordinates.iter().enumerate() {
+            if c.body == body && c.dof.index() < 3 {
+                u[c.dof.index()] = q[j];
+            }
+        }
+        moment += u.cross(&(b.mass * g)).x;
+    }
+    Complex::new(moment, 0.0)
 }

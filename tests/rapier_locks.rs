@@ -99,7 +99,7 @@ fn partial_locks_of_the_drive_unit_agree_with_the_linear_engine() {
     println!("{worst:?}");
     for (locked, e) in &worst {
         assert!(
-            *e < 0.05,
+            *e < 0.02,
             "locked {locked:?}: rapier differs by {:.1} %: {worst:?}",
             100.0 * e
         );
@@ -211,16 +211,59 @@ fn random_layouts_agree_with_the_linear_engine() {
         }
     }
     println!("{checked:#?}");
-    // Two-mount layouts are held in roll by stiffer rotational bushings and are not yet as close:
-    // one (y and ry locked, torque about z) differs by 7.8 % near 400 Hz, for a reason not found
-    // yet (see the closing note of the session that added this test). Every other layout: 5 %.
-    let limit = |summary: &str| {
-        if summary.starts_with("2 mounts") {
-            0.10
-        } else {
-            0.05
-        }
-    };
-    let failures: Vec<_> = checked.iter().filter(|(e, s)| *e >= limit(s)).collect();
+    // Up to 0.9 % today (a two-mount layout's Q ≈ 500 roll mode rings through the whole run);
+    // 7.8 % while the linear model ignored that gravity tilts the unit and preloads its mounts.
+    let failures: Vec<_> = checked.iter().filter(|(e, _)| *e >= 0.02).collect();
     assert!(failures.is_empty(), "{failures:#?}\nall: {checked:#?}");
+}
+
+/// Under gravity each body turns by its static rotation and the mounts carry preloads; the linear
+/// model is linearised about that loaded state. Its rigid-body modes (below 100 Hz) must then be
+/// those rapier integrates: before the loaded state was used, a two-mount layout that tilts by
+/// 4 mrad differed by 0.126 %; now 0.015 %, and what is left is second order in the tilt (a
+/// quarter of it at half the gravity, down to the integrator's own 0.004 % near 90 Hz).
+#[test]
+fn under_gravity_the_rigid_body_modes_are_rapiers() {
+    use mountsim::engine::identify::{modes, step_map};
+    let mut rng = Rng(0x5eed_1234_abcd_0002);
+    let mut checked = 0;
+    let mut worst = (0.0f64, String::new());
+    while checked < 16 {
+        let Some((mut config, _)) = random_layout(&mut rng) else {
+            continue;
+        };
+        config.gravity = Gravity::Enabled(true);
+        checked += 1;
+        let mut found = Vec::new();
+        for kind in [EngineKind::Linear, EngineKind::Rapier] {
+            let mut engine = build(kind, &config, Some(config.simulation.substeps)).unwrap();
+            let a = step_map(engine.as_mut(), 1e-7).unwrap();
+            found.push(modes(&a, 1.0 / config.simulation.rate_hz));
+        }
+        for (l, r) in found[0].iter().zip(&found[1]) {
+            if l.frequency_hz > 100.0 {
+                break;
+            }
+            let e = (r.frequency_hz / l.frequency_hz - 1.0).abs();
+            if e > worst.0 {
+                worst = (
+                    e,
+                    format!(
+                        "{} mounts, locked {:?}: {:.4} Hz linear, {:.4} Hz rapier",
+                        config.mounts.len(),
+                        config.drive_unit.locked,
+                        l.frequency_hz,
+                        r.frequency_hz
+                    ),
+                );
+            }
+        }
+    }
+    println!("worst {:.4} %: {}", 100.0 * worst.0, worst.1);
+    assert!(
+        worst.0 < 3e-4,
+        "worst {:.4} %: {}",
+        100.0 * worst.0,
+        worst.1
+    );
 }

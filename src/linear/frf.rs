@@ -76,8 +76,7 @@ impl LinearModel {
 
     /// K̃ assembled with each element's loss factor: Σ (1 + iη_e) G_eᵀ K_e G_e.
     fn structural_stiffness(&self) -> DMatrix<Complex<f64>> {
-        let n = self.len();
-        let mut k = DMatrix::zeros(n, n);
+        let mut k = self.preload_stiffness.map(|v| Complex::new(v, 0.0));
         for e in &self.elements {
             let ke = (e.g.transpose() * e.k * &e.g).map(|v| Complex::new(v, v * e.loss_factor));
             k += ke;

@@ -12,10 +12,10 @@ mod frf;
 mod modes;
 mod statics;
 
-use nalgebra::{DMatrix, DVector, Matrix6, Matrix6xX, Vector6};
+use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, Matrix6xX, Rotation3, Vector3, Vector6};
 
 use crate::config::{Component, Config, Dof, FieldError};
-use crate::model::{wrench_shift, Anchor, Model, DRIVE_UNIT};
+use crate::model::{arm_map, wrench_shift, Anchor, Model, DRIVE_UNIT};
 use crate::sensor::{Location, Sensor};
 
 pub use frf::{frequency_grid, Damping, Frf};
@@ -72,8 +72,19 @@ pub struct LinearModel {
     pub coordinates: Vec<Coordinate>,
     /// kg and kg·m², n × n.
     pub mass: DMatrix<f64>,
-    /// N/m, N/rad, N·m/rad, n × n.
+    /// Tangent stiffness about the static equilibrium, N/m, N/rad, N·m/rad, n × n: the bushings'
+    /// own ([`elastic_stiffness`](Self::elastic_stiffness)) plus what their gravity preloads add
+    /// ([`preload_stiffness`](Self::preload_stiffness)). Modes, FRFs and the linear engine use it.
     pub stiffness: DMatrix<f64>,
+    /// The bushings' stiffness about the unloaded layout, n × n; statics solves with it.
+    pub elastic_stiffness: DMatrix<f64>,
+    /// Geometric stiffness of the static preloads, N·m/rad, n × n (zero without gravity). A bushing
+    /// that pushes a body with force F at arm r from its centre of mass tilts with it: F stays,
+    /// the arm turns, which adds (F·r)I − ½(F rᵀ + r Fᵀ) to that body's rotations. It is negative
+    /// (tipping) where a unit stands on mounts below its centre of mass. The finite-rotation rapier
+    /// engine has it by construction; without it a two-mount unit's roll mode, held by the
+    /// bushings' rotational stiffness alone, is off by several per cent under gravity.
+    pub preload_stiffness: DMatrix<f64>,
     /// Viscous, n × n.
     pub damping: DMatrix<f64>,
     elements: Vec<Element>,
@@ -94,54 +105,111 @@ impl LinearModel {
                 }
             }
         }
+        let unloaded = vec![Rotation3::identity(); model.bodies.len()];
+        let (mass, stiffness, damping, elements) = assemble(&model, &coordinates, &unloaded);
         let n = coordinates.len();
-
-        // Selection of a body's free DOFs: 6 × n with ones where coordinate j is (body, dof).
-        let select = |body: usize| {
-            let mut p = Matrix6xX::zeros(n);
-            for (j, c) in coordinates.iter().enumerate() {
-                if c.body == body {
-                    p[(c.dof.index(), j)] = 1.0;
-                }
-            }
-            p
-        };
-
-        let mut mass = DMatrix::zeros(n, n);
-        for (body, b) in model.bodies.iter().enumerate() {
-            let p = select(body);
-            mass += p.transpose() * b.mass_matrix() * &p;
-        }
-
-        let mut stiffness = DMatrix::zeros(n, n);
-        let mut damping = DMatrix::zeros(n, n);
-        let mut elements = Vec::with_capacity(model.bushings.len());
-        for bushing in &model.bushings {
-            let b_side = model.bodies[bushing.b].point_map(&bushing.point) * select(bushing.b);
-            let g = match bushing.a {
-                Anchor::Base => b_side,
-                Anchor::Body(a) => b_side - model.bodies[a].point_map(&bushing.point) * select(a),
-            };
-            let k = bushing.stiffness_matrix();
-            let c = bushing.damping_matrix();
-            stiffness += g.transpose() * k * &g;
-            damping += g.transpose() * c * &g;
-            elements.push(Element {
-                g,
-                k,
-                c,
-                loss_factor: bushing.loss_factor,
-            });
-        }
-
-        LinearModel {
+        let mut linear = LinearModel {
             model,
             coordinates,
             mass,
+            elastic_stiffness: stiffness.clone(),
+            preload_stiffness: DMatrix::zeros(n, n),
             stiffness,
             damping,
             elements,
+        };
+        linear.linearise_about_static_load();
+        linear
+    }
+
+    /// Under gravity the operating point is the loaded layout, not the drawing: each body has
+    /// turned by its static rotation (up to a few mrad on soft layouts), which turns its lever arms
+    /// and its inertia, and the preloads add their geometric stiffness. Both are first order in the
+    /// load, and the finite-rotation rapier engine has both by construction: without them a
+    /// two-mount unit's rigid-body modes were off by up to 0.13 %, enough to move the ringing of
+    /// a mode with Q ≈ 500 by several per cent in a few seconds. Statics keeps the unloaded stiffness
+    /// ([`elastic_stiffness`](Self::elastic_stiffness)): the load is what it solves for.
+    fn linearise_about_static_load(&mut self) {
+        if self.model.gravity == Vector3::zeros() {
+            return;
         }
+        let Ok(statics) = self.static_equilibrium() else {
+            // Reported by the checks that follow (statics, validation).
+            return;
+        };
+        let preload = self.geometric_stiffness(&statics.displacement);
+        let tilt: Vec<Rotation3<f64>> = (0..self.model.bodies.len())
+            .map(|body| {
+                let mut phi = Vector3::zeros();
+                for (j, c) in self.coordinates.iter().enumerate() {
+                    if c.body == body && c.dof.index() >= 3 {
+                        phi[c.dof.index() - 3] = statics.displacement[j];
+                    }
+                }
+                Rotation3::new(phi)
+            })
+            .collect();
+        let (mass, stiffness, damping, elements) = assemble(&self.model, &self.coordinates, &tilt);
+        self.mass = mass;
+        self.stiffness = stiffness + &preload;
+        self.preload_stiffness = preload;
+        self.damping = damping;
+        self.elements = elements;
+    }
+
+    /// The geometric stiffness of the preloads that the static displacement `q0` puts in the
+    /// bushings (see [`preload_stiffness`](Self::preload_stiffness)).
+    ///
+    /// It is the linearisation of the force law the rapier engine integrates, about the loaded
+    /// layout: a force f at arm r gives torque r × f with r turning, δτ = [f]×[r]× θ; a rotational
+    /// bushing's torque k_r·log(R_b R_aᵀ) changes at second order by ½ k_r [φ₀]× (θ_a + θ_b). Its
+    /// symmetric part is kept: at equilibrium with isotropic rotational bushings the whole term is
+    /// symmetric (the antisymmetric parts sum to the body's net static moment, zero); an
+    /// anisotropic one makes that force law non-conservative at second order.
+    fn geometric_stiffness(&self, q0: &DVector<f64>) -> DMatrix<f64> {
+        // Over every body's three rotations first, then onto the free coordinates.
+        let bodies = self.model.bodies.len();
+        let mut full = DMatrix::<f64>::zeros(3 * bodies, 3 * bodies);
+        let mut add = |row: usize, col: usize, block: &Matrix3<f64>| {
+            let mut view = full.fixed_view_mut::<3, 3>(3 * row, 3 * col);
+            view += block;
+        };
+        for (bushing, element) in self.model.bushings.iter().zip(&self.elements) {
+            let deflection = &element.g * q0;
+            // Its wrench on side a; side b feels the opposite.
+            let on_a = element.k * deflection;
+            let force = Vector3::new(on_a[0], on_a[1], on_a[2]);
+            let a = bushing.a.body();
+            for (body, f) in [(Some(bushing.b), -force), (a, force)] {
+                let Some(body) = body else { continue };
+                let r = bushing.point - self.model.bodies[body].center_of_mass;
+                add(
+                    body,
+                    body,
+                    &(Matrix3::identity() * f.dot(&r) - r * f.transpose()),
+                );
+            }
+            let k_r = element.k.fixed_view::<3, 3>(3, 3).into_owned();
+            let phi = Vector3::new(deflection[3], deflection[4], deflection[5]);
+            let half = 0.5 * k_r * phi.cross_matrix();
+            add(bushing.b, bushing.b, &-half);
+            if let Some(a) = a {
+                add(bushing.b, a, &-half);
+                add(a, bushing.b, &half);
+                add(a, a, &half);
+            }
+        }
+        let n = self.len();
+        let mut k = DMatrix::zeros(n, n);
+        let index = |c: &Coordinate| (c.dof.index() >= 3).then(|| 3 * c.body + c.dof.index() - 3);
+        for (i, ci) in self.coordinates.iter().enumerate() {
+            for (j, cj) in self.coordinates.iter().enumerate() {
+                if let (Some(p), Some(q)) = (index(ci), index(cj)) {
+                    k[(i, j)] = 0.5 * (full[(p, q)] + full[(q, p)]);
+                }
+            }
+        }
+        k
     }
 
     /// Number of generalised coordinates.
@@ -264,6 +332,62 @@ impl LinearModel {
     }
 }
 
+/// Mass, stiffness and damping matrices and the bushing elements, with each body turned by
+/// `tilt` (its lever arms and inertia turn with it; the bushings' axes stay with the base).
+fn assemble(
+    model: &Model,
+    coordinates: &[Coordinate],
+    tilt: &[Rotation3<f64>],
+) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, Vec<Element>) {
+    let n = coordinates.len();
+    // Selection of a body's free DOFs: 6 × n with ones where coordinate j is (body, dof).
+    let select = |body: usize| {
+        let mut p = Matrix6xX::zeros(n);
+        for (j, c) in coordinates.iter().enumerate() {
+            if c.body == body {
+                p[(c.dof.index(), j)] = 1.0;
+            }
+        }
+        p
+    };
+    let arm_map = |body: usize, point: &Vector3<f64>| {
+        let b = &model.bodies[body];
+        arm_map(&(tilt[body] * (point - b.center_of_mass))) * select(body)
+    };
+
+    let mut mass = DMatrix::zeros(n, n);
+    for (body, b) in model.bodies.iter().enumerate() {
+        let p = select(body);
+        let r = tilt[body].matrix();
+        let mut m = b.mass_matrix();
+        m.fixed_view_mut::<3, 3>(3, 3)
+            .copy_from(&(r * b.inertia * r.transpose()));
+        mass += p.transpose() * m * &p;
+    }
+
+    let mut stiffness = DMatrix::zeros(n, n);
+    let mut damping = DMatrix::zeros(n, n);
+    let mut elements = Vec::with_capacity(model.bushings.len());
+    for bushing in &model.bushings {
+        let b_side = arm_map(bushing.b, &bushing.point);
+        let g = match bushing.a {
+            Anchor::Base => b_side,
+            Anchor::Body(a) => b_side - arm_map(a, &bushing.point),
+        };
+        let k = bushing.stiffness_matrix();
+        let c = bushing.damping_matrix();
+        stiffness += g.transpose() * k * &g;
+        damping += g.transpose() * c * &g;
+        elements.push(Element {
+            g,
+            k,
+            c,
+            loss_factor: bushing.loss_factor,
+        });
+    }
+    (mass, stiffness, damping, elements)
+}
+
 impl LinearModel {
     /// The body whose block of the mass matrix is not positive definite in floating point (each
     /// inertia is checked positive definite on its own, but a mass, an inertia and a centre of
@@ -311,5 +435,41 @@ mod tests {
         let r = p - du.center_of_mass;
         let expected = nalgebra::Vector3::new(0.0, 0.0, 1e-3).cross(&r);
         assert!((moved.fixed_rows::<3>(0) - expected).norm() < 1e-15);
+    }
+
+    /// A unit standing on mounts a height h below its centre of mass tips like an inverted
+    /// pendulum: the preloads (its weight m·g) add −m·g·h to its pitch stiffness.
+    #[test]
+    fn preloads_below_the_centre_of_mass_soften_pitch_by_m_g_h() {
+        let mut config = crate::config::builtin("a0").unwrap().unwrap();
+        config.drive_unit.locked = vec![Dof::X, Dof::Y, Dof::Rx, Dof::Rz];
+        for mount in &mut config.mounts {
+            mount.locked = Dof::ALL.to_vec();
+        }
+        let linear = LinearModel::new(&config);
+        let pitch = linear.coordinate_index(DRIVE_UNIT, Dof::Ry).unwrap();
+        let height =
+            linear.model.mounts[0].position.z - linear.model.bodies[DRIVE_UNIT].center_of_mass.z;
+        let expected = config.drive_unit.mass * linear.model.gravity.z.abs() * height;
+        let found = linear.preload_stiffness[(pitch, pitch)];
+        assert!(
+            (found - expected).abs() < 1e-9 * expected.abs(),
+            "{found} vs {expected}"
+        );
+        assert!(expected < 0.0);
+        // Nothing else carries a preload at an arm, and without gravity there is none at all.
+        assert_eq!(
+            linear
+                .preload_stiffness
+                .iter()
+                .filter(|v| **v != 0.0)
+                .count(),
+            1
+        );
+        config.gravity = crate::config::Gravity::Enabled(false);
+        assert!(LinearModel::new(&config)
+            .preload_stiffness
+            .iter()
+            .all(|v| *v == 0.0));
     }
 }

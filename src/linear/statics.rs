@@ -53,7 +53,7 @@ impl LinearModel {
     pub fn static_equilibrium(&self) -> Result<StaticState, LinearError> {
         let f = self.gravity_force();
         let displacement = self
-            .stiffness
+            .elastic_stiffness
             .clone()
             .cholesky()
             .ok_or(LinearError::StiffnessSingular)?

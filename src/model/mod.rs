@@ -35,12 +35,7 @@ impl Body {
     /// The 6×6 map from this body's small motion (translation of the centre of mass, rotation vector)
     /// to the motion (translation, rotation) of a material point at `point` (base frame, m).
     pub fn point_map(&self, point: &Vector3<f64>) -> Matrix6<f64> {
-        let r = point - self.center_of_mass;
-        let mut t = Matrix6::identity();
-        // u_point = u + θ × r = u − [r]× θ
-        t.fixed_view_mut::<3, 3>(0, 3)
-            .copy_from(&(-r.cross_matrix()));
-        t
+        arm_map(&(point - self.center_of_mass))
     }
 
     /// Mass matrix 6×6 for (translation, rotation) about the centre of mass.
@@ -53,11 +48,31 @@ impl Body {
     }
 }
 
+/// The 6×6 map from a body's small motion (translation of the centre of mass, rotation vector) to
+/// the motion of a material point at arm `r` from the centre of mass (base axes, m).
+pub fn arm_map(r: &Vector3<f64>) -> Matrix6<f64> {
+    let mut t = Matrix6::identity();
+    // u_point = u + θ × r = u − [r]× θ
+    t.fixed_view_mut::<3, 3>(0, 3)
+        .copy_from(&(-r.cross_matrix()));
+    t
+}
+
 /// What the first side of a bushing is fixed to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Anchor {
     Base,
     Body(usize),
+}
+
+impl Anchor {
+    /// The body, if the side is not the base.
+    pub fn body(self) -> Option<usize> {
+        match self {
+            Anchor::Base => None,
+            Anchor::Body(b) => Some(b),
+        }
+    }
 }
 
 /// A zero-length 6-DOF linear spring-damper between `a` and body `b`, acting at `point`.
