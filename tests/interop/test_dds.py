@@ -107,6 +107,12 @@ def start_node(domain: int, *args: str) -> subprocess.Popen:
     )
 
 
+def resident_kib(pid: int) -> int:
+    """VmRSS of a running process, KiB."""
+    with open(f"/proc/{pid}/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmRSS:"))
+
+
 def finish(node: subprocess.Popen, timeout: float = 60) -> str:
     out, err = node.communicate(timeout=timeout)
     assert node.returncode == 0, f"mountsim failed: {err}"
@@ -321,6 +327,7 @@ def test_undecodable_inputs_are_rejected_counted_and_logged_briefly():
         writers.append((kind, participant, DataWriter(participant, topic, qos=Qos(Policy.Reliability.BestEffort))))
     node = start_node(domain, "b0", "--duration", "6")
     time.sleep(2.5)
+    rss_before = resident_kib(node.pid)
     sent = 0
     for _ in range(5):
         for kind, _, writer in writers:
@@ -336,6 +343,8 @@ def test_undecodable_inputs_are_rejected_counted_and_logged_briefly():
                                             Wrench_(Vector3_(0, 0, 1.0), Vector3_(0, 0, 0))))
             sent += 1
         time.sleep(0.1)
+    time.sleep(0.5)
+    rss_growth = resident_kib(node.pid) - rss_before
     out, err = node.communicate(timeout=60)
     assert node.returncode == 0, err
     rejected = int(out.split("accepted, ")[1].split(" rejected")[0])
@@ -344,6 +353,9 @@ def test_undecodable_inputs_are_rejected_counted_and_logged_briefly():
     assert "undecodable" in err, err
     assert max(len(line) for line in err.splitlines()) < 400, "a peer's text flooded the log"
     assert " 24000 ticks" in out, f"the node must keep ticking: {out}"
+    # Five 100 kB frame ids once grew the node by 80 MB (a log line each, and what held them).
+    print(f"resident memory grew by {rss_growth} KiB while rejecting {sent} messages")
+    assert rss_growth < 10_000, f"resident memory grew by {rss_growth} KiB"
 
 
 def test_an_actuator_step_shows_in_that_mounts_transmitted_force(tmp_path):
