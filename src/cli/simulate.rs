@@ -298,7 +298,8 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
     }
     println!(
         "{}: {} ticks in {:.3} s ({:.1} Hz); lateness p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; \
-         {} overruns, {} dropped; {} messages published, {} undelivered; inputs {} accepted, {} rejected, {} dropped{}{}",
+         {} overruns, {} dropped; {} messages published, {} undelivered, handed to DDS p99 {:.0} µs, max {:.0} µs \
+         after their tick; inputs {} accepted, {} rejected, {} dropped{}{}",
         config.name,
         r.ticks,
         r.wall_s,
@@ -311,6 +312,8 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
         r.dropped,
         r.published,
         r.undelivered,
+        r.publish_p99_us,
+        r.publish_max_us,
         r.inputs_accepted,
         r.inputs_rejected,
         r.inputs_dropped,

@@ -30,14 +30,11 @@ pub fn dds(e: impl std::fmt::Debug) -> LiveError {
     LiveError::Dds(format!("{e:?}"))
 }
 
-/// A node on its own DDS participant in `domain_id`, with rosout when asked for.
-pub fn create_node(domain_id: u16, name: &str, rosout: bool) -> Result<Node, LiveError> {
+/// A node on its own DDS participant in `domain_id`.
+pub fn create_node(domain_id: u16, name: &str, options: NodeOptions) -> Result<Node, LiveError> {
     let context = Context::with_options(ContextOptions::new().domain_id(domain_id)).map_err(dds)?;
     context
-        .new_node(
-            NodeName::new("/", name).map_err(dds)?,
-            NodeOptions::new().enable_rosout(rosout),
-        )
+        .new_node(NodeName::new("/", name).map_err(dds)?, options)
         .map_err(dds)
 }
 
@@ -146,12 +143,16 @@ pub fn topic_name(namespace: &str, topic: &str) -> Result<Name, LiveError> {
     Name::new(ns, base).map_err(|e| LiveError::Invalid(format!("topic `{full}`: {e:?}")))
 }
 
-/// Publishers: reliable (REP 2003: reliable and best-effort subscribers both match), a deep history
-/// so that RustDDS never evicts unsent samples at 4 kHz, and a bounded wait on a full window (only
-/// the publisher thread waits, never the tick).
+/// Publishers: reliable (REP 2003: reliable and best-effort subscribers both match) and keep-last
+/// with a deep history. Keep-last means no reader can hold the writer back: with the patched
+/// rustdds (vendor/rustdds/UPSTREAM.md) a reader that falls more than the depth behind (slow, dead,
+/// or never acknowledging) loses its own oldest samples and nobody else's. The depth is what
+/// repair can use on a lossy link: 16384 is 1.4 s of `/mount/force` for three mounts at 4 kHz.
+/// The bounded wait applies only when the socket itself cannot drain (only the publisher thread
+/// waits, never the tick).
 pub fn publisher_qos() -> QosProfile {
     QosProfile::publisher_default()
         .reliability_reliable(WhenFull::Wait(Duration::from_millis(20)))
         .durability(Durability::Volatile)
-        .history(History::KeepLast { depth: 4096 })
+        .history(History::KeepLast { depth: 16384 })
 }
