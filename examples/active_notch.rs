@@ -120,7 +120,12 @@ impl Tone {
 
 fn run(args: &Args) -> Result<(), String> {
     let err = |e: &dyn std::fmt::Debug| format!("{e:?}");
-    let mut node = create_node(args.domain_id, "active_notch", false).map_err(|e| err(&e))?;
+    let mut node = create_node(
+        args.domain_id,
+        "active_notch",
+        ros2_client::NodeOptions::new().enable_rosout(false),
+    )
+    .map_err(|e| err(&e))?;
     let subscription = wrench_subscription(&mut node, "", "/mount/force").map_err(|e| err(&e))?;
     let actuator = format!("/mount/{}/actuator", args.mount);
     let publisher = wrench_publisher(&mut node, "", &actuator).map_err(|e| err(&e))?;

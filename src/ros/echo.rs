@@ -7,6 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use futures::StreamExt;
+use ros2_client::NodeOptions;
 
 use super::messages::WrenchStamped;
 use super::node::{
@@ -23,7 +24,11 @@ pub fn echo(
     duration: Duration,
     stop: &AtomicBool,
 ) -> Result<u64, LiveError> {
-    let mut node = create_node(domain_id, "mountsim_echo", false)?;
+    let mut node = create_node(
+        domain_id,
+        "mountsim_echo",
+        NodeOptions::new().enable_rosout(false),
+    )?;
     let forces = wrench_subscription(&mut node, namespace, MOUNT_FORCE)?;
     let commands = wrench_publisher(&mut node, namespace, &format!("/mount/{mount}/actuator"))?;
     let spinner = node.spinner().map_err(dds)?;

@@ -8,7 +8,8 @@
 //! - **publisher**: turns samples into messages, publishes them, feeds the recorder.
 //! - **inputs**: woken by DDS as excitation and actuator messages arrive; validates them, queues
 //!   them for the tick, which applies each at once or, stamped ahead, at its stamp's tick.
-//! - **spinner**: ros2-client's graph, parameter and discovery work.
+//! - **spinner**: ros2-client's graph, parameter and discovery work; [`parameters`] are what
+//!   `ros2 param` sees, and the few writable ones reach the tick through atomics.
 //!
 //! [`node`] holds what every publisher here shares (topic names, QoS); [`replay`] republishes bags;
 //! [`echo`] is the loop-back controller that lets the node measure its closed loop.
@@ -17,6 +18,7 @@ pub mod echo;
 pub mod live;
 pub mod messages;
 pub mod node;
+pub mod parameters;
 pub mod replay;
 
 pub use live::{LiveOptions, LiveReport};

@@ -7,7 +7,7 @@ use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use ros2_client::Publisher;
+use ros2_client::{NodeOptions, Publisher};
 
 use super::messages::WrenchStamped;
 use super::node::{create_node, dds, publish_patiently, wrench_publisher, LiveError};
@@ -65,7 +65,11 @@ pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayRe
             options.bag.display()
         )));
     }
-    let mut node = create_node(options.domain_id, &options.node_name, false)?;
+    let mut node = create_node(
+        options.domain_id,
+        &options.node_name,
+        NodeOptions::new().enable_rosout(false),
+    )?;
     let mut publishers: BTreeMap<String, Publisher<WrenchStamped>> = BTreeMap::new();
     for topic in topics.keys() {
         publishers.insert(

@@ -36,7 +36,7 @@ impl Cell {
         }
     }
 
-    fn measure(&mut self, ideal: &Wrench, out: &mut Wrench) {
+    fn measure(&mut self, ideal: &Wrench, out: &mut Wrench, noise: bool) {
         for c in 0..6 {
             let mut v = ideal[c];
             if let Some(filters) = self.filters.as_mut() {
@@ -47,7 +47,7 @@ impl Cell {
                 v = filters[c].process(v);
             }
             v += self.bias[c];
-            if self.noise_std[c] > 0.0 {
+            if noise && self.noise_std[c] > 0.0 {
                 v += self.noise_std[c] * self.noise.sample();
             }
             out[c] = v;
@@ -60,6 +60,8 @@ impl Cell {
 #[derive(Debug, Clone)]
 pub struct LoadCells {
     cells: Vec<Option<Cell>>,
+    /// White noise on (the default) or off; filters and biases always apply.
+    noise: bool,
 }
 
 impl LoadCells {
@@ -76,7 +78,12 @@ impl LoadCells {
                     .map(|cell| Cell::new(cell, config.simulation.rate_hz, seed))
             })
             .collect();
-        LoadCells { cells }
+        LoadCells { cells, noise: true }
+    }
+
+    /// Turns the cells' white noise on or off (the live node's `load_cells.noise` parameter).
+    pub fn set_noise(&mut self, on: bool) {
+        self.noise = on;
     }
 
     /// Keeps the engine's wrenches in `sample.ideal` and replaces `sample.mounts` by what the
@@ -94,7 +101,7 @@ impl LoadCells {
             .zip(sample.mounts.iter_mut())
         {
             if let Some(cell) = cell {
-                cell.measure(ideal, out);
+                cell.measure(ideal, out, self.noise);
             }
         }
     }

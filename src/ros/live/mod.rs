@@ -25,6 +25,7 @@ use crate::excitation::Excitation;
 use crate::model::{wrench_shift, BASE_FRAME, DRIVE_UNIT_FRAME};
 pub use crate::ros::node::LiveError;
 use crate::ros::node::{dds, wrench_subscription};
+use crate::ros::parameters::{self, RuntimeControls};
 use crate::run::{Recorder, RecorderThread};
 use crate::sensor::LoadCells;
 
@@ -83,7 +84,7 @@ pub struct LiveReport {
     /// Samples the publisher could not take in time (its pool was exhausted).
     pub dropped: u64,
     pub published: u64,
-    /// Messages DDS did not take: a reliable subscriber's window stayed full for 20 ms.
+    /// Messages DDS did not take: its socket could not drain for 20 ms.
     pub undelivered: u64,
     pub inputs_accepted: u64,
     pub inputs_rejected: u64,
@@ -198,7 +199,15 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     let com = nalgebra::Vector3::from(config.drive_unit.center_of_mass);
 
     // DDS.
-    let mut node = crate::ros::node::create_node(options.domain_id, &options.node_name, true)?;
+    let controls = Arc::new(RuntimeControls::new(options.builtin_excitation));
+    let node_options = parameters::declare(
+        ros2_client::NodeOptions::new().enable_rosout(true),
+        options,
+        engine.substeps(),
+        &controls,
+    );
+    let mut node =
+        crate::ros::node::create_node(options.domain_id, &options.node_name, node_options)?;
     let outputs = Outputs::create(&mut node, options)?;
     let tf_stamp = if options.sim_time { 0 } else { wall_clock_ns() };
     let _tf = publish_static_frames(&mut node, config, tf_stamp)?;
@@ -282,9 +291,9 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     let stale_ticks = (options.stale_timeout_s * rate).round().max(1.0) as u64;
     let horizon_ns = (options.schedule_horizon_s.max(0.0) * 1e9) as u64;
     let total_ticks = options.duration_s.map(|d| (d * rate).round() as u64);
-    let mut builtin = options
-        .builtin_excitation
-        .then(|| Excitation::new(&config.excitation, rate));
+    // Built even with --no-excitation: `ros2 param set … excitation.enabled true` turns it on.
+    let mut builtin = Excitation::new(&config.excitation, rate);
+    let tick_controls = Arc::clone(&controls);
     let repeat = builtin_period(config, rate);
     let rt_priority = options.rt_priority;
     let sim_time = options.sim_time;
@@ -346,10 +355,14 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
                         tick_counters.schedule_full.fetch_add(1, Ordering::Relaxed);
                     }
                 }
-                let mut applied = match builtin.as_mut() {
-                    Some(b) => b.sample(repeat.map_or(tick, |p| tick % p)),
-                    None => [0.0; 6],
-                };
+                let gain = tick_controls.excitation_gain();
+                let mut applied = [0.0; 6];
+                if gain != 0.0 {
+                    let b = builtin.sample(repeat.map_or(tick, |p| tick % p));
+                    for c in 0..6 {
+                        applied[c] = gain * b[c];
+                    }
+                }
                 for held in excitations.iter_mut() {
                     if let Some(w) = held.advance(tick, now_ns, stale_ticks) {
                         for c in 0..6 {
@@ -383,6 +396,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
                         }
                     }
                 }
+                load_cells.set_noise(tick_controls.load_cell_noise());
                 load_cells.measure(&mut sample);
                 match free.try_recv() {
                     Ok(mut buffer) => {
