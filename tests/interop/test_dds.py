@@ -24,45 +24,10 @@ from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 from cyclonedds.util import duration
 
-if not os.environ.get("MOUNTSIM_NETNS"):
-    message = "DDS tests need a private network namespace (run them through .ci/test as root)"
-    if os.environ.get("CI") == "true":
-        pytest.fail(message, pytrace=False)
-    print(f"\n*** SKIPPING THE DDS TESTS: {message} ***\n")
-    pytest.skip(message, allow_module_level=True)
+from live_node import PERIOD_NS, finish, mountsim, require_private_network, resident_kib, start_node
+from ros_types import Header_, Time_, Vector3_, Wrench_, WrenchStamped_
 
-PERIOD_NS = 250_000
-
-
-@dataclass
-class Time_(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
-    sec: t.int32
-    nanosec: t.uint32
-
-
-@dataclass
-class Header_(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
-    stamp: Time_
-    frame_id: str
-
-
-@dataclass
-class Vector3_(IdlStruct, typename="geometry_msgs::msg::dds_::Vector3_"):
-    x: t.float64
-    y: t.float64
-    z: t.float64
-
-
-@dataclass
-class Wrench_(IdlStruct, typename="geometry_msgs::msg::dds_::Wrench_"):
-    force: Vector3_
-    torque: Vector3_
-
-
-@dataclass
-class WrenchStamped_(IdlStruct, typename="geometry_msgs::msg::dds_::WrenchStamped_"):
-    header: Header_
-    wrench: Wrench_
+require_private_network()
 
 
 def discovery_info_type(gid_bytes: int):
@@ -89,34 +54,6 @@ def discovery_info_type(gid_bytes: int):
 
 ParticipantEntitiesInfo_ = discovery_info_type(16)
 HumbleParticipantEntitiesInfo_ = discovery_info_type(24)
-
-
-def mountsim() -> str:
-    binary = os.environ.get("MOUNTSIM_BIN")
-    if not binary or not Path(binary).exists():
-        pytest.fail("MOUNTSIM_BIN must name the mountsim binary (run these tests through .ci/test)")
-    return binary
-
-
-def start_node(domain: int, *args: str) -> subprocess.Popen:
-    return subprocess.Popen(
-        [mountsim(), "run", *args, "--domain-id", str(domain)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-
-
-def resident_kib(pid: int) -> int:
-    """VmRSS of a running process, KiB."""
-    with open(f"/proc/{pid}/status") as f:
-        return next(int(line.split()[1]) for line in f if line.startswith("VmRSS:"))
-
-
-def finish(node: subprocess.Popen, timeout: float = 60) -> str:
-    out, err = node.communicate(timeout=timeout)
-    assert node.returncode == 0, f"mountsim failed: {err}"
-    return out
 
 
 def wrench(msg) -> tuple:

@@ -1,0 +1,95 @@
+"""What every DDS test shares: the private network it must run in, and the node under test."""
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+HERE = Path(__file__).parent
+
+# b0 ticks at 4 kHz: consecutive stamps of one mount are this far apart.
+PERIOD_NS = 250_000
+
+
+def require_private_network() -> None:
+    """DDS traffic must never leave the machine: `.ci/test` runs the DDS tests inside a private
+    network namespace with only loopback (multicast on) and sets MOUNTSIM_NETNS. Without it the
+    calling module skips loudly, and under CI=true it fails."""
+    if os.environ.get("MOUNTSIM_NETNS"):
+        return
+    message = "DDS tests need a private network namespace (run them through .ci/test as root)"
+    if os.environ.get("CI") == "true":
+        pytest.fail(message, pytrace=False)
+    print(f"\n*** SKIPPING THE DDS TESTS: {message} ***\n")
+    pytest.skip(message, allow_module_level=True)
+
+
+def mountsim() -> str:
+    binary = os.environ.get("MOUNTSIM_BIN")
+    if not binary or not Path(binary).exists():
+        pytest.fail("MOUNTSIM_BIN must name the mountsim binary (run these tests through .ci/test)")
+    return binary
+
+
+def start_node(domain: int, *args: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [mountsim(), "run", *args, "--domain-id", str(domain)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def resident_kib(pid: int) -> int:
+    """VmRSS of a running process, KiB."""
+    with open(f"/proc/{pid}/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmRSS:"))
+
+
+def finish(node: subprocess.Popen, timeout: float = 60) -> str:
+    out, err = node.communicate(timeout=timeout)
+    assert node.returncode == 0, f"mountsim failed: {err}"
+    return out
+
+
+def figures(out: str) -> dict:
+    """The node's closing summary as numbers: dropped, undelivered, the largest delay from a tick
+    to its messages handed to DDS (µs), the tick's largest wake-up lateness (µs)."""
+    def number(pattern: str) -> float:
+        found = re.search(pattern, out)
+        assert found, f"`{pattern}` not in the node's summary: {out}"
+        return float(found.group(1))
+
+    return {
+        "dropped": number(r"(\d+) dropped;"),
+        "undelivered": number(r"(\d+) undelivered"),
+        "publish_max_us": number(r"handed to DDS p99 \d+ µs, max (\d+) µs"),
+        "lateness_max_us": number(r"lateness p50 .*?max (\d+) µs"),
+    }
+
+
+def fastdds_probe() -> str:
+    probe = os.environ.get("FASTDDS_PROBE")
+    if not probe or not Path(probe).exists():
+        pytest.fail("FASTDDS_PROBE must name the Fast DDS probe (built by .ci/test)")
+    return probe
+
+
+def probe(implementation: str, domain: int, *args: str) -> subprocess.Popen:
+    """A `sub` or `pub` probe of `implementation` ("fastdds" or "cyclone") on `domain`."""
+    if implementation == "fastdds":
+        command = [fastdds_probe()]
+    else:
+        command = [sys.executable, str(HERE / "cyclone_probe.py")]
+    return subprocess.Popen([*command, *args, "--domain", str(domain)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, cwd=HERE)
+
+
+def result(p: subprocess.Popen) -> dict:
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 0, f"probe failed ({p.returncode}): {err}"
+    return json.loads(out.strip().splitlines()[-1])
