@@ -82,8 +82,8 @@ pub struct LinearModel {
     /// that pushes a body with force F at arm r from its centre of mass tilts with it: F stays,
     /// the arm turns, which adds (F·r)I − ½(F rᵀ + r Fᵀ) to that body's rotations. It is negative
     /// (tipping) where a unit stands on mounts below its centre of mass. The finite-rotation rapier
-    /// engine has it by construction; without it a two-mount unit's roll mode, held by the
-    /// bushings' rotational stiffness alone, is off by several per cent under gravity.
+    /// engine has it by construction (see `linearise_about_static_load` for what leaving it out
+    /// cost).
     pub preload_stiffness: DMatrix<f64>,
     /// Viscous, n × n.
     pub damping: DMatrix<f64>,
@@ -423,16 +423,16 @@ mod tests {
     use super::*;
 
     #[test]
-    fn point_map_is_rigid_motion() {
+    fn arm_map_is_rigid_motion() {
         let config = crate::config::builtin("b0").unwrap().unwrap();
         let model = Model::new(&config);
         let du = &model.bodies[DRIVE_UNIT];
         let p = nalgebra::Vector3::new(0.3, -0.2, 0.1);
-        let t = du.point_map(&p);
+        let r = p - du.center_of_mass;
+        let t = arm_map(&r);
         // A rotation about z by θ moves a point at r by θ ẑ × r.
         let q = nalgebra::Vector6::new(0.0, 0.0, 0.0, 0.0, 0.0, 1e-3);
         let moved = t * q;
-        let r = p - du.center_of_mass;
         let expected = nalgebra::Vector3::new(0.0, 0.0, 1e-3).cross(&r);
         assert!((moved.fixed_rows::<3>(0) - expected).norm() < 1e-15);
     }

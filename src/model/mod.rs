@@ -32,12 +32,6 @@ pub struct Body {
 }
 
 impl Body {
-    /// The 6×6 map from this body's small motion (translation of the centre of mass, rotation vector)
-    /// to the motion (translation, rotation) of a material point at `point` (base frame, m).
-    pub fn point_map(&self, point: &Vector3<f64>) -> Matrix6<f64> {
-        arm_map(&(point - self.center_of_mass))
-    }
-
     /// Mass matrix 6×6 for (translation, rotation) about the centre of mass.
     pub fn mass_matrix(&self) -> Matrix6<f64> {
         let mut m = Matrix6::zeros();
