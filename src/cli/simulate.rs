@@ -546,6 +546,10 @@ pub struct ReplayArgs {
     namespace: String,
     #[arg(long, default_value = "mount_sim_replay")]
     node_name: String,
+    /// Wait until every replayed topic has this many subscribers before the first message (a
+    /// reader that joins later misses what was sent before); 0 waits 1.5 s for discovery.
+    #[arg(long, default_value_t = 0)]
+    wait_for_subscribers: usize,
 }
 
 pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
@@ -558,6 +562,7 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
         domain_id: args.domain_id,
         namespace: args.namespace.clone(),
         node_name: args.node_name.clone(),
+        wait_for_subscribers: args.wait_for_subscribers,
     };
     let r = mountsim::ros::replay::replay(&options, &stop)?;
     println!(

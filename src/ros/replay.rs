@@ -27,7 +27,16 @@ pub struct ReplayOptions<'a> {
     pub domain_id: u16,
     pub namespace: String,
     pub node_name: String,
+    /// Before the first message, wait until every topic has this many matched subscribers (0: only
+    /// give discovery [`DISCOVERY_GRACE`]). A reader that matches after a message was sent never gets
+    /// it (the topics are volatile, as `ros2 bag play`'s are).
+    pub wait_for_subscribers: usize,
 }
+
+/// How long discovery gets before the first message when no subscriber count is awaited.
+pub const DISCOVERY_GRACE: Duration = Duration::from_millis(1500);
+/// The longest wait for `wait_for_subscribers`.
+pub const SUBSCRIBER_WAIT: Duration = Duration::from_secs(30);
 
 /// What was replayed.
 #[derive(Debug, Clone, Default)]
@@ -81,16 +90,18 @@ pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayRe
     std::thread::spawn(move || {
         let _ = smol::block_on(spinner.spin());
     });
-    // Give discovery a moment, as `ros2 bag play` does with its delay option.
-    std::thread::sleep(Duration::from_millis(1500));
+    wait_for_subscribers(&node, &publishers, options.wait_for_subscribers, stop)?;
 
     let mut report = ReplayReport::default();
     loop {
         let start = Instant::now();
         let mut first: Option<u64> = None;
+        let mut stopped = false;
         let result = bag.for_each_message(|m| {
             if stop.load(Ordering::Relaxed) {
-                return Err(BagError::Message("stopped".into()));
+                // Ends the pass; `stopped` tells it from a failure.
+                stopped = true;
+                return Err(BagError::Message("replay stopped".into()));
             }
             let Some(publisher) = publishers.get(m.topic()) else {
                 return Ok(());
@@ -120,7 +131,7 @@ pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayRe
         });
         match result {
             Ok(_) => report.passes += 1,
-            Err(BagError::Message(m)) if m == "stopped" => break,
+            Err(_) if stopped => break,
             Err(e) => return Err(e.into()),
         }
         if !options.looped || stop.load(Ordering::Relaxed) {
@@ -132,4 +143,39 @@ pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayRe
     std::thread::sleep(Duration::from_secs(2));
     drop(node);
     Ok(report)
+}
+
+/// Waits until every publisher has `count` matched subscribers (then a moment more, for the
+/// readers to match back), or only [`DISCOVERY_GRACE`] when `count` is 0.
+fn wait_for_subscribers(
+    node: &ros2_client::Node,
+    publishers: &BTreeMap<String, Publisher<WrenchStamped>>,
+    count: usize,
+    stop: &AtomicBool,
+) -> Result<(), LiveError> {
+    if count == 0 {
+        std::thread::sleep(DISCOVERY_GRACE);
+        return Ok(());
+    }
+    let deadline = Instant::now() + SUBSCRIBER_WAIT;
+    loop {
+        let waiting: Vec<&str> = publishers
+            .iter()
+            .filter(|(_, p)| p.get_subscription_count(node) < count)
+            .map(|(topic, _)| topic.as_str())
+            .collect();
+        if waiting.is_empty() || stop.load(Ordering::Relaxed) {
+            // The writer has matched; the reader's side of the handshake may be a moment behind.
+            std::thread::sleep(Duration::from_millis(200));
+            return Ok(());
+        }
+        if Instant::now() > deadline {
+            return Err(LiveError::Invalid(format!(
+                "fewer than {count} subscriber(s) matched {} within {} s",
+                waiting.join(", "),
+                SUBSCRIBER_WAIT.as_secs()
+            )));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
 }

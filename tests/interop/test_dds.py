@@ -342,6 +342,16 @@ def test_a_signal_during_a_live_recording_leaves_a_valid_bag(tmp_path, sig):
     assert count > 4 * 4000, count
 
 
+def assert_same(got: list, expected: list, context: str):
+    """`got == expected`, reported as counts and the first few differences (not two 36 000-long lists)."""
+    if got == expected:
+        return
+    missing = sorted(set(expected) - set(got))
+    extra = sorted(set(got) - set(expected))
+    raise AssertionError(f"received {len(got)} of {len(expected)}: {len(missing)} missing (first {missing[:3]}, "
+                         f"last {missing[-3:]}), {len(extra)} unexpected (first {extra[:3]}); {context}")
+
+
 def test_replay_of_the_reference_bag_is_received_with_the_recorded_stamps_and_count():
     domain = 18
     bag = Path(__file__).resolve().parents[2] / "bags" / "b0_chirp_3s"
@@ -357,7 +367,8 @@ def test_replay_of_the_reference_bag_is_received_with_the_recorded_stamps_and_co
     topic = Topic(participant, "rt/mount/force", WrenchStamped_)
     reader = DataReader(participant, topic, qos=Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepAll))
     player = subprocess.Popen(
-        [mountsim(), "replay", str(bag), "--domain-id", str(domain), "--topics", "/mount/force"],
+        [mountsim(), "replay", str(bag), "--domain-id", str(domain), "--topics", "/mount/force",
+         "--wait-for-subscribers", "1"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     received = collect(reader, 4.0)
@@ -368,8 +379,8 @@ def test_replay_of_the_reference_bag_is_received_with_the_recorded_stamps_and_co
         received.extend(take(reader))
         time.sleep(0.01)
     got = sorted((m.header.frame_id, stamp(m), m.wrench.force.z) for m in received)
-    assert len(got) == len(recorded) == 36_000, (len(got), len(recorded), out)
-    assert got == sorted(recorded), "stamps, frames and values as recorded"
+    assert len(recorded) == 36_000
+    assert_same(got, sorted(recorded), out)
 
 
 @dataclass
@@ -630,7 +641,8 @@ def test_replay_of_a_bag_another_writer_recorded(tmp_path):
     participant = DomainParticipant(domain)
     reader = DataReader(participant, Topic(participant, "rt/rig/load_cell", WrenchStamped_),
                         qos=Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepAll))
-    player = subprocess.Popen([mountsim(), "replay", str(bag), "--domain-id", str(domain)],
+    player = subprocess.Popen([mountsim(), "replay", str(bag), "--domain-id", str(domain),
+                               "--wait-for-subscribers", "1"],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     received = collect(reader, 2.0)
     finish(player)
@@ -639,7 +651,7 @@ def test_replay_of_a_bag_another_writer_recorded(tmp_path):
         received.extend(take(reader))
         time.sleep(0.01)
     got = sorted((stamp(m), m.header.frame_id, m.wrench.force.z) for m in received)
-    assert got == sorted(written)
+    assert_same(got, sorted(written), "")
 
 
 def test_a_full_disk_stops_the_recording_not_the_node(tmp_path):
