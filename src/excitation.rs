@@ -172,15 +172,36 @@ pub struct Excitation {
 }
 
 impl Excitation {
-    /// Generators for the configured excitation at `rate_hz` samples per second.
+    /// Generators for the configured excitation of the drive unit at `rate_hz` samples per second
+    /// (terms on actuators are left to [`Excitation::of_actuator`]).
     pub fn new(excitation: &[config::Excitation], rate_hz: f64) -> Self {
+        Excitation::acting_on(excitation, None, rate_hz)
+    }
+
+    /// Generators for the configured excitation of one mount's actuator.
+    pub fn of_actuator(excitation: &[config::Excitation], mount: &str, rate_hz: f64) -> Self {
+        Excitation::acting_on(excitation, Some(mount), rate_hz)
+    }
+
+    fn acting_on(excitation: &[config::Excitation], actuator: Option<&str>, rate_hz: f64) -> Self {
         Excitation {
             terms: excitation
                 .iter()
-                .map(|e| (e.component.index(), Generator::new(&e.signal, rate_hz)))
+                .filter(|e| e.component.actuator.as_deref() == actuator)
+                .map(|e| {
+                    (
+                        e.component.component.index(),
+                        Generator::new(&e.signal, rate_hz),
+                    )
+                })
                 .collect(),
             period: 1.0 / rate_hz,
         }
+    }
+
+    /// Whether any term drives this excitation's target.
+    pub fn is_silent(&self) -> bool {
+        self.terms.is_empty()
     }
 
     /// No excitation at all (external inputs only).
@@ -190,6 +211,7 @@ impl Excitation {
 
     /// One signal on one component.
     pub fn single(component: Component, signal: Signal, rate_hz: f64) -> Self {
+        let component = component.into();
         Excitation::new(&[config::Excitation { component, signal }], rate_hz)
     }
 

@@ -5,6 +5,7 @@
 //! [`linear`] (the exact small-motion reference: modes, frequency response, statics) and
 //! [`engine`] (time-domain: exact ZOH or rapier, driven by [`excitation`]) → [`sensor`] (which
 //! transmitted wrench is read, and what a load cell would read of it; both use [`signal`]) →
+//! [`rig`] (the plant, one tick: engine, inputs, actuators, sensors; controllers in its loop) →
 //! [`run`] and [`ros`] (offline runs; the live ROS 2 node) → [`bag`] (rosbag2 MCAP recordings) →
 //! [`spectrum`] and [`report`] (FFT, peaks, bands, CSV, plots,
 //! the paper reproduced). [`design`] retunes mounts and sweeps designs.
@@ -17,6 +18,7 @@ pub mod excitation;
 pub mod linear;
 pub mod model;
 pub mod report;
+pub mod rig;
 pub mod ros;
 pub mod run;
 pub mod sensor;

@@ -15,10 +15,10 @@ use crate::bag::{
     TOTAL_FORCE,
 };
 use crate::config::Config;
-use crate::engine::{self, BodyMotion, Engine, EngineError, EngineKind, Sample};
-use crate::excitation::Excitation;
+use crate::engine::{BodyMotion, EngineError, EngineKind, Sample};
 use crate::model::{BASE_FRAME, DRIVE_UNIT_FRAME};
-use crate::sensor::LoadCells;
+use crate::rig::control::{ClosedLoop, Controller, LoopCounts};
+use crate::rig::Rig;
 
 /// Offline runs start at this stamp (2023-11-14T22:13:20Z) so that the same run gives the same bag.
 pub const OFFLINE_EPOCH_NS: u64 = 1_700_000_000_000_000_000;
@@ -55,6 +55,8 @@ pub struct RunReport {
     pub substeps: Option<u32>,
     /// Each body's largest motion over the run.
     pub motion: Vec<BodyMotion>,
+    /// With a controller in the loop: what became of its commands.
+    pub commands: Option<LoopCounts>,
 }
 
 impl RunReport {
@@ -455,16 +457,41 @@ impl OfflineRun<'_> {
     pub fn run(
         &self,
         stop: &AtomicBool,
+        progress: impl FnMut(u64, u64),
+    ) -> Result<RunReport, RunError> {
+        self.run_looped(stop, progress, None)
+    }
+
+    /// [`OfflineRun::run`] with `controller` in the loop, `delay` ticks of transport away: it
+    /// sees each tick's sample and its commands reach the rig `delay` ticks later, through the
+    /// live node's scheduling rule (see [`crate::rig::control`]).
+    pub fn run_controlled(
+        &self,
+        stop: &AtomicBool,
+        progress: impl FnMut(u64, u64),
+        controller: &mut dyn Controller,
+        delay: u32,
+    ) -> Result<RunReport, RunError> {
+        let closed = ClosedLoop::new(controller, delay).map_err(RunError::Invalid)?;
+        self.run_looped(stop, progress, Some(closed))
+    }
+
+    fn run_looped(
+        &self,
+        stop: &AtomicBool,
         mut progress: impl FnMut(u64, u64),
+        mut closed: Option<ClosedLoop<'_>>,
     ) -> Result<RunReport, RunError> {
         let total = self.ticks()?;
         if let Some(dir) = self.record {
             check_free_space(dir, estimated_bag_bytes(self.config, total))?;
         }
         let rate = self.config.simulation.rate_hz;
-        let period_ns = self.config.simulation.period_ns();
-        let mut engine: Box<dyn Engine> = engine::build(self.engine, self.config, self.substeps)?;
-        let substeps = engine.substeps();
+        let mut rig = Rig::builder(self.config)
+            .engine(self.engine, self.substeps)
+            .start_ns(OFFLINE_EPOCH_NS)
+            .build()?;
+        let substeps = rig.substeps();
         let mut recorder = match self.record {
             Some(dir) => {
                 let start = [("start_ns", OFFLINE_EPOCH_NS.to_string())];
@@ -476,13 +503,10 @@ impl OfflineRun<'_> {
                     substeps,
                     &start,
                 )?;
-                Some(RecorderThread::start(recorder, engine.mounts()))
+                Some(RecorderThread::start(recorder, rig.mounts()))
             }
             None => None,
         };
-        let mut excitation = Excitation::new(&self.config.excitation, rate);
-        let mut sample = Sample::new(engine.mounts());
-        let mut load_cells = LoadCells::new(self.config);
         let started = Instant::now();
         let mut ending = Ending::Completed;
         let mut failure = None;
@@ -492,13 +516,18 @@ impl OfflineRun<'_> {
                 ending = Ending::Interrupted;
                 break;
             }
-            if let Err(e) = engine.step(&excitation.sample(tick), &mut sample) {
+            if let Some(c) = closed.as_mut() {
+                c.deliver(&mut rig);
+            }
+            if let Err(e) = rig.step() {
                 failure = Some(e);
                 break;
             }
-            load_cells.measure(&mut sample);
+            if let Some(c) = closed.as_mut() {
+                c.observe(&rig, tick);
+            }
             if let Some(r) = recorder.as_mut() {
-                r.record(OFFLINE_EPOCH_NS + tick * period_ns, &sample)?;
+                r.record(rig.stamp_ns(tick), rig.sample())?;
             }
             tick += 1;
             if tick % 4096 == 0 {
@@ -506,7 +535,7 @@ impl OfflineRun<'_> {
             }
         }
         progress(tick, total);
-        let motion = engine.motion().to_vec();
+        let motion = rig.motion().to_vec();
         let messages = match recorder {
             Some(r) => r.finish_with(motion_record(&motion))?.message_count,
             None => 0,
@@ -523,6 +552,7 @@ impl OfflineRun<'_> {
             engine: self.engine,
             substeps,
             motion,
+            commands: closed.map(|c| c.counts),
         })
     }
 }

@@ -149,6 +149,32 @@ fn frf_json_lists_peaks() {
     assert_eq!(v["unit"], "N/N");
 }
 
+/// The secondary path of active control: mount_2's actuator to mount_2's force. Far above the
+/// modes the bodies stay put and the sensor reads the actuator's reaction alone (−1 N/N).
+#[test]
+fn frf_from_an_actuator_is_the_secondary_path() {
+    let v = json(&[
+        "frf",
+        "b0",
+        "--input",
+        "mount_2.actuator.force.z",
+        "--output",
+        "mount_2.force.z",
+        "--damping",
+        "viscous",
+        "--json",
+        "--from",
+        "1900",
+        "--to",
+        "1900",
+    ]);
+    assert_eq!(v["input"], "mount_2.actuator.force.z");
+    let m = v["magnitude"][0].as_f64().unwrap();
+    assert!((m - 1.0).abs() < 0.02, "{m}");
+    let phase = v["phase_deg"][0].as_f64().unwrap();
+    assert!((phase.abs() - 180.0).abs() < 2.0, "{phase}");
+}
+
 #[test]
 fn design_mount_json() {
     let v = json(&[
@@ -176,6 +202,7 @@ fn errors_are_messages_not_panics() {
         &["modes", "no_such_model"][..],
         &["frf", "--output", "mount_9.force.z"],
         &["frf", "--input", "torque.q"],
+        &["frf", "--input", "mount_9.actuator.force.z"],
         &["frf", "--from", "10", "--to", "1"],
         &["frf", "--plot", "/tmp/plot.jpg"],
         &[

@@ -91,7 +91,10 @@ fn linear_engine_impulse_response_is_the_exact_zoh_response() {
             .map(|f| (f as f64 / df).round() as usize)
             .collect();
         let freqs: Vec<f64> = bins.iter().map(|&b| b as f64 * df).collect();
-        let exact = engine.discrete_model().frf(input, &sensor, &freqs).unwrap();
+        let exact = engine
+            .discrete_model()
+            .frf(&input.into(), &sensor, &freqs)
+            .unwrap();
         for ((b, f), h) in bins.iter().zip(&freqs).zip(&exact) {
             let err = (db(spectrum[*b]) - db(*h)).abs();
             assert!(
@@ -111,9 +114,14 @@ fn zoh_response_approaches_the_continuous_one_at_low_frequency() {
     let input: Component = "force.z".parse().unwrap();
     let sensor: Sensor = "total.force.z".parse().unwrap();
     let grid = [10.0, 100.0, 300.0];
-    let zoh = dm.frf(input, &sensor, &grid).unwrap();
+    let zoh = dm.frf(&input.into(), &sensor, &grid).unwrap();
     let cont = linear
-        .frf(input, &sensor, &grid, mountsim::linear::Damping::Viscous)
+        .frf(
+            &input.into(),
+            &sensor,
+            &grid,
+            mountsim::linear::Damping::Viscous,
+        )
         .unwrap();
     for ((f, a), b) in grid.iter().zip(&zoh).zip(&cont.values) {
         // The ZOH adds a half-tick delay and a sinc droop: both vanish as f·h → 0.
@@ -211,7 +219,7 @@ fn rapier_chirp_frf_is_within_half_a_db_of_the_analytic_zoh_frf() {
             })
             .collect();
         let freqs: Vec<f64> = bins.iter().map(|&b| b as f64 * df).collect();
-        let exact = preload.frf(input, &sensor, &freqs).unwrap();
+        let exact = preload.frf(&input.into(), &sensor, &freqs).unwrap();
         let mut worst = (0.0, 0.0);
         for ((b, f), h) in bins.iter().zip(&freqs).zip(&exact) {
             let err = (db(sy[*b] / su[*b]) - db(*h)).abs();

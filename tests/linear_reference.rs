@@ -41,7 +41,7 @@ fn model_a_frf_equals_the_hand_written_3x3_solve() {
         let linear = LinearModel::new(&config(name));
         let frf = linear
             .frf(
-                "force.z".parse().unwrap(),
+                &"force.z".parse().unwrap(),
                 &"total.force.z".parse().unwrap(),
                 &grid,
                 Damping::Structural,
@@ -138,21 +138,21 @@ fn viscous_and_structural_agree_where_c_equals_eta_k_over_omega() {
     // 112 N·s/m is η k / ω at 596.9 Hz exactly.
     let f = 0.05 * 8.4e6 / (2.0 * std::f64::consts::PI * 112.0);
     let s = linear
-        .frf(input, &output, &[f], Damping::Structural)
+        .frf(&input.into(), &output, &[f], Damping::Structural)
         .unwrap()
         .values[0];
     let v = linear
-        .frf(input, &output, &[f], Damping::Viscous)
+        .frf(&input.into(), &output, &[f], Damping::Viscous)
         .unwrap()
         .values[0];
     assert!((s - v).norm() < 1e-9 * s.norm(), "{s} vs {v}");
     // Away from it they differ (damping scales differently with frequency).
     let s = linear
-        .frf(input, &output, &[100.0], Damping::Structural)
+        .frf(&input.into(), &output, &[100.0], Damping::Structural)
         .unwrap()
         .values[0];
     let v = linear
-        .frf(input, &output, &[100.0], Damping::Viscous)
+        .frf(&input.into(), &output, &[100.0], Damping::Viscous)
         .unwrap()
         .values[0];
     assert!((s - v).norm() > 1e-6 * s.norm());
@@ -165,7 +165,7 @@ fn per_mount_forces_sum_to_the_total() {
     let grid = [50.0, 300.0, 650.0, 900.0];
     let total = linear
         .frf(
-            input,
+            &input.into(),
             &"total.force.y".parse().unwrap(),
             &grid,
             Damping::Viscous,
@@ -174,7 +174,9 @@ fn per_mount_forces_sum_to_the_total() {
     let mut sum = vec![Complex::new(0.0, 0.0); grid.len()];
     for mount in ["mount_1", "mount_2", "mount_3"] {
         let sensor: Sensor = format!("{mount}.force.y").parse().unwrap();
-        let h = linear.frf(input, &sensor, &grid, Damping::Viscous).unwrap();
+        let h = linear
+            .frf(&input.into(), &sensor, &grid, Damping::Viscous)
+            .unwrap();
         for (s, v) in sum.iter_mut().zip(&h.values) {
             *s += v;
         }
@@ -191,7 +193,7 @@ fn low_frequency_limit_is_static_equilibrium() {
     let a = LinearModel::new(&config("a0"));
     let h = a
         .frf(
-            "force.z".parse().unwrap(),
+            &"force.z".parse().unwrap(),
             &"total.force.z".parse().unwrap(),
             &[1e-3],
             Damping::Viscous,
@@ -210,7 +212,7 @@ fn low_frequency_limit_is_static_equilibrium() {
     ] {
         let m = b
             .frf(
-                "torque.x".parse().unwrap(),
+                &"torque.x".parse().unwrap(),
                 &"total.torque.x".parse().unwrap(),
                 &[1e-3],
                 Damping::Viscous,
@@ -225,7 +227,7 @@ fn low_frequency_limit_is_static_equilibrium() {
     let b = LinearModel::new(&config("b0"));
     let fz = b
         .frf(
-            "torque.x".parse().unwrap(),
+            &"torque.x".parse().unwrap(),
             &"total.force.z".parse().unwrap(),
             &[1e-3],
             Damping::Viscous,
@@ -241,7 +243,7 @@ fn weight_moment_x(config: &Config) -> Complex<f64> {
         .stiffness
         .clone()
         .lu()
-        .solve(&linear.input_vector("torque.x".parse().unwrap()))
+        .solve(&linear.input_vector(&"torque.x".parse().unwrap()).unwrap())
         .unwrap();
     let g = Vector3::from(config.gravity.acceleration());
     let mut moment = 1.0;

@@ -1,5 +1,6 @@
-//! The stepping thread must not allocate: after warm-up, an engine step plus the load cells
-//! allocate nothing of ours. Counted with a global allocator that tallies this thread's
+//! The stepping thread must not allocate: after warm-up, an engine step plus the load cells, and a
+//! whole rig tick (actuators, scheduled commands, a controller in the loop), allocate nothing of
+//! ours. Counted with a global allocator that tallies this thread's
 //! allocations.
 //!
 //! rapier 0.36 itself allocates in every step: `take_modified()` hands the modified-bodies list to
@@ -11,8 +12,11 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
-use mountsim::config::{builtin, ForceTorque, LoadCell};
+use mountsim::config::{builtin, Excitation, ForceTorque, LoadCell, Signal};
 use mountsim::engine::{build, EngineKind, Sample};
+use mountsim::rig::control::{ClosedLoop, Commands, Controller};
+use mountsim::rig::schedule::{Command, Target};
+use mountsim::rig::Rig;
 use mountsim::sensor::LoadCells;
 
 struct Counting;
@@ -84,6 +88,91 @@ fn the_rapier_engine_allocates_only_what_rapier_itself_does() {
     let per_substep = if cfg!(debug_assertions) { 3 } else { 2 };
     assert_eq!(
         allocations_in_steps(EngineKind::Rapier),
+        per_substep * u64::from(SUBSTEPS) * TICKS
+    );
+}
+
+/// Answers every sample with a command on each actuator: one for now, one stamped 10 ticks ahead.
+struct Busy;
+
+impl Controller for Busy {
+    fn on_sample(&mut self, stamp_ns: u64, sample: &Sample, commands: &mut Commands) {
+        for i in 0..sample.mounts.len() {
+            let mut wrench = [0.0; 6];
+            wrench[2] = -1e-3 * sample.mounts[i][2];
+            for stamp in [stamp_ns, stamp_ns + 10 * 250_000] {
+                commands.push(Command {
+                    target: Target::Actuator(i),
+                    stamp_ns: stamp,
+                    wrench,
+                });
+            }
+        }
+    }
+}
+
+/// A rig with a load cell, an actuator signal in its excitation, an external excitation input and
+/// a controller in the loop (commands applied on arrival and scheduled ahead).
+fn allocations_in_rig_ticks(engine: EngineKind) -> u64 {
+    let mut config = builtin("b0").unwrap().unwrap();
+    config.mounts[0].sensor = Some(LoadCell {
+        bandwidth_hz: Some(800.0),
+        noise_std: ForceTorque {
+            force: 0.1,
+            torque: 0.0,
+        },
+        bias: ForceTorque::default(),
+    });
+    config.excitation.push(Excitation {
+        component: "mount_3.actuator.force.y".parse().unwrap(),
+        signal: Signal::Sine {
+            frequency_hz: 300.0,
+            amplitude: 1.0,
+            phase_deg: 0.0,
+        },
+    });
+    let mut rig = Rig::builder(&config)
+        .engine(engine, Some(SUBSTEPS))
+        .external_excitations(1)
+        .build()
+        .unwrap();
+    let mut controller = Busy;
+    let mut closed = ClosedLoop::new(&mut controller, 2).unwrap();
+    let tick = |rig: &mut Rig, closed: &mut ClosedLoop<'_>| {
+        let k = rig.tick();
+        rig.command(&Command {
+            target: Target::Excitation(0),
+            stamp_ns: rig.stamp_ns(k),
+            wrench: [0.0, 0.0, 0.0, 1.0, 0.0, 0.0],
+        })
+        .unwrap();
+        closed.deliver(rig);
+        rig.step().unwrap();
+        closed.observe(rig, k);
+    };
+    for _ in 0..100 {
+        tick(&mut rig, &mut closed);
+    }
+    let before = allocations();
+    for _ in 0..TICKS {
+        tick(&mut rig, &mut closed);
+    }
+    let allocated = allocations() - before;
+    assert_eq!(closed.counts.refused, 0);
+    assert!(closed.counts.applied_at_stamp > 0 && closed.counts.applied_on_arrival > 0);
+    allocated
+}
+
+#[test]
+fn the_rig_on_the_linear_engine_ticks_without_allocating() {
+    assert_eq!(allocations_in_rig_ticks(EngineKind::Linear), 0);
+}
+
+#[test]
+fn the_rig_on_rapier_allocates_only_what_rapier_itself_does() {
+    let per_substep = if cfg!(debug_assertions) { 3 } else { 2 };
+    assert_eq!(
+        allocations_in_rig_ticks(EngineKind::Rapier),
         per_substep * u64::from(SUBSTEPS) * TICKS
     );
 }

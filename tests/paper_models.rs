@@ -27,7 +27,7 @@ fn magnitude(name: &str, input: &str, output: &str, grid: &[f64]) -> Vec<f64> {
     let input: Component = input.parse().unwrap();
     let output: Sensor = output.parse().unwrap();
     model(name)
-        .frf(input, &output, grid, Damping::Structural)
+        .frf(&input.into(), &output, grid, Damping::Structural)
         .unwrap()
         .magnitude()
 }

@@ -20,7 +20,7 @@ fn chirp(
     ticks: u64,
 ) -> Vec<ExcitationEntry> {
     vec![ExcitationEntry {
-        component: input,
+        component: input.into(),
         signal: Signal::Chirp {
             f0_hz: 5.0,
             f1_hz,

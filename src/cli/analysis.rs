@@ -109,7 +109,7 @@ pub fn frf(args: &FrfArgs) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("--from/--to/--step: {e}"))?;
     let compute = |config: &Config| {
         LinearModel::new(config)
-            .frf(args.input, &args.output, &grid, args.damping)
+            .frf(&args.input, &args.output, &grid, args.damping)
             .with_context(|| format!("model {}", config.name))
     };
     let frf = compute(&config)?;

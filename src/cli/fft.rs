@@ -166,8 +166,11 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
             magnitude.iter().map(|m| to_db(*m)).collect(),
         )];
         if let (Some(input), Some(config)) = (args.input, &result.config) {
-            let exact = DiscreteModel::new(&LinearModel::new(config), result.rate_hz)?
-                .frf(input, &sensor, &freqs)?;
+            let exact = DiscreteModel::new(&LinearModel::new(config), result.rate_hz)?.frf(
+                &input.into(),
+                &sensor,
+                &freqs,
+            )?;
             // /mount/force of a mount with a load cell is what the sensor read: the exact
             // reference then includes the sensor's low-pass.
             let cell = config

@@ -9,7 +9,7 @@ mod sweep;
 
 use clap::{Parser, Subcommand};
 
-use mountsim::config::{builtin_names, Component, Config, DEFAULT_MODEL};
+use mountsim::config::{builtin_names, Config, Input, DEFAULT_MODEL};
 use mountsim::linear::Damping;
 use mountsim::sensor::Sensor;
 
@@ -78,9 +78,10 @@ enum Command {
 #[command(allow_negative_numbers = true)]
 pub struct FrfArgs {
     config: Option<String>,
-    /// Excitation component at the drive unit's centre of mass: force|torque.x|y|z.
+    /// Input: force|torque.x|y|z at the drive unit's centre of mass, or an actuator's,
+    /// <mount>.actuator.force|torque.x|y|z (the secondary path of active control).
     #[arg(long, default_value = "torque.x")]
-    input: Component,
+    input: Input,
     /// Sensor: `total` or a mount name, then force|torque, then x|y|z.
     #[arg(long, default_value = "total.force.z")]
     output: Sensor,

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use mountsim::config::Component;
+use mountsim::config::Input;
 use mountsim::design::sweep::{best, sweep, Design, Metric, Study, Variation};
 use mountsim::design::CylindricalMount;
 use mountsim::linear::Damping;
@@ -34,7 +34,7 @@ pub struct SweepArgs {
     step: f64,
     /// Excitation (default: the configuration's first excitation component).
     #[arg(long)]
-    input: Option<Component>,
+    input: Option<Input>,
     #[arg(long, default_value = "total.force.z")]
     output: Sensor,
     #[arg(long, value_enum, default_value_t = Damping::Structural)]
@@ -108,16 +108,16 @@ fn metric_value(d: &Design, metric: Metric) -> f64 {
 
 pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
     let baseline = super::load(Some(&args.config))?;
-    let input = match args.input {
+    let input = match args.input.clone() {
         Some(c) => c,
         None => baseline
             .excitation
             .first()
-            .map(|e| e.component)
+            .map(|e| e.component.clone())
             .context("the configuration has no excitation: give --input")?,
     };
     let study = Study {
-        input,
+        input: input.clone(),
         output: args.output.clone(),
         band: [args.band[0], args.band[1]],
         step_hz: args.step,

@@ -384,12 +384,87 @@ impl<'de> Deserialize<'de> for Component {
     }
 }
 
-/// One excitation term on the drive unit.
+/// Where an input acts, written `torque.x` (on the drive unit, at its centre of mass) or
+/// `mount_2.actuator.force.z` (mount_2's actuator: between the drive unit and the base at the
+/// mount's position, pushing the unit along +z and the base along −z). Base axes.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct Input {
+    /// The mount whose actuator it drives; `None`: the drive unit.
+    pub actuator: Option<String>,
+    pub component: Component,
+}
+
+impl Input {
+    /// A wrench component on the drive unit.
+    pub fn drive_unit(component: Component) -> Input {
+        Input {
+            actuator: None,
+            component,
+        }
+    }
+
+    /// A wrench component of one mount's actuator.
+    pub fn actuator(mount: &str, component: Component) -> Input {
+        Input {
+            actuator: Some(mount.to_string()),
+            component,
+        }
+    }
+}
+
+impl From<Component> for Input {
+    fn from(component: Component) -> Input {
+        Input::drive_unit(component)
+    }
+}
+
+impl fmt::Display for Input {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match &self.actuator {
+            Some(mount) => write!(f, "{mount}.actuator.{}", self.component),
+            None => write!(f, "{}", self.component),
+        }
+    }
+}
+
+impl std::str::FromStr for Input {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.rsplit_once(".actuator.") {
+            Some((mount, component)) if !mount.is_empty() => Ok(Input {
+                actuator: Some(mount.to_string()),
+                component: component.parse()?,
+            }),
+            Some(_) => Err(format!(
+                "`{s}`: name the mount whose actuator it drives, e.g. mount_2.actuator.force.z"
+            )),
+            None => s.parse().map(Input::drive_unit).map_err(|e| {
+                format!("{e} (or <mount>.actuator.force|torque.x|y|z for an actuator)")
+            }),
+        }
+    }
+}
+
+impl Serialize for Input {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> Deserialize<'de> for Input {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        s.parse().map_err(serde::de::Error::custom)
+    }
+}
+
+/// One excitation term: a signal on a wrench component of the drive unit or of an actuator.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Excitation {
-    /// Which wrench component it drives (`force.z`, `torque.x`, …), drive_unit frame.
-    pub component: Component,
+    /// What it drives: `force.z`, `torque.x`, … on the drive unit, or `mount_2.actuator.force.z`.
+    pub component: Input,
     pub signal: Signal,
 }
 

@@ -421,6 +421,19 @@ pub(super) fn validate(config: &Config) -> Vec<FieldError> {
 
     for (i, excitation) in config.excitation.iter().enumerate() {
         check.excitation(&format!("excitation[{i}]"), excitation);
+        if let Some(mount) = &excitation.component.actuator {
+            if !config.mounts.iter().any(|m| &m.name == mount) {
+                let known: Vec<&str> = config.mounts.iter().map(|m| m.name.as_str()).collect();
+                check.fail(
+                    format!("excitation[{i}].component"),
+                    format!(
+                        "`{}`: there is no mount `{mount}` (mounts: {})",
+                        excitation.component,
+                        known.join(", ")
+                    ),
+                );
+            }
+        }
     }
 
     // The model-level check needs every number sound: only run it on an otherwise clean file.

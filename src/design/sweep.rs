@@ -6,7 +6,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 use serde_json::Value;
 
-use crate::config::{Component, Config};
+use crate::config::{Config, Input};
 use crate::linear::{frequency_grid, Damping, LinearModel};
 use crate::sensor::Sensor;
 use crate::spectrum::{bands_below, to_db};
@@ -69,7 +69,7 @@ impl std::str::FromStr for Variation {
 /// What is measured.
 #[derive(Debug, Clone)]
 pub struct Study {
-    pub input: Component,
+    pub input: Input,
     pub output: Sensor,
     pub band: [f64; 2],
     pub step_hz: f64,
@@ -223,7 +223,7 @@ pub fn sweep(
     }
     let response = |config: &Config| -> Result<Vec<f64>, String> {
         LinearModel::new(config)
-            .frf(study.input, &study.output, &grid, study.damping)
+            .frf(&study.input, &study.output, &grid, study.damping)
             .map(|f| f.magnitude())
             .map_err(|e| e.to_string())
     };

@@ -7,10 +7,11 @@
 use nalgebra::{Complex, DMatrix, DVector, Vector3};
 
 use super::{Engine, EngineError, EngineKind, Sample};
-use crate::config::Component;
+use crate::config::Input;
 use crate::excitation::Wrench;
-use crate::linear::{LinearError, LinearModel};
+use crate::linear::{feedthrough, unit_wrench, LinearError, LinearModel};
 use crate::model::wrench_shift;
+use crate::model::Model;
 use crate::sensor::{Location, Sensor};
 
 /// The discrete-time model: matrices only, no run state.
@@ -29,6 +30,8 @@ pub struct DiscreteModel {
     pub mount_names: Vec<String>,
     /// Tick period, s.
     pub period: f64,
+    /// The bodies and mounts, for where inputs act.
+    pub model: Model,
 }
 
 impl DiscreteModel {
@@ -82,6 +85,7 @@ impl DiscreteModel {
             positions: linear.model.mounts.iter().map(|m| m.position).collect(),
             mount_names: linear.model.mounts.iter().map(|m| m.name.clone()).collect(),
             period: h,
+            model: linear.model.clone(),
         })
     }
 
@@ -101,7 +105,7 @@ impl DiscreteModel {
         if let Location::Mount(m) = &sensor.location {
             if !self.mount_names.contains(m) {
                 return Err(LinearError::UnknownMount {
-                    sensor: sensor.to_string(),
+                    what: format!("sensor `{sensor}`"),
                     name: m.clone(),
                     known: self.mount_names.join(", "),
                 });
@@ -110,16 +114,18 @@ impl DiscreteModel {
         Ok(row)
     }
 
-    /// The discrete response C (zI − A_d)⁻¹ B_d at z = e^{iωh}: what a ZOH-sampled run measures from
-    /// `input` to `sensor` (output read at the tick start).
+    /// The discrete response C (zI − A_d)⁻¹ B_d + D at z = e^{iωh}: what a ZOH-sampled run measures
+    /// from `input` to `sensor` (output read at the tick start; D is an actuator's reaction on the
+    /// base, read in the tick it acts).
     pub fn frf(
         &self,
-        input: Component,
+        input: &Input,
         sensor: &Sensor,
         frequencies_hz: &[f64],
     ) -> Result<Vec<Complex<f64>>, LinearError> {
         let row = self.sensor_row(sensor)?.map(|v| Complex::new(v, 0.0));
-        let b = self.bd.column(input.index()).map(|v| Complex::new(v, 0.0));
+        let b = (&self.bd * unit_wrench(&self.model, input)?).map(|v| Complex::new(v, 0.0));
+        let direct = Complex::new(feedthrough(&self.model, input, sensor)?, 0.0);
         let a = self.ad.map(|v| Complex::new(v, 0.0));
         let n2 = a.nrows();
         frequencies_hz
@@ -131,7 +137,7 @@ impl DiscreteModel {
                     .lu()
                     .solve(&b)
                     .ok_or(LinearError::Singular { frequency_hz: f })?;
-                Ok((&row * x)[(0, 0)])
+                Ok((&row * x)[(0, 0)] + direct)
             })
             .collect()
     }

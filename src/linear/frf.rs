@@ -1,11 +1,11 @@
-//! Frequency response from an excitation component on the drive unit to a transmitted-force sensor:
+//! Frequency response from an input (on the drive unit or an actuator) to a transmitted-force sensor:
 //! solve (K̃ − ω² M) X = F at each frequency and read the sensor's row of the base-side bushings.
 
 use nalgebra::{Complex, DMatrix, DVector, RowDVector};
 use serde::Serialize;
 
 use super::{LinearError, LinearModel};
-use crate::config::Component;
+use crate::config::Input;
 use crate::sensor::Sensor;
 use crate::spectrum::to_db;
 
@@ -84,16 +84,18 @@ impl LinearModel {
         k
     }
 
-    /// H(f) from `input` (force or torque on the drive unit at its centre of mass) to `sensor`.
+    /// H(f) from `input` (force or torque on the drive unit at its centre of mass, or of an
+    /// actuator) to `sensor`.
     pub fn frf(
         &self,
-        input: Component,
+        input: &Input,
         sensor: &Sensor,
         frequencies_hz: &[f64],
         damping: Damping,
     ) -> Result<Frf, LinearError> {
         let rows = self.sensor_rows(sensor)?;
-        let force = self.input_vector(input).map(|v| Complex::new(v, 0.0));
+        let force = self.input_vector(input)?.map(|v| Complex::new(v, 0.0));
+        let direct = Complex::new(self.feedthrough(input, sensor)?, 0.0);
         let mass = self.mass.map(|v| Complex::new(v, 0.0));
         let k_structural = self.structural_stiffness();
         let k_real = self.stiffness.map(|v| Complex::new(v, 0.0));
@@ -112,7 +114,7 @@ impl LinearModel {
                 .lu()
                 .solve(&force)
                 .ok_or(LinearError::Singular { frequency_hz: f })?;
-            let mut h = Complex::new(0.0, 0.0);
+            let mut h = direct;
             for row in &rows {
                 let kx: Complex<f64> = row
                     .stiffness
@@ -137,7 +139,7 @@ impl LinearModel {
         Ok(Frf {
             frequencies_hz: frequencies_hz.to_vec(),
             values,
-            unit: format!("{}/{}", sensor.component.unit(), input.unit()),
+            unit: format!("{}/{}", sensor.component.unit(), input.component.unit()),
         })
     }
 }

@@ -14,7 +14,7 @@ mod statics;
 
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, Matrix6xX, Rotation3, Vector3, Vector6};
 
-use crate::config::{Component, Config, Dof, FieldError};
+use crate::config::{Config, Dof, FieldError, Input};
 use crate::model::{arm_map, wrench_shift, Anchor, Model, DRIVE_UNIT};
 use crate::sensor::{Location, Sensor};
 
@@ -42,9 +42,9 @@ struct Element {
 /// Why a linear computation could not be done.
 #[derive(Debug, thiserror::Error)]
 pub enum LinearError {
-    #[error("sensor `{sensor}`: no mount named `{name}` (mounts: {known})")]
+    #[error("{what}: no mount named `{name}` (mounts: {known})")]
     UnknownMount {
-        sensor: String,
+        what: String,
         name: String,
         known: String,
     },
@@ -227,12 +227,19 @@ impl LinearModel {
         format!("{} {}", self.model.bodies[c.body].name, c.dof)
     }
 
-    /// Generalised force of a unit excitation component at the drive unit's centre of mass. A locked
-    /// component is carried by the lock and excites nothing.
-    pub fn input_vector(&self, component: Component) -> DVector<f64> {
-        self.excitation_matrix()
-            .column(component.index())
-            .into_owned()
+    /// Generalised force of a unit input (see [`unit_wrench`]). A locked component is carried by
+    /// the lock and excites nothing.
+    pub fn input_vector(&self, input: &Input) -> Result<DVector<f64>, LinearError> {
+        Ok(self.excitation_matrix() * unit_wrench(&self.model, input)?)
+    }
+
+    /// The share of a unit input that a sensor reads directly (see [`feedthrough`]).
+    pub fn feedthrough(&self, input: &Input, sensor: &Sensor) -> Result<f64, LinearError> {
+        feedthrough(&self.model, input, sensor)
+    }
+
+    fn mount_names(&self) -> String {
+        mount_names(&self.model)
     }
 
     /// The base-side bushings read by a sensor location, each with the map that moves its wrench to
@@ -251,15 +258,9 @@ impl LinearModel {
                     Matrix6::identity(),
                 )]),
                 None => Err(LinearError::UnknownMount {
-                    sensor: sensor.to_string(),
+                    what: format!("sensor `{sensor}`"),
                     name: name.clone(),
-                    known: self
-                        .model
-                        .mounts
-                        .iter()
-                        .map(|m| m.name.as_str())
-                        .collect::<Vec<_>>()
-                        .join(", "),
+                    known: self.mount_names(),
                 }),
             },
         }
@@ -416,6 +417,50 @@ impl LinearModel {
             })
         })
     }
+}
+
+fn mount_names(model: &Model) -> String {
+    let names: Vec<&str> = model.mounts.iter().map(|m| m.name.as_str()).collect();
+    names.join(", ")
+}
+
+fn actuator_index(model: &Model, input: &Input, mount: &str) -> Result<usize, LinearError> {
+    model
+        .mount_index(mount)
+        .ok_or_else(|| LinearError::UnknownMount {
+            what: format!("input `{input}`"),
+            name: mount.to_string(),
+            known: mount_names(model),
+        })
+}
+
+/// The wrench on the drive unit at its centre of mass (base axes) of a unit input: the component
+/// itself, or an actuator's moved there from its mount.
+pub fn unit_wrench(model: &Model, input: &Input) -> Result<Vector6<f64>, LinearError> {
+    let column = input.component.index();
+    Ok(match &input.actuator {
+        None => Vector6::ith(column, 1.0),
+        Some(mount) => {
+            let i = actuator_index(model, input, mount)?;
+            model.actuator_on_unit(i).column(column).into_owned()
+        }
+    })
+}
+
+/// The share of a unit input that a sensor reads directly, not through the bodies' motion: an
+/// actuator's reaction on the base, at its own mount and in the total; 0 otherwise.
+pub fn feedthrough(model: &Model, input: &Input, sensor: &Sensor) -> Result<f64, LinearError> {
+    let Some(mount) = &input.actuator else {
+        return Ok(0.0);
+    };
+    let i = actuator_index(model, input, mount)?;
+    let (own, total) = model.actuator_reaction(i);
+    let map = match &sensor.location {
+        Location::Total => total,
+        Location::Mount(name) if *name == model.mounts[i].name => own,
+        Location::Mount(_) => return Ok(0.0),
+    };
+    Ok(map[(sensor.component.index(), input.component.index())])
 }
 
 #[cfg(test)]

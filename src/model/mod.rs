@@ -212,6 +212,23 @@ impl Model {
         self.mounts.iter().position(|m| m.name == name)
     }
 
+    /// The map from mount `i`'s actuator wrench (at the mount's position, base axes) to the
+    /// wrench it puts on the drive unit at its centre of mass (the arm as drawn: the static tilt
+    /// turns it by micro-radians, a second-order change of a small input).
+    pub fn actuator_on_unit(&self, i: usize) -> Matrix6<f64> {
+        wrench_shift(&(self.mounts[i].position - self.bodies[DRIVE_UNIT].center_of_mass))
+    }
+
+    /// What mount `i`'s actuator wrench `w` adds to the transmitted wrenches the base reads: −w
+    /// to that mount's, −[[I, 0], [[p]×, I]] w to the total about the base origin (the reaction;
+    /// the unit's response to it comes through the bushings).
+    pub fn actuator_reaction(&self, i: usize) -> (Matrix6<f64>, Matrix6<f64>) {
+        (
+            -Matrix6::identity(),
+            -wrench_shift(&self.mounts[i].position),
+        )
+    }
+
     /// Total mass of all bodies, kg.
     pub fn total_mass(&self) -> f64 {
         self.bodies.iter().map(|b| b.mass).sum()

@@ -296,7 +296,7 @@ pub fn reproduce(
             .map_err(|e| model_error(name, e))?;
             let s = result.spectra;
             let exact = discrete
-                .frf(input, &sensor, &s.frequencies_hz)
+                .frf(&input.into(), &sensor, &s.frequencies_hz)
                 .map_err(|e| model_error(name, e))?;
             responses.insert(
                 (name.to_string(), output.to_string()),
@@ -311,7 +311,7 @@ pub fn reproduce(
                 (Damping::Viscous, "viscous"),
             ] {
                 let frf = linear
-                    .frf(input, &sensor, &fine, damping)
+                    .frf(&input.into(), &sensor, &fine, damping)
                     .map_err(|e| model_error(name, e))?;
                 analytic.insert(
                     (name.to_string(), output.to_string(), label),

@@ -7,27 +7,30 @@
 mod inputs;
 mod outputs;
 mod stats;
+mod tick;
 
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::mpsc::{sync_channel, TrySendError};
+use std::sync::mpsc::sync_channel;
 use std::sync::Arc;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use ros2_client::Node;
 
-use self::inputs::{Held, Input, Slot, Source};
+use self::inputs::Source;
 use self::outputs::{publish_samples, publish_static_frames, Outgoing, Outputs, PublisherContext};
 use self::stats::Histogram;
-use crate::config::{Config, Signal};
+use self::tick::{run_ticks, TickShared};
+use crate::config::Config;
 use crate::engine::{self, EngineKind, Sample};
-use crate::excitation::Excitation;
-use crate::model::{wrench_shift, BASE_FRAME, DRIVE_UNIT_FRAME};
+use crate::model::{BASE_FRAME, DRIVE_UNIT_FRAME};
+use crate::rig::clock::WallClock;
+use crate::rig::schedule::{Command, Target};
+use crate::rig::Rig;
 pub use crate::ros::node::LiveError;
 use crate::ros::node::{dds, wrench_subscription};
 use crate::ros::parameters::{self, RuntimeControls};
 use crate::run::{Recorder, RecorderThread};
-use crate::sensor::LoadCells;
 
 /// Settings of a live run.
 #[derive(Debug, Clone)]
@@ -138,9 +141,9 @@ fn wall_clock_ns() -> u64 {
 /// The excitation and actuator subscriptions, with the frame ids each accepts.
 fn subscribe(node: &mut Node, options: &LiveOptions<'_>) -> Result<Vec<Source>, LiveError> {
     let mut subscribe =
-        |topic: &str, slot: Slot, frames: Vec<String>| -> Result<Source, LiveError> {
+        |topic: &str, target: Target, frames: Vec<String>| -> Result<Source, LiveError> {
             Ok(Source {
-                slot,
+                target,
                 subscription: wrench_subscription(node, &options.namespace, topic)?,
                 frames,
             })
@@ -148,33 +151,17 @@ fn subscribe(node: &mut Node, options: &LiveOptions<'_>) -> Result<Vec<Source>, 
     let mut sources = Vec::new();
     for (i, topic) in options.excitation_topics.iter().enumerate() {
         let frames = vec![DRIVE_UNIT_FRAME.to_string(), String::new()];
-        sources.push(subscribe(topic, Slot::Excitation(i), frames)?);
+        sources.push(subscribe(topic, Target::Excitation(i), frames)?);
     }
     for (i, mount) in options.config.mounts.iter().enumerate() {
         let frames = vec![mount.name.clone(), BASE_FRAME.to_string(), String::new()];
         sources.push(subscribe(
             &format!("/mount/{}/actuator", mount.name),
-            Slot::Actuator(i),
+            Target::Actuator(i),
             frames,
         )?);
     }
     Ok(sources)
-}
-
-/// Ticks after which the built-in excitation repeats: a sweep plus a second of rest.
-fn builtin_period(config: &Config, rate: f64) -> Option<u64> {
-    config
-        .excitation
-        .iter()
-        .map(|e| match &e.signal {
-            Signal::Chirp { duration_s, .. } | Signal::MotorRunup { duration_s, .. } => {
-                Some(*duration_s)
-            }
-            _ => None,
-        })
-        .try_fold(0.0f64, |acc, d| d.map(|d| acc.max(d)))
-        .map(|d| ((d + 1.0) * rate).round() as u64)
-        .filter(|&p| p > 0)
 }
 
 /// Runs the node until the duration ends or `stop` is set.
@@ -189,21 +176,28 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
              --sim-time (wall-clock stamps cannot run faster or slower than the wall clock)"
         )));
     }
-    let mut engine = engine::build(options.engine, config, options.substeps)?;
-    let mounts = engine.mounts();
-    let positions: Vec<nalgebra::Vector3<f64>> = config
-        .mounts
-        .iter()
-        .map(|m| nalgebra::Vector3::from(m.position))
-        .collect();
-    let com = nalgebra::Vector3::from(config.drive_unit.center_of_mass);
+    let mut rig = Rig::builder(config)
+        .engine(options.engine, options.substeps)
+        .external_excitations(options.excitation_topics.len())
+        .stale_timeout_s(options.stale_timeout_s)
+        .schedule_horizon_s(options.schedule_horizon_s)
+        .input_limit(options.input_limit)
+        .repeat_excitation(true)
+        .start_ns(if options.sim_time {
+            0
+        } else {
+            // Wall-clock stamps start on a whole period, so stamps of different runs interleave.
+            wall_clock_ns().div_ceil(period_ns) * period_ns
+        })
+        .build()?;
+    let mounts = rig.mounts();
 
     // DDS.
     let controls = Arc::new(RuntimeControls::new(options.builtin_excitation));
     let node_options = parameters::declare(
         ros2_client::NodeOptions::new().enable_rosout(true),
         options,
-        engine.substeps(),
+        rig.substeps(),
         &controls,
     );
     let mut node =
@@ -225,7 +219,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     let publish_lateness = Arc::new(Histogram::new(20_001));
 
     // Inputs: validated as they arrive, queued for the tick.
-    let (to_tick, from_inputs) = sync_channel::<Input>(4096);
+    let (to_tick, from_inputs) = sync_channel::<Command>(4096);
     let input_thread = {
         let (stop, counters, limit) = (
             Arc::clone(&stop),
@@ -245,7 +239,6 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     const POOL: usize = 8192;
     // Sized for every mount (ideal wrenches included), so clones never allocate on the tick.
     let template = Sample::new(mounts);
-    let mut load_cells = LoadCells::new(config);
     let (to_publisher, samples) = sync_channel::<Outgoing>(POOL);
     let (to_free, free) = sync_channel::<Sample>(POOL);
     for _ in 0..POOL {
@@ -260,7 +253,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
                 options.overwrite,
                 config,
                 options.engine,
-                engine.substeps(),
+                rig.substeps(),
                 &extra,
             )?;
             Some(RecorderThread::start_nonblocking(r, mounts))
@@ -287,21 +280,14 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     };
 
     // The tick thread.
-    let excitation_count = options.excitation_topics.len();
-    let stale_ticks = (options.stale_timeout_s * rate).round().max(1.0) as u64;
-    let horizon_ns = (options.schedule_horizon_s.max(0.0) * 1e9) as u64;
     let total_ticks = options.duration_s.map(|d| (d * rate).round() as u64);
-    // Built even with --no-excitation: `ros2 param set … excitation.enabled true` turns it on.
-    let mut builtin = Excitation::new(&config.excitation, rate);
-    let tick_controls = Arc::clone(&controls);
-    let repeat = builtin_period(config, rate);
     let rt_priority = options.rt_priority;
-    let sim_time = options.sim_time;
     // Wall time between ticks, ns (the tick period scaled by the real-time factor).
     let wall_period_ns = period_ns as f64 / factor;
     let tick_stop = Arc::clone(&stop);
     let tick_counters = Arc::clone(&counters);
     let tick_latency = Arc::clone(&loop_latency);
+    let tick_controls = Arc::clone(&controls);
     let tick_thread = std::thread::Builder::new()
         .name("tick".into())
         .spawn(move || -> Result<LiveReport, engine::EngineError> {
@@ -310,123 +296,30 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
                 libc::prctl(libc::PR_SET_TIMERSLACK, 1u64);
             }
             let rt_enabled = rt_priority.is_some_and(enable_realtime);
-            let lateness = Histogram::new(20_001);
-            let mut sample = template;
-            let mut excitations: Vec<Held> = (0..excitation_count).map(|_| Held::new()).collect();
-            let mut actuators: Vec<Held> = (0..mounts).map(|_| Held::new()).collect();
-            let (mut overruns, mut dropped) = (0u64, 0u64);
-            let wall_period = Duration::from_nanos(wall_period_ns.round() as u64);
-            let start = Instant::now();
-            // Wall-clock stamps start on a whole period, so stamps of different runs interleave.
-            let start_ns = if sim_time {
-                0
-            } else {
-                wall_clock_ns().div_ceil(period_ns) * period_ns
+            let mut clock = WallClock::starting_now(wall_period_ns);
+            let shared = TickShared {
+                commands: &from_inputs,
+                to_publisher: &to_publisher,
+                free: &free,
+                controls: &tick_controls,
+                counters: &tick_counters,
+                loop_latency: &tick_latency,
+                stop: &tick_stop,
             };
-            let mut tick = 0u64;
-            while !tick_stop.load(Ordering::Relaxed) && total_ticks.is_none_or(|t| tick < t) {
-                let deadline = start + Duration::from_nanos((wall_period_ns * tick as f64) as u64);
-                let now = Instant::now();
-                if now < deadline {
-                    std::thread::sleep(deadline - now);
-                }
-                let late = Instant::now().saturating_duration_since(deadline);
-                let late_us = late.as_secs_f64() * 1e6;
-                lateness.add(late_us);
-                if late > wall_period {
-                    overruns += 1;
-                    tick_counters.overruns.store(overruns, Ordering::Relaxed);
-                }
-                let now_ns = start_ns + tick * period_ns;
-                while let Ok(input) = from_inputs.try_recv() {
-                    let held = match input.slot {
-                        Slot::Excitation(i) => &mut excitations[i],
-                        Slot::Actuator(i) => {
-                            // The loop latency: from the force sample a command answers (its
-                            // stamp) to this tick, for commands that apply on arrival.
-                            let age = now_ns.wrapping_sub(input.stamp_ns);
-                            if input.stamp_ns <= now_ns && age < 1_000_000_000 {
-                                tick_latency.add((age / period_ns) as f64);
-                            }
-                            &mut actuators[i]
-                        }
-                    };
-                    if !held.take(&input, tick, now_ns, horizon_ns) {
-                        tick_counters.schedule_full.fetch_add(1, Ordering::Relaxed);
-                    }
-                }
-                let gain = tick_controls.excitation_gain();
-                let mut applied = [0.0; 6];
-                if gain != 0.0 {
-                    let b = builtin.sample(repeat.map_or(tick, |p| tick % p));
-                    for c in 0..6 {
-                        applied[c] = gain * b[c];
-                    }
-                }
-                for held in excitations.iter_mut() {
-                    if let Some(w) = held.advance(tick, now_ns, stale_ticks) {
-                        for c in 0..6 {
-                            applied[c] += w[c];
-                        }
-                    }
-                }
-                // Actuators act between the drive unit and the base at their mounts: on the unit
-                // as a wrench moved to its centre of mass, on the base as their reaction.
-                let mut input = applied;
-                for (i, held) in actuators.iter_mut().enumerate() {
-                    if let Some(w) = held.advance(tick, now_ns, stale_ticks) {
-                        let f = nalgebra::Vector3::new(w[0], w[1], w[2]);
-                        let m = (positions[i] - com).cross(&f);
-                        for c in 0..3 {
-                            input[c] += w[c];
-                            input[3 + c] += w[3 + c] + m[c];
-                        }
-                    }
-                }
-                engine.step(&input, &mut sample)?;
-                sample.applied = applied;
-                for (i, held) in actuators.iter().enumerate() {
-                    if held.live {
-                        let w = &held.wrench;
-                        let reaction =
-                            wrench_shift(&positions[i]) * nalgebra::Vector6::from_column_slice(w);
-                        for c in 0..6 {
-                            sample.mounts[i][c] -= w[c];
-                            sample.total[c] -= reaction[c];
-                        }
-                    }
-                }
-                load_cells.set_noise(tick_controls.load_cell_noise());
-                load_cells.measure(&mut sample);
-                match free.try_recv() {
-                    Ok(mut buffer) => {
-                        buffer.clone_from(&sample);
-                        if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) =
-                            to_publisher.try_send((now_ns, late_us, deadline, buffer))
-                        {
-                            dropped += 1;
-                            tick_counters.dropped.store(dropped, Ordering::Relaxed);
-                        }
-                    }
-                    Err(_) => {
-                        dropped += 1;
-                        tick_counters.dropped.store(dropped, Ordering::Relaxed);
-                    }
-                }
-                tick += 1;
-            }
-            let _ = tick_motion.set(engine.motion().to_vec());
+            let wall_period = Duration::from_nanos(wall_period_ns.round() as u64);
+            let ticks = run_ticks(&mut rig, &mut clock, wall_period, total_ticks, &shared)?;
+            let _ = tick_motion.set(rig.motion().to_vec());
             Ok(LiveReport {
-                ticks: tick,
-                wall_s: start.elapsed().as_secs_f64(),
-                lateness_p50_us: lateness.percentile(0.5),
-                lateness_p99_us: lateness.percentile(0.99),
-                lateness_p999_us: lateness.percentile(0.999),
-                lateness_max_us: lateness.max(),
-                overruns,
-                dropped,
+                ticks: ticks.ticks,
+                wall_s: clock.start().elapsed().as_secs_f64(),
+                lateness_p50_us: ticks.lateness_p50_us,
+                lateness_p99_us: ticks.lateness_p99_us,
+                lateness_p999_us: ticks.lateness_p999_us,
+                lateness_max_us: ticks.lateness_max_us,
+                overruns: ticks.overruns,
+                dropped: ticks.dropped,
                 rt_enabled,
-                motion: engine.motion().to_vec(),
+                motion: rig.motion().to_vec(),
                 ..LiveReport::default()
             })
         })

@@ -1,0 +1,106 @@
+//! Controllers in the loop: a controller sees each tick's published sample and answers with
+//! actuator commands, delivered to the rig after a transport delay of whole ticks.
+
+use super::schedule::Command;
+use super::{Rig, Scheduled};
+use crate::engine::Sample;
+
+/// An active controller, as a subscriber of the node would run it.
+pub trait Controller {
+    /// Sees the sample of the tick stamped `stamp_ns` (what `/mount/force` and the other topics
+    /// carry) and pushes the commands it answers with, each stamped with the time it is meant
+    /// for: a stamp at or before the tick it arrives applies on arrival, one ahead waits for its
+    /// tick (the live node's rule). Called once per tick, in order.
+    fn on_sample(&mut self, stamp_ns: u64, sample: &Sample, commands: &mut Commands);
+}
+
+/// The commands a controller answers one sample with: a preallocated list (no allocation per
+/// tick up to [`Commands::CAPACITY`]; beyond it the extra commands are refused and counted).
+#[derive(Debug)]
+pub struct Commands {
+    list: Vec<Command>,
+    overflow: u64,
+}
+
+impl Commands {
+    pub const CAPACITY: usize = 64;
+
+    fn new() -> Commands {
+        Commands {
+            list: Vec::with_capacity(Commands::CAPACITY),
+            overflow: 0,
+        }
+    }
+
+    /// Sends a command.
+    pub fn push(&mut self, command: Command) {
+        if self.list.len() < Commands::CAPACITY {
+            self.list.push(command);
+        } else {
+            self.overflow += 1;
+        }
+    }
+}
+
+/// What a closed loop counted.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct LoopCounts {
+    /// Commands that applied on arrival.
+    pub applied_on_arrival: u64,
+    /// Commands that waited for the tick their stamp names.
+    pub applied_at_stamp: u64,
+    /// Commands refused (non-finite, beyond the limit, no such actuator, schedule full, or more
+    /// than [`Commands::CAPACITY`] in one tick).
+    pub refused: u64,
+}
+
+/// A controller in the loop of a rig, `delay` ticks away: what it answers after tick k reaches the
+/// rig just before tick k + delay (1: the next tick, the best a live loop does).
+pub struct ClosedLoop<'c> {
+    controller: &'c mut dyn Controller,
+    /// In flight: slot `k % delay` holds what was answered after tick k, due before k + delay.
+    in_flight: Vec<Commands>,
+    pub counts: LoopCounts,
+}
+
+impl<'c> ClosedLoop<'c> {
+    /// `delay` ≥ 1 ticks of transport.
+    pub fn new(controller: &'c mut dyn Controller, delay: u32) -> Result<ClosedLoop<'c>, String> {
+        if delay == 0 {
+            return Err(
+                "the transport delay must be at least 1 tick: an answer to a tick's sample \
+                 cannot act in that tick"
+                    .into(),
+            );
+        }
+        Ok(ClosedLoop {
+            controller,
+            in_flight: (0..delay).map(|_| Commands::new()).collect(),
+            counts: LoopCounts::default(),
+        })
+    }
+
+    /// Hands the rig what is due before its next tick.
+    pub fn deliver(&mut self, rig: &mut Rig) {
+        let slot = (rig.tick() % self.in_flight.len() as u64) as usize;
+        let due = &mut self.in_flight[slot];
+        for command in &due.list {
+            match rig.command(command) {
+                Ok(Scheduled::Now) => self.counts.applied_on_arrival += 1,
+                Ok(Scheduled::Ahead) => self.counts.applied_at_stamp += 1,
+                Err(_) => self.counts.refused += 1,
+            }
+        }
+        self.counts.refused += due.overflow;
+        due.list.clear();
+        due.overflow = 0;
+    }
+
+    /// Shows the controller the sample of the tick just stepped (`tick`).
+    pub fn observe(&mut self, rig: &Rig, tick: u64) {
+        let slot = (tick % self.in_flight.len() as u64) as usize;
+        let stamp = rig.stamp_ns(tick);
+        self.controller
+            .on_sample(stamp, rig.sample(), &mut self.in_flight[slot]);
+    }
+}

@@ -1,0 +1,247 @@
+//! The tick thread's loop: a [`Rig`] stepped on a [`Clock`]'s deadlines, fed the commands the
+//! input thread validated, each sample handed to the publisher through a pool of preallocated
+//! samples. Nothing here touches DDS, so the loop runs in tests on a virtual clock.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
+use std::time::Duration;
+
+use super::outputs::Outgoing;
+use super::stats::Histogram;
+use super::Counters;
+use crate::engine::{EngineError, Sample};
+use crate::rig::clock::Clock;
+use crate::rig::schedule::{Command, Refusal, Target};
+use crate::rig::Rig;
+use crate::ros::parameters::RuntimeControls;
+
+/// What the tick loop shares with the other threads.
+pub(super) struct TickShared<'a> {
+    pub commands: &'a Receiver<Command>,
+    pub to_publisher: &'a SyncSender<Outgoing>,
+    /// Empty samples back from the publisher.
+    pub free: &'a Receiver<Sample>,
+    pub controls: &'a RuntimeControls,
+    pub counters: &'a Counters,
+    /// Ticks from the stamp of an actuator command applied on arrival to the tick applying it.
+    pub loop_latency: &'a Histogram,
+    pub stop: &'a AtomicBool,
+}
+
+/// What the tick loop measured.
+#[derive(Debug, Clone, Default)]
+pub(super) struct TickReport {
+    pub ticks: u64,
+    pub lateness_p50_us: f64,
+    pub lateness_p99_us: f64,
+    pub lateness_p999_us: f64,
+    pub lateness_max_us: f64,
+    pub overruns: u64,
+    pub dropped: u64,
+}
+
+/// Steps `rig` on `clock` until `total_ticks` (or forever) or `stop`; `wall_period` is the wall
+/// time between ticks (a wake-up later than that is an overrun).
+pub(super) fn run_ticks(
+    rig: &mut Rig,
+    clock: &mut dyn Clock,
+    wall_period: Duration,
+    total_ticks: Option<u64>,
+    shared: &TickShared<'_>,
+) -> Result<TickReport, EngineError> {
+    let lateness = Histogram::new(20_001);
+    let period_ns = rig.period_ns();
+    let (mut overruns, mut dropped) = (0u64, 0u64);
+    let counters = shared.counters;
+    let mut tick = rig.tick();
+    while !shared.stop.load(Ordering::Relaxed) && total_ticks.is_none_or(|t| tick < t) {
+        let (deadline, late) = clock.wait_for(tick);
+        let late_us = late.as_secs_f64() * 1e6;
+        lateness.add(late_us);
+        if late > wall_period {
+            overruns += 1;
+            counters.overruns.store(overruns, Ordering::Relaxed);
+        }
+        let now_ns = rig.stamp_ns(tick);
+        while let Ok(command) = shared.commands.try_recv() {
+            if let Target::Actuator(_) = command.target {
+                // The loop latency: from the force sample a command answers (its stamp) to this
+                // tick, for commands that apply on arrival.
+                let age = now_ns.wrapping_sub(command.stamp_ns);
+                if command.stamp_ns <= now_ns && age < 1_000_000_000 {
+                    shared.loop_latency.add((age / period_ns) as f64);
+                }
+            }
+            match rig.command(&command) {
+                Ok(_) => {}
+                Err(Refusal::ScheduleFull) => {
+                    counters.schedule_full.fetch_add(1, Ordering::Relaxed);
+                }
+                // The input thread checked it already; a refusal here is still a rejection.
+                Err(_) => {
+                    counters.rejected.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        }
+        rig.set_excitation_gain(shared.controls.excitation_gain());
+        rig.set_load_cell_noise(shared.controls.load_cell_noise());
+        let sample = rig.step()?;
+        match shared.free.try_recv() {
+            Ok(mut buffer) => {
+                buffer.clone_from(sample);
+                if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = shared
+                    .to_publisher
+                    .try_send((now_ns, late_us, deadline, buffer))
+                {
+                    dropped += 1;
+                    counters.dropped.store(dropped, Ordering::Relaxed);
+                }
+            }
+            Err(_) => {
+                dropped += 1;
+                counters.dropped.store(dropped, Ordering::Relaxed);
+            }
+        }
+        tick += 1;
+    }
+    Ok(TickReport {
+        ticks: tick,
+        lateness_p50_us: lateness.percentile(0.5),
+        lateness_p99_us: lateness.percentile(0.99),
+        lateness_p999_us: lateness.percentile(0.999),
+        lateness_max_us: lateness.max(),
+        overruns,
+        dropped,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::mpsc::sync_channel;
+    use std::time::Instant;
+
+    use super::*;
+    use crate::config::builtin;
+    use crate::engine::EngineKind;
+
+    /// A virtual clock that, as tick k comes due, sends what the script holds for k: commands
+    /// arriving while the loop runs, as from the input thread.
+    struct Scripted {
+        script: Vec<(u64, Command)>,
+        to_tick: SyncSender<Command>,
+    }
+
+    impl Clock for Scripted {
+        fn wait_for(&mut self, tick: u64) -> (Instant, Duration) {
+            for (_, command) in self.script.iter().filter(|(k, _)| *k == tick) {
+                self.to_tick.send(*command).unwrap();
+            }
+            (Instant::now(), Duration::ZERO)
+        }
+    }
+
+    /// mount_2's force.z per tick, from the samples the loop handed to the publisher.
+    fn run(script: Vec<(u64, Command)>, ticks: u64, gain_off: bool) -> (Vec<f64>, Counters) {
+        let config = builtin("b0").unwrap().unwrap();
+        let mut rig = Rig::builder(&config)
+            .engine(EngineKind::Linear, None)
+            .stale_timeout_s(0.01)
+            .start_ns(0)
+            .build()
+            .unwrap();
+        let (to_tick, commands) = sync_channel(64);
+        let (to_publisher, samples) = sync_channel(ticks as usize);
+        let (to_free, free) = sync_channel(ticks as usize);
+        for _ in 0..ticks {
+            to_free.send(Sample::new(rig.mounts())).unwrap();
+        }
+        let controls = RuntimeControls::new(!gain_off);
+        let counters = Counters::default();
+        let loop_latency = Histogram::new(4001);
+        let stop = AtomicBool::new(false);
+        let shared = TickShared {
+            commands: &commands,
+            to_publisher: &to_publisher,
+            free: &free,
+            controls: &controls,
+            counters: &counters,
+            loop_latency: &loop_latency,
+            stop: &stop,
+        };
+        let mut clock = Scripted { script, to_tick };
+        let period = Duration::from_micros(250);
+        let report = run_ticks(&mut rig, &mut clock, period, Some(ticks), &shared).unwrap();
+        assert_eq!(
+            (report.ticks, report.dropped, report.overruns),
+            (ticks, 0, 0)
+        );
+        let values = samples
+            .try_iter()
+            .enumerate()
+            .map(|(k, (stamp, _, _, sample))| {
+                assert_eq!(stamp, k as u64 * 250_000, "stamped with its tick");
+                sample.mounts[1][2]
+            })
+            .collect();
+        (values, counters)
+    }
+
+    fn actuator(tick: u64, fz: f64) -> Command {
+        Command {
+            target: Target::Actuator(1),
+            stamp_ns: tick * 250_000,
+            wrench: [0.0, 0.0, fz, 0.0, 0.0, 0.0],
+        }
+    }
+
+    #[test]
+    fn the_live_loop_schedules_by_stamp_releases_stale_inputs_and_counts_refusals() {
+        // Arrives at tick 10, stamped 0.5 s ahead: applies at exactly tick 2010, is released
+        // 0.01 s (40 ticks) later without a refresh.
+        let ahead = (10, actuator(2010, 50.0));
+        let refreshes = (2011..2100).map(|k| (k, actuator(k, 50.0)));
+        let (plain, _) = run(Vec::new(), 2600, false);
+        let (once, _) = run(vec![ahead], 2600, false);
+        let (refreshed, _) = run(
+            std::iter::once(ahead).chain(refreshes).collect(),
+            2600,
+            false,
+        );
+        let diff =
+            |a: &[f64], b: &[f64]| -> Vec<f64> { a.iter().zip(b).map(|(x, y)| x - y).collect() };
+        let d = diff(&once, &plain);
+        assert!(d[..2010].iter().all(|v| *v == 0.0));
+        assert!((d[2010] + 50.0).abs() < 1e-9, "{}", d[2010]);
+        let d = diff(&once, &refreshed);
+        assert!(d[..=2050].iter().all(|v| *v == 0.0));
+        assert!(
+            (d[2051] - 50.0).abs() < 1e-9,
+            "released at 2051: {}",
+            d[2051]
+        );
+        // Arrives at tick 2500 stamped for tick 3 (late): applies at once. A NaN is refused,
+        // counted, and changes nothing.
+        let script = vec![(2500, actuator(3, 20.0)), (2520, actuator(2520, f64::NAN))];
+        let (late, counters) = run(script, 2600, false);
+        let d = diff(&late, &plain);
+        assert!(d[..2500].iter().all(|v| *v == 0.0));
+        assert!((d[2500] + 20.0).abs() < 1e-9, "{}", d[2500]);
+        let (late_only, _) = run(vec![(2500, actuator(3, 20.0))], 2600, false);
+        assert_eq!(late, late_only, "the NaN changed nothing");
+        assert_eq!(counters.rejected.load(Ordering::Relaxed), 1, "the NaN");
+        assert_eq!(counters.schedule_full.load(Ordering::Relaxed), 0);
+    }
+
+    #[test]
+    fn excitation_off_at_run_time_silences_the_configured_excitation() {
+        let (on, _) = run(Vec::new(), 400, false);
+        let (off, _) = run(Vec::new(), 400, true);
+        let spread = |v: &[f64]| v.iter().fold(0.0f64, |m, x| m.max((x - v[0]).abs()));
+        assert!(spread(&on) > 1e-6, "the chirp moves the force");
+        assert_eq!(
+            spread(&off),
+            0.0,
+            "nothing moves without it (gravity at rest)"
+        );
+    }
+}
