@@ -25,7 +25,7 @@ pub struct Commands {
 impl Commands {
     pub const CAPACITY: usize = 64;
 
-    fn new() -> Commands {
+    pub fn new() -> Commands {
         Commands {
             list: Vec::with_capacity(Commands::CAPACITY),
             overflow: 0,
@@ -39,6 +39,18 @@ impl Commands {
         } else {
             self.overflow += 1;
         }
+    }
+
+    /// Takes the commands out (for a transport: DDS in a live loop), leaving the list empty.
+    pub fn drain(&mut self) -> impl Iterator<Item = Command> + '_ {
+        self.overflow = 0;
+        self.list.drain(..)
+    }
+}
+
+impl Default for Commands {
+    fn default() -> Commands {
+        Commands::new()
     }
 }
 
