@@ -36,6 +36,19 @@ pub struct BenchArgs {
     /// Length of the --realtime closed-loop run (with a loop-back controller), s.
     #[arg(long, default_value_t = 20.0)]
     loop_seconds: f64,
+    /// Simulated length of the --realtime lock-step run (with a loop-back controller), s.
+    #[arg(long, default_value_t = 5.0)]
+    lockstep_seconds: f64,
+}
+
+/// Who closes the loop in a live bench run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Loop {
+    Open,
+    /// `mountsim loopback` on mount_1, the node on the wall clock.
+    Loopback,
+    /// `mountsim loopback` on mount_1, the node in lock-step with it at this delay.
+    Lockstep(u32),
 }
 
 /// ((thread name, tid), CPU seconds) of every thread of a process, from /proc.
@@ -124,21 +137,29 @@ struct LiveMeasurement {
 /// Runs `mountsim run` for `seconds` with recording (and `loopback`: a loop-back controller on
 /// mount_1 beside it), measuring the node's threads from /proc. As root in a private network
 /// namespace (loopback only), so the benchmark's DDS traffic stays on this machine.
-fn live_run(seconds: f64, loopback: bool) -> anyhow::Result<LiveMeasurement> {
+fn live_run(seconds: f64, closed: Loop) -> anyhow::Result<LiveMeasurement> {
     let scratch = tempfile::tempdir()?;
     let bag = scratch.path().join("live");
     let exe = std::env::current_exe()?;
     let exe = exe.to_str().unwrap_or("mountsim");
-    let controller = if loopback {
-        format!(
-            "'{exe}' loopback --mount mount_1 --duration {} >/dev/null 2>&1 & ",
-            seconds + 5.0
-        )
-    } else {
+    // A lock-step run's wall time is whatever the loop takes: give the controller plenty.
+    let (ahead, lockstep, controller_s) = match closed {
+        Loop::Open | Loop::Loopback => (0, String::new(), seconds + 5.0),
+        Loop::Lockstep(d) => (
+            d,
+            format!(" --lockstep --lockstep-actuator mount_1 --lockstep-delay {d}"),
+            seconds * 100.0 + 30.0,
+        ),
+    };
+    let controller = if closed == Loop::Open {
         String::new()
+    } else {
+        format!(
+            "'{exe}' loopback --mount mount_1 --ahead {ahead} --duration {controller_s} >/dev/null 2>&1 & "
+        )
     };
     let script = format!(
-        "{controller}exec '{exe}' run --duration {seconds} --record '{}' --json",
+        "{controller}exec '{exe}' run --duration {seconds} --record '{}' --json{lockstep}",
         bag.display()
     );
     let namespace = format!("mountsim-bench-{}", std::process::id());
@@ -169,10 +190,11 @@ fn live_run(seconds: f64, loopback: bool) -> anyhow::Result<LiveMeasurement> {
     };
     println!(
         "\nlive run of the default model for {seconds} s with publishing and recording{}{}",
-        if loopback {
-            " and a loop-back controller on mount_1"
-        } else {
-            ""
+        match closed {
+            Loop::Open => String::new(),
+            Loop::Loopback => " and a loop-back controller on mount_1".to_string(),
+            Loop::Lockstep(d) =>
+                format!(" in lock-step (delay {d} tick) with a loop-back controller on mount_1"),
         },
         if isolated {
             " (in a private network namespace)"
@@ -310,10 +332,10 @@ fn realtime(args: &BenchArgs) -> anyhow::Result<()> {
          than 250 µs late; p99 {p99:.0} µs, p99.9 {p999:.0} µs, max {max:.0} µs",
         100.0 * over
     );
-    let plain = live_run(args.realtime_seconds, false)?;
+    let plain = live_run(args.realtime_seconds, Loop::Open)?;
     plain.print_timing();
     plain.print_resources();
-    let looped = live_run(args.loop_seconds, true)?;
+    let looped = live_run(args.loop_seconds, Loop::Loopback)?;
     looped.print_timing();
     println!(
         "closed loop (force sample stamp → tick applying the answer), {:.0} commands: p50 {:.0}, p99 {:.0}, \
@@ -324,6 +346,20 @@ fn realtime(args: &BenchArgs) -> anyhow::Result<()> {
         looped.f("loop_latency_max_ticks")
     );
     looped.print_resources();
+    let lockstep = live_run(args.lockstep_seconds, Loop::Lockstep(1))?;
+    println!(
+        "lock-step with the loop-back controller (mountsim loopback over RustDDS): {:.0} ticks in {:.2} s, \
+         {:.0} ticks per second ({:.2}× real time); closed loop p50 {:.0}, max {:.0} ticks over {:.0} \
+         commands (exactly the delay), {:.0} late",
+        lockstep.f("ticks"),
+        lockstep.f("wall_s"),
+        lockstep.f("ticks") / lockstep.f("wall_s"),
+        lockstep.f("ticks") / lockstep.f("wall_s") / 4000.0,
+        lockstep.f("loop_latency_p50_ticks"),
+        lockstep.f("loop_latency_max_ticks"),
+        lockstep.f("loop_latency_samples"),
+        lockstep.f("lockstep_late"),
+    );
     Ok(())
 }
 

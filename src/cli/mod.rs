@@ -61,6 +61,10 @@ enum Command {
     Loopback {
         #[arg(long, default_value = "mount_1")]
         mount: String,
+        /// Stamp each answer this many 250 µs ticks after the sample it answers (for a lock-step
+        /// node: its --lockstep-delay).
+        #[arg(long, default_value_t = 0)]
+        ahead: u64,
         /// Seconds to run.
         #[arg(long, default_value_t = 60.0)]
         duration: f64,
@@ -151,6 +155,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(Command::Sweep(args)) => sweep::run(&args),
         Some(Command::Loopback {
             mount,
+            ahead,
             duration,
             domain_id,
             namespace,
@@ -164,6 +169,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 domain_id,
                 &namespace,
                 &mount,
+                ahead.saturating_mul(250_000),
                 std::time::Duration::from_secs_f64(duration),
                 &stop,
             )?;

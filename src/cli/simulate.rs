@@ -107,6 +107,20 @@ pub struct RunArgs {
     /// Live: print the final report as JSON on stdout.
     #[arg(long)]
     json: bool,
+    /// Live: lock-step with external controllers (implies --sim-time): after publishing tick k,
+    /// wait for the command of every --lockstep-actuator stamped for tick k + --lockstep-delay,
+    /// then step on, as fast as the loop goes.
+    #[arg(long)]
+    lockstep: bool,
+    /// Lock-step: a mount whose actuator's controller is waited for; repeatable.
+    #[arg(long = "lockstep-actuator", requires = "lockstep")]
+    lockstep_actuators: Vec<String>,
+    /// Lock-step: ticks from a sample to the tick its answer is for.
+    #[arg(long, default_value_t = 1, requires = "lockstep")]
+    lockstep_delay: u32,
+    /// Lock-step: a controller silent this long stops the run with an error naming it, s.
+    #[arg(long, default_value_t = 1.0, requires = "lockstep")]
+    lockstep_timeout: f64,
 }
 
 /// The configuration with the command line's overrides applied and validated again.
@@ -264,8 +278,13 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
         builtin_excitation: !args.no_excitation,
         schedule_horizon_s: args.schedule_horizon,
         per_mount_topics: args.per_mount_topics,
-        sim_time: args.sim_time,
+        sim_time: args.sim_time || args.lockstep,
         real_time_factor: args.real_time_factor,
+        lockstep: args.lockstep.then(|| mountsim::ros::live::LockstepOptions {
+            actuators: args.lockstep_actuators.clone(),
+            delay_ticks: args.lockstep_delay,
+            timeout_s: args.lockstep_timeout,
+        }),
     };
     anyhow::ensure!(
         args.schedule_horizon.is_finite() && args.schedule_horizon >= 0.0,
@@ -282,7 +301,11 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
     } else {
         ""
     };
-    let clock = if args.sim_time { ", /clock" } else { "" };
+    let clock = if args.sim_time || args.lockstep {
+        ", /clock"
+    } else {
+        ""
+    };
     eprintln!(
         "{}: node /{} on domain {}, publishing {{{forces}{ideal}, {ns}/mount/total_force, {ns}/excitation/applied{clock}}} \
          at {} Hz; Ctrl-C stops",
@@ -327,6 +350,15 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
         },
         if r.rt_enabled { "; SCHED_FIFO" } else { "" }
     );
+    if args.lockstep {
+        println!(
+            "lock-step: {:.0} ticks per second with its controllers; {} commands late (applied at \
+             the next tick), {} replaced by a later one for the same tick",
+            r.ticks as f64 / r.wall_s.max(1e-9),
+            r.lockstep_late,
+            r.lockstep_replaced
+        );
+    }
     print_motion(&r.motion);
     if let Some(n) = r.recorded {
         println!(

@@ -15,12 +15,14 @@ use super::node::{
 };
 use crate::bag::MOUNT_FORCE;
 
-/// Answers `mount`'s samples on `namespace`/mount/force for `duration` (or until `stop`);
-/// returns how many commands it sent.
+/// Answers `mount`'s samples on `namespace`/mount/force for `duration` (or until `stop`), each
+/// stamped `ahead` ticks after the sample it answers (0: the sample's own stamp; a lock-step node
+/// waits for answers stamped for tick k + its delay); returns how many commands it sent.
 pub fn echo(
     domain_id: u16,
     namespace: &str,
     mount: &str,
+    ahead_ns: u64,
     duration: Duration,
     stop: &AtomicBool,
 ) -> Result<u64, LiveError> {
@@ -43,7 +45,8 @@ pub fn echo(
             let next = next_within(&mut arrivals, Duration::from_millis(50)).await;
             if let Some(Ok((msg, _))) = next {
                 if msg.header.frame_id == mount {
-                    let answer = WrenchStamped::new(msg.header.stamp.to_ns(), mount, &[0.0; 6]);
+                    let stamp = msg.header.stamp.to_ns() + ahead_ns;
+                    let answer = WrenchStamped::new(stamp, mount, &[0.0; 6]);
                     if commands.publish(answer).is_ok() {
                         sent += 1;
                     }

@@ -24,6 +24,35 @@ pub enum LiveError {
     Bag(#[from] crate::bag::BagError),
     #[error("{0}")]
     Invalid(String),
+    /// Lock-step: a controller fell silent.
+    #[error("{0}")]
+    ControllerSilent(String),
+}
+
+/// Polls `missing` (the peers not matched yet) until it is empty, then gives the peers' side of
+/// the handshake a moment more; an error naming what had not matched within `timeout`.
+pub fn wait_for_matches(
+    mut missing: impl FnMut() -> Vec<String>,
+    timeout: std::time::Duration,
+    stop: &std::sync::atomic::AtomicBool,
+) -> Result<(), LiveError> {
+    let deadline = std::time::Instant::now() + timeout;
+    loop {
+        let waiting = missing();
+        if waiting.is_empty() || stop.load(std::sync::atomic::Ordering::Relaxed) {
+            // Our side has matched; the reader's side may be a moment behind.
+            std::thread::sleep(std::time::Duration::from_millis(200));
+            return Ok(());
+        }
+        if std::time::Instant::now() > deadline {
+            return Err(LiveError::Invalid(format!(
+                "not matched within {} s: {}",
+                timeout.as_secs(),
+                waiting.join(", ")
+            )));
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
 }
 
 pub fn dds(e: impl std::fmt::Debug) -> LiveError {

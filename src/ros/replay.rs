@@ -10,7 +10,9 @@ use std::time::{Duration, Instant};
 use ros2_client::{NodeOptions, Publisher};
 
 use super::messages::WrenchStamped;
-use super::node::{create_node, dds, publish_patiently, wrench_publisher, LiveError};
+use super::node::{
+    create_node, dds, publish_patiently, wait_for_matches, wrench_publisher, LiveError,
+};
 use crate::bag::cdr::decode_wrench_stamped;
 use crate::bag::schema::WRENCH_STAMPED;
 use crate::bag::{Bag, BagError};
@@ -90,7 +92,19 @@ pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayRe
     std::thread::spawn(move || {
         let _ = smol::block_on(spinner.spin());
     });
-    wait_for_subscribers(&node, &publishers, options.wait_for_subscribers, stop)?;
+    let count = options.wait_for_subscribers;
+    if count == 0 {
+        std::thread::sleep(DISCOVERY_GRACE);
+    } else {
+        let missing = || -> Vec<String> {
+            publishers
+                .iter()
+                .filter(|(_, p)| p.get_subscription_count(&node) < count)
+                .map(|(topic, _)| format!("{topic} (fewer than {count} subscribers)"))
+                .collect()
+        };
+        wait_for_matches(missing, SUBSCRIBER_WAIT, stop)?;
+    }
 
     let mut report = ReplayReport::default();
     loop {
@@ -143,39 +157,4 @@ pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayRe
     std::thread::sleep(Duration::from_secs(2));
     drop(node);
     Ok(report)
-}
-
-/// Waits until every publisher has `count` matched subscribers (then a moment more, for the
-/// readers to match back), or only [`DISCOVERY_GRACE`] when `count` is 0.
-fn wait_for_subscribers(
-    node: &ros2_client::Node,
-    publishers: &BTreeMap<String, Publisher<WrenchStamped>>,
-    count: usize,
-    stop: &AtomicBool,
-) -> Result<(), LiveError> {
-    if count == 0 {
-        std::thread::sleep(DISCOVERY_GRACE);
-        return Ok(());
-    }
-    let deadline = Instant::now() + SUBSCRIBER_WAIT;
-    loop {
-        let waiting: Vec<&str> = publishers
-            .iter()
-            .filter(|(_, p)| p.get_subscription_count(node) < count)
-            .map(|(topic, _)| topic.as_str())
-            .collect();
-        if waiting.is_empty() || stop.load(Ordering::Relaxed) {
-            // The writer has matched; the reader's side of the handshake may be a moment behind.
-            std::thread::sleep(Duration::from_millis(200));
-            return Ok(());
-        }
-        if Instant::now() > deadline {
-            return Err(LiveError::Invalid(format!(
-                "fewer than {count} subscriber(s) matched {} within {} s",
-                waiting.join(", "),
-                SUBSCRIBER_WAIT.as_secs()
-            )));
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
 }

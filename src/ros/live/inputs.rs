@@ -3,7 +3,7 @@
 
 use std::collections::HashSet;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::SyncSender;
+use std::sync::mpsc::{SyncSender, TrySendError};
 use std::time::Duration;
 
 use futures::StreamExt;
@@ -94,7 +94,8 @@ pub(super) fn forward(
             match reject_reason(&command, &msg.header.frame_id, &source.frames, limit) {
                 None => {
                     counters.accepted.fetch_add(1, Ordering::Relaxed);
-                    if to_tick.try_send(command).is_err() {
+                    // Disconnected: the tick thread has ended the run; what comes after is not lost.
+                    if let Err(TrySendError::Full(_)) = to_tick.try_send(command) {
                         counters.schedule_full.fetch_add(1, Ordering::Relaxed);
                     }
                 }

@@ -20,15 +20,15 @@ use ros2_client::Node;
 use self::inputs::Source;
 use self::outputs::{publish_samples, publish_static_frames, Outgoing, Outputs, PublisherContext};
 use self::stats::Histogram;
-use self::tick::{run_ticks, TickShared};
+use self::tick::{run_ticks, Lockstep, TickError, TickShared};
 use crate::config::Config;
-use crate::engine::{self, EngineKind, Sample};
+use crate::engine::{EngineKind, Sample};
 use crate::model::{BASE_FRAME, DRIVE_UNIT_FRAME};
-use crate::rig::clock::WallClock;
+use crate::rig::clock::{Clock, VirtualClock, WallClock};
 use crate::rig::schedule::{Command, Target};
 use crate::rig::Rig;
 pub use crate::ros::node::LiveError;
-use crate::ros::node::{dds, wrench_subscription};
+use crate::ros::node::{dds, wait_for_matches, wrench_subscription};
 use crate::ros::parameters::{self, RuntimeControls};
 use crate::run::{Recorder, RecorderThread};
 
@@ -64,7 +64,23 @@ pub struct LiveOptions<'a> {
     pub sim_time: bool,
     /// Simulated seconds per wall-clock second (only with `sim_time`; 1 otherwise).
     pub real_time_factor: f64,
+    /// Step in lock-step with external controllers instead of on the clock (needs `sim_time`).
+    pub lockstep: Option<LockstepOptions>,
 }
+
+/// Lock-step with external controllers: after publishing tick k, wait for the command of every
+/// named actuator stamped for tick k + `delay_ticks`, then step on, as fast as the loop goes.
+#[derive(Debug, Clone)]
+pub struct LockstepOptions {
+    /// Mount names whose actuator commands are waited for.
+    pub actuators: Vec<String>,
+    pub delay_ticks: u32,
+    /// A controller silent this long stops the run with an error naming it, s.
+    pub timeout_s: f64,
+}
+
+/// How long lock-step waits for its controllers to be discovered before tick 0.
+const LOCKSTEP_DISCOVERY: Duration = Duration::from_secs(30);
 
 /// What a live run did.
 #[derive(Debug, Clone, Default, serde::Serialize)]
@@ -101,6 +117,10 @@ pub struct LiveReport {
     pub loop_latency_max_ticks: f64,
     pub recording_error: Option<String>,
     pub recorded: Option<u64>,
+    /// Lock-step: commands stamped for a tick already stepped (applied at the next), and commands
+    /// that replaced another for the same tick (the later wins).
+    pub lockstep_late: u64,
+    pub lockstep_replaced: u64,
     pub rt_enabled: bool,
     /// Each body's largest motion from its unloaded pose.
     pub motion: Vec<crate::engine::BodyMotion>,
@@ -176,6 +196,10 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
              --sim-time (wall-clock stamps cannot run faster or slower than the wall clock)"
         )));
     }
+    let lockstep = match &options.lockstep {
+        Some(l) => Some(lockstep_gate(l, config, options.sim_time)?),
+        None => None,
+    };
     let mut rig = Rig::builder(config)
         .engine(options.engine, options.substeps)
         .external_excitations(options.excitation_topics.len())
@@ -213,6 +237,26 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
             let _ = smol::block_on(spinner.spin());
         })
         .map_err(|e| LiveError::Invalid(e.to_string()))?;
+    if let Some(gate) = &lockstep {
+        // Tick 0 goes out once: every controller must be listening and publishing by then.
+        let missing = || -> Vec<String> {
+            let mut missing = Vec::new();
+            if outputs.force_subscribers(&node) == 0 {
+                missing.push("a subscriber of the mount forces".to_string());
+            }
+            for (i, name) in &gate.actuators {
+                let source = sources
+                    .iter()
+                    .find(|s| matches!(s.target, Target::Actuator(j) if j == *i));
+                if source.is_some_and(|s| s.subscription.get_publisher_count(&node) == 0) {
+                    missing.push(format!("a publisher on /mount/{name}/actuator"));
+                }
+            }
+            missing
+        };
+        wait_for_matches(missing, LOCKSTEP_DISCOVERY, &stop)
+            .map_err(|e| LiveError::ControllerSilent(format!("lock-step: {e}")))?;
+    }
 
     let counters = Arc::new(Counters::default());
     let loop_latency = Arc::new(Histogram::new(4001));
@@ -290,14 +334,21 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     let tick_controls = Arc::clone(&controls);
     let tick_thread = std::thread::Builder::new()
         .name("tick".into())
-        .spawn(move || -> Result<LiveReport, engine::EngineError> {
+        .spawn(move || -> Result<LiveReport, TickError> {
             // SAFETY: prctl with PR_SET_TIMERSLACK and a value: sleeps wake within 1 µs, not 50.
             unsafe {
                 libc::prctl(libc::PR_SET_TIMERSLACK, 1u64);
             }
             let rt_enabled = rt_priority.is_some_and(enable_realtime);
-            let mut clock = WallClock::starting_now(wall_period_ns);
+            let wall = WallClock::starting_now(wall_period_ns);
+            let started = wall.start();
+            let mut clock: Box<dyn Clock> = if lockstep.is_some() {
+                Box::new(VirtualClock)
+            } else {
+                Box::new(wall)
+            };
             let shared = TickShared {
+                lockstep: lockstep.as_ref(),
                 commands: &from_inputs,
                 to_publisher: &to_publisher,
                 free: &free,
@@ -307,11 +358,13 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
                 stop: &tick_stop,
             };
             let wall_period = Duration::from_nanos(wall_period_ns.round() as u64);
-            let ticks = run_ticks(&mut rig, &mut clock, wall_period, total_ticks, &shared)?;
+            let ticks = run_ticks(&mut rig, clock.as_mut(), wall_period, total_ticks, &shared)?;
             let _ = tick_motion.set(rig.motion().to_vec());
             Ok(LiveReport {
                 ticks: ticks.ticks,
-                wall_s: clock.start().elapsed().as_secs_f64(),
+                wall_s: started.elapsed().as_secs_f64(),
+                lockstep_late: ticks.late,
+                lockstep_replaced: ticks.replaced,
                 lateness_p50_us: ticks.lateness_p50_us,
                 lateness_p99_us: ticks.lateness_p99_us,
                 lateness_p999_us: ticks.lateness_p999_us,
@@ -333,7 +386,10 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
         .join()
         .map_err(|_| LiveError::Invalid("the publisher thread panicked".into()))?;
     let _ = input_thread.join();
-    let mut report = tick_result?;
+    let mut report = tick_result.map_err(|e| match e {
+        TickError::Engine(e) => LiveError::Engine(e),
+        silent @ TickError::Silent { .. } => LiveError::ControllerSilent(silent.to_string()),
+    })?;
     let load = |c: &AtomicU64| c.load(Ordering::Relaxed);
     report.published = load(&counters.published);
     report.undelivered = load(&counters.undelivered);
@@ -356,4 +412,49 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
         None => {}
     }
     Ok(report)
+}
+
+/// Checks lock-step's settings against the configuration.
+fn lockstep_gate(
+    options: &LockstepOptions,
+    config: &Config,
+    sim_time: bool,
+) -> Result<Lockstep, LiveError> {
+    let invalid = |m: String| Err(LiveError::Invalid(format!("lock-step: {m}")));
+    if !sim_time {
+        return invalid(
+            "it needs simulation time (--sim-time): its ticks are not the wall clock's".into(),
+        );
+    }
+    if options.actuators.is_empty() {
+        return invalid(
+            "name the actuators whose controllers it waits for (--lockstep-actuator NAME)".into(),
+        );
+    }
+    if options.delay_ticks == 0 {
+        return invalid(
+            "the delay must be at least 1 tick: an answer to tick k acts from tick k + 1 on".into(),
+        );
+    }
+    if !(options.timeout_s.is_finite() && options.timeout_s > 0.0) {
+        return invalid(format!(
+            "the timeout must be a positive number of seconds, got {}",
+            options.timeout_s
+        ));
+    }
+    let mut actuators = Vec::new();
+    for name in &options.actuators {
+        match config.mounts.iter().position(|m| &m.name == name) {
+            Some(i) => actuators.push((i, name.clone())),
+            None => {
+                let known: Vec<&str> = config.mounts.iter().map(|m| m.name.as_str()).collect();
+                return invalid(format!("no mount `{name}` (mounts: {})", known.join(", ")));
+            }
+        }
+    }
+    Ok(Lockstep {
+        actuators,
+        delay: u64::from(options.delay_ticks),
+        timeout: Duration::from_secs_f64(options.timeout_s),
+    })
 }

@@ -82,6 +82,16 @@ pub(super) struct Outputs {
 }
 
 impl Outputs {
+    /// The fewest subscribers any mount-force publisher has.
+    pub(super) fn force_subscribers(&self, node: &Node) -> usize {
+        self.forces
+            .publishers
+            .iter()
+            .map(|p| p.get_subscription_count(node))
+            .min()
+            .unwrap_or(0)
+    }
+
     pub(super) fn create(node: &mut Node, options: &LiveOptions<'_>) -> Result<Outputs, LiveError> {
         let config = options.config;
         let names: Vec<String> = config.mounts.iter().map(|m| m.name.clone()).collect();
