@@ -152,9 +152,7 @@ impl Generator {
                 if t > *duration {
                     return 0.0;
                 }
-                // Shaft angle: the integral of a linear speed ramp.
-                let revs =
-                    rev_per_s[0] * t + (rev_per_s[1] - rev_per_s[0]) * t * t / (2.0 * *duration);
+                let revs = runup_revolutions(*rev_per_s, *duration, t);
                 orders
                     .iter()
                     .map(|(order, a)| a * (2.0 * PI * order * revs).sin())
@@ -162,6 +160,17 @@ impl Generator {
             }
         }
     }
+}
+
+/// The shaft's revolutions at `t` s into a run-up from `rev_per_s[0]` to `rev_per_s[1]` over
+/// `duration` s: the integral of a linear speed ramp (what a tachometer would give a controller).
+pub fn runup_revolutions(rev_per_s: [f64; 2], duration: f64, t: f64) -> f64 {
+    rev_per_s[0] * t + (rev_per_s[1] - rev_per_s[0]) * t * t / (2.0 * duration)
+}
+
+/// The shaft speed at `t` s into the same run-up, rev/s.
+pub fn runup_speed(rev_per_s: [f64; 2], duration: f64, t: f64) -> f64 {
+    rev_per_s[0] + (rev_per_s[1] - rev_per_s[0]) * t / duration
 }
 
 /// The sum of signals on wrench components, sampled per tick.

@@ -8,6 +8,7 @@ loudly, and under CI=true they fail.
 
 import math
 import os
+import re
 import signal
 import subprocess
 import time
@@ -340,6 +341,25 @@ def test_a_signal_during_a_live_recording_leaves_a_valid_bag(tmp_path, sig):
             reader.deserialize(raw, connection.msgtype)
             count += 1
     assert count > 4 * 4000, count
+
+
+def test_fxlms_live_removes_both_orders_of_a_runup_as_offline():
+    """examples/fxlms.rs live: the node (sim time, repeating the run-up) and the order-tracking
+    FxLMS over DDS, first pass off, second on: both orders come down as far as offline (where the
+    example's own test holds them: 42.6 and 29.2 dB)."""
+    domain = 31
+    example = Path(mountsim()).parent / "examples" / "fxlms"
+    runup = ("[{component: torque.x, signal: {type: motor_runup, speed_rpm: [1500, 6000], duration_s: 8, "
+             "orders: [{order: 6, amplitude: 10}, {order: 12, amplitude: 5}]}}]")
+    node = start_node(domain, "b0", "--sim-time", "--excitation", runup, "--duration", "19")
+    controller = subprocess.run([str(example), "--passes", "2", "--domain-id", str(domain)],
+                                capture_output=True, text=True, timeout=90)
+    out = finish(node)
+    assert controller.returncode == 0, controller.stderr
+    line = controller.stdout.strip().splitlines()[-1]
+    print(line)
+    removed = [float(x) for x in re.findall(r"order \d+: ([\d.]+) dB", line)]
+    assert len(removed) == 2 and removed[0] > 30.0 and removed[1] > 20.0, (line, out)
 
 
 def assert_same(got: list, expected: list, context: str):
