@@ -28,11 +28,11 @@ pub const RUN_METADATA: &str = "mountsim";
 /// Why a bag could not be written or read; every variant names the path.
 #[derive(Debug, thiserror::Error)]
 pub enum BagError {
-    #[error("{0}: already exists and is not empty; pass --force to replace it")]
+    #[error("{0}: already exists and is not empty, and replacing it was not asked for")]
     Exists(PathBuf),
     #[error("{0}: does not look like a rosbag2 bag (no metadata.yaml or .mcap files only)")]
     NotABag(PathBuf),
-    #[error("{path}: --force replaces only a rosbag2 bag, and {why}; nothing was deleted")]
+    #[error("{path}: only a rosbag2 bag is replaced, and {why}; nothing was deleted")]
     NotReplaceable { path: PathBuf, why: String },
     #[error("{path}: {source}")]
     Io {

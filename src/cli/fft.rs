@@ -8,11 +8,9 @@ use serde_json::json;
 
 use mountsim::bag::{Bag, EXCITATION_APPLIED, MOUNT_FORCE, TOTAL_FORCE};
 use mountsim::config::Component;
-use mountsim::engine::linear::DiscreteModel;
-use mountsim::linear::LinearModel;
 use mountsim::report::plot::{Curve, Figure};
-use mountsim::sensor::{LoadCells, Location, Sensor};
-use mountsim::spectrum::from_bag::{welch_from_bag, Signal};
+use mountsim::sensor::{Location, Sensor};
+use mountsim::spectrum::from_bag::{exact_response, welch_from_bag, Signal};
 use mountsim::spectrum::{antiresonances, peaks, to_db};
 
 /// Peaks in measured spectra must stand out by this much: estimates ripple where models do not.
@@ -166,33 +164,23 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
             magnitude.iter().map(|m| to_db(*m)).collect(),
         )];
         if let (Some(input), Some(config)) = (args.input, &result.config) {
-            let exact = DiscreteModel::new(&LinearModel::new(config), result.rate_hz)?.frf(
+            let (exact, through_cell) = exact_response(
+                config,
+                result.rate_hz,
                 &input.into(),
                 &sensor,
+                &output.topic,
                 &freqs,
             )?;
-            // /mount/force of a mount with a load cell is what the sensor read: the exact
-            // reference then includes the sensor's low-pass.
-            let cell = config
-                .mounts
-                .iter()
-                .position(|m| m.name == args.mount && m.sensor.is_some())
-                .filter(|_| output.topic == MOUNT_FORCE);
-            let cells = LoadCells::new(config);
-            let gain = |f: f64| cell.map_or(1.0, |i| cells.gain(i, f, result.rate_hz));
             curves.push(
                 Curve::new(
                     format!(
                         "exact model of {} (viscous, ZOH){}",
                         config.name,
-                        if cell.is_some() { " × load cell" } else { "" }
+                        if through_cell { " × load cell" } else { "" }
                     ),
                     freqs.clone(),
-                    exact
-                        .iter()
-                        .zip(&freqs)
-                        .map(|(h, f)| to_db(h.norm() * gain(*f)))
-                        .collect(),
+                    exact.iter().map(|m| to_db(*m)).collect(),
                 )
                 .dashed(),
             );

@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use anyhow::Context;
 
-use mountsim::bag::{recover::recover, Bag, ReadMode, RUN_METADATA};
+use mountsim::bag::{recover::recover, Bag, BagError, ReadMode, RUN_METADATA};
 use mountsim::config::{read_text_file, yaml, Config, Excitation};
 use mountsim::engine::BodyMotion;
 use mountsim::engine::EngineKind;
@@ -211,7 +211,10 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         bar.set_position(tick);
     });
     bar.finish_and_clear();
-    let report = result?;
+    let report = result.map_err(|e| {
+        let exists = matches!(&e, mountsim::run::RunError::Bag(BagError::Exists(_)));
+        force_hint(e.into(), exists)
+    })?;
     let substeps = report
         .substeps
         .map_or(String::new(), |n| format!(", {n} substeps"));
@@ -235,7 +238,20 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A recording refused because its folder is taken: say which flag replaces it.
+fn force_hint(e: anyhow::Error, exists: bool) -> anyhow::Error {
+    if exists {
+        anyhow::anyhow!("{e:#}; pass --force to replace it")
+    } else {
+        e
+    }
+}
+
 fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        !args.lockstep || !args.lockstep_actuators.is_empty(),
+        "--lockstep needs the actuators whose controllers it waits for: --lockstep-actuator NAME"
+    );
     anyhow::ensure!(
         args.stale_timeout.is_finite() && args.stale_timeout > 0.0,
         "--stale-timeout must be a positive number of seconds"
@@ -311,7 +327,10 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
          at {} Hz; Ctrl-C stops",
         config.name, args.node_name, args.domain_id, config.simulation.rate_hz
     );
-    let r = mountsim::ros::live::run_live(&options, stop)?;
+    let r = mountsim::ros::live::run_live(&options, stop).map_err(|e| {
+        let exists = matches!(&e, mountsim::ros::live::LiveError::Bag(BagError::Exists(_)));
+        force_hint(e.into(), exists)
+    })?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&r)?);
         if let Some(e) = r.recording_error {

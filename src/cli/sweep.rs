@@ -59,35 +59,6 @@ pub struct SweepArgs {
     alpha: f64,
 }
 
-/// The unit of a configuration value, from its path.
-fn unit_of(path: &str) -> &'static str {
-    let last = path.rsplit('.').next().unwrap_or("");
-    let rotational = last.starts_with('r');
-    if path.ends_with(".mass") {
-        "kg"
-    } else if path.contains("inertia") {
-        "kg·m²"
-    } else if path.contains("stiffness") {
-        if rotational {
-            "N·m/rad"
-        } else {
-            "N/m"
-        }
-    } else if path.contains("damping") {
-        if rotational {
-            "N·m·s/rad"
-        } else {
-            "N·s/m"
-        }
-    } else if path.contains("position") || path.contains("center_of_mass") {
-        "m"
-    } else if path.contains("orientation") {
-        "°"
-    } else {
-        "-"
-    }
-}
-
 /// A parameter value as a person writes it (no binary-fraction noise).
 fn show(v: f64) -> String {
     let s = format!("{v:.9}");
@@ -161,7 +132,13 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
             "{}: {label}, {input} → {}, {}–{} Hz",
             baseline.name, args.output, args.band[0], args.band[1]
         );
-        let axis = |i: usize| format!("{} ({})", names[i], unit_of(names[i]));
+        let axis = |i: usize| {
+            format!(
+                "{} ({})",
+                names[i],
+                mountsim::design::sweep::unit_of(names[i])
+            )
+        };
         if args.vary.len() == 2 && !args.link {
             let (xs, ys) = (args.vary[0].values.clone(), args.vary[1].values.clone());
             let values = (0..ys.len())
@@ -223,7 +200,11 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
     let best = best(&designs, args.metric).context("no design could be evaluated")?;
     println!("best by {label}:");
     for (name, value) in names.iter().zip(&best.values) {
-        println!("  {name} = {} {}", show(*value), unit_of(name));
+        println!(
+            "  {name} = {} {}",
+            show(*value),
+            mountsim::design::sweep::unit_of(name)
+        );
     }
     if best.band_width_hz > 0.0 {
         println!(
@@ -247,7 +228,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
         for mount in &config.mounts {
             // The mount's internal resonance with both elements at the axial (z) stiffness.
             let k = mount.unit_bushing.stiffness.z;
-            let target = (2.0 * k / mount.mass).sqrt() / (2.0 * std::f64::consts::PI);
+            let target = mountsim::design::mount_resonance_hz(k, mount.mass);
             let cylinder = CylindricalMount {
                 stiffness: k,
                 youngs_modulus: args.youngs_modulus,

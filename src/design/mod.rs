@@ -60,6 +60,12 @@ fn positive(parameter: &'static str, value: f64) -> Result<(), DesignError> {
     }
 }
 
+/// A mount's internal resonance with its mass `mass` (kg) between two elements of stiffness
+/// `stiffness` (N/m) each: √(2k/m)/2π, Hz.
+pub fn mount_resonance_hz(stiffness: f64, mass: f64) -> f64 {
+    (2.0 * stiffness / mass).sqrt() / (2.0 * PI)
+}
+
 impl CylindricalMount {
     fn check(&self) -> Result<(), DesignError> {
         positive("stiffness", self.stiffness)?;
@@ -90,7 +96,7 @@ impl CylindricalMount {
             outer_diameter,
             inner_diameter: self.alpha * outer_diameter,
             area,
-            resonance_hz: (2.0 * k / mass).sqrt() / (2.0 * PI),
+            resonance_hz: mount_resonance_hz(k, mass),
         };
         let results = [
             geometry.mass,

@@ -96,7 +96,7 @@ pub struct Design {
 /// Why a study could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum SweepError {
-    #[error("--vary {path}: {reason}")]
+    #[error("varying `{path}`: {reason}")]
     Path { path: String, reason: String },
     #[error("{0}")]
     Invalid(String),
@@ -175,7 +175,7 @@ fn design_points(variations: &[Variation], linked: bool) -> Result<Vec<Vec<f64>>
         let n = variations[0].values.len();
         if variations.iter().any(|v| v.values.len() != n) {
             return Err(SweepError::Invalid(
-                "--link needs the same number of values in every --vary".into(),
+                "linked variations need the same number of values each".into(),
             ));
         }
         return Ok((0..n)
@@ -200,7 +200,7 @@ pub fn sweep(
 ) -> Result<Vec<Design>, SweepError> {
     if variations.is_empty() {
         return Err(SweepError::Invalid(
-            "nothing to vary: give at least one --vary".into(),
+            "nothing to vary: give at least one variation".into(),
         ));
     }
     let [lo, hi] = study.band;
@@ -208,7 +208,7 @@ pub fn sweep(
         .map_err(|e| SweepError::Invalid(format!("the band: {e}")))?;
     if grid.len() < 2 {
         return Err(SweepError::Invalid(format!(
-            "--band {lo} {hi} with step {}: an empty grid",
+            "the band {lo}–{hi} Hz with step {} Hz is an empty grid",
             study.step_hz
         )));
     }
@@ -276,6 +276,35 @@ pub fn best(designs: &[Design], metric: Metric) -> Option<&Design> {
     match metric {
         Metric::Band => valid.max_by(|a, b| a.band_width_hz.total_cmp(&b.band_width_hz)),
         Metric::Peak => valid.min_by(|a, b| a.peak_db.total_cmp(&b.peak_db)),
+    }
+}
+
+/// The SI unit of a configuration value, from its path (`mounts[0].mass` → kg).
+pub fn unit_of(path: &str) -> &'static str {
+    let last = path.rsplit('.').next().unwrap_or("");
+    let rotational = last.starts_with('r');
+    if path.ends_with(".mass") {
+        "kg"
+    } else if path.contains("inertia") {
+        "kg·m²"
+    } else if path.contains("stiffness") {
+        if rotational {
+            "N·m/rad"
+        } else {
+            "N/m"
+        }
+    } else if path.contains("damping") {
+        if rotational {
+            "N·m·s/rad"
+        } else {
+            "N·s/m"
+        }
+    } else if path.contains("position") || path.contains("center_of_mass") {
+        "m"
+    } else if path.contains("orientation") {
+        "°"
+    } else {
+        "-"
     }
 }
 

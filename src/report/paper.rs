@@ -12,12 +12,12 @@ use serde::Serialize;
 use super::plot::{Curve, Figure};
 use crate::bag::{Bag, EXCITATION_APPLIED, TOTAL_FORCE};
 use crate::config::{builtin, Component, Config, Signal};
-use crate::engine::linear::DiscreteModel;
+
 use crate::engine::EngineKind;
 use crate::linear::{frequency_grid, Damping, LinearModel};
 use crate::run::OfflineRun;
 use crate::sensor::Sensor;
-use crate::spectrum::from_bag::{welch_from_bag, Signal as BagSignal};
+use crate::spectrum::from_bag::{exact_response, welch_from_bag, Signal as BagSignal};
 use crate::spectrum::{bands_below, peaks, to_db, Band};
 
 /// How to reproduce.
@@ -270,8 +270,6 @@ pub fn reproduce(
 
         let input: Component = input.parse().map_err(|e| model_error(name, e))?;
         let linear = LinearModel::new(&config);
-        let discrete = DiscreteModel::new(&linear, config.simulation.rate_hz)
-            .map_err(|e| model_error(name, e))?;
         let bag = Bag::open(&bag_dir).map_err(|e| model_error(name, e))?;
         for output in ["force.z", "force.y"] {
             let component: Component = output.parse().map_err(|e| model_error(name, e))?;
@@ -295,14 +293,20 @@ pub fn reproduce(
             )
             .map_err(|e| model_error(name, e))?;
             let s = result.spectra;
-            let exact = discrete
-                .frf(&input.into(), &sensor, &s.frequencies_hz)
-                .map_err(|e| model_error(name, e))?;
+            let (exact, _) = exact_response(
+                &config,
+                config.simulation.rate_hz,
+                &input.into(),
+                &sensor,
+                TOTAL_FORCE,
+                &s.frequencies_hz,
+            )
+            .map_err(|e| model_error(name, e))?;
             responses.insert(
                 (name.to_string(), output.to_string()),
                 Response {
                     measured: s.h1.iter().map(|h| h.norm()).collect(),
-                    exact: exact.iter().map(|h| h.norm()).collect(),
+                    exact,
                     frequencies_hz: s.frequencies_hz,
                 },
             );

@@ -55,7 +55,7 @@ pub struct ReplayReport {
 pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayReport, LiveError> {
     if !(options.rate.is_finite() && options.rate > 0.0) {
         return Err(LiveError::Invalid(format!(
-            "--rate must be positive, got {}",
+            "the playback rate must be a positive number, got {}",
             options.rate
         )));
     }

@@ -256,3 +256,37 @@ fn uncovered_sweeps(config: &Config, seconds: f64) -> Vec<String> {
         })
         .collect()
 }
+
+/// What the exact model says a recorded response is: the ZOH response of `config` at `rate_hz`
+/// from `input` to `sensor` at `frequencies_hz` (magnitudes), times the load cell's low-pass where
+/// `topic` is what a mount's load cell read (`/mount/force` of a mount with a `sensor:`). Returns
+/// the magnitudes and whether the load cell is in them.
+pub fn exact_response(
+    config: &Config,
+    rate_hz: f64,
+    input: &crate::config::Input,
+    sensor: &crate::sensor::Sensor,
+    topic: &str,
+    frequencies_hz: &[f64],
+) -> Result<(Vec<f64>, bool), crate::linear::LinearError> {
+    let exact = crate::engine::linear::DiscreteModel::new(
+        &crate::linear::LinearModel::new(config),
+        rate_hz,
+    )?
+    .frf(input, sensor, frequencies_hz)?;
+    let cell = match &sensor.location {
+        crate::sensor::Location::Mount(name) if topic == crate::bag::MOUNT_FORCE => config
+            .mounts
+            .iter()
+            .position(|m| &m.name == name && m.sensor.is_some()),
+        _ => None,
+    };
+    let cells = crate::sensor::LoadCells::new(config);
+    let gain = |f: f64| cell.map_or(1.0, |i| cells.gain(i, f, rate_hz));
+    let magnitude = exact
+        .iter()
+        .zip(frequencies_hz)
+        .map(|(h, f)| h.norm() * gain(*f))
+        .collect();
+    Ok((magnitude, cell.is_some()))
+}

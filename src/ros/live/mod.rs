@@ -192,8 +192,8 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     let factor = options.real_time_factor;
     if !(factor.is_finite() && factor > 0.0) || (!options.sim_time && factor != 1.0) {
         return Err(LiveError::Invalid(format!(
-            "--real-time-factor {factor}: must be a positive number, and other than 1 only with \
-             --sim-time (wall-clock stamps cannot run faster or slower than the wall clock)"
+            "a real-time factor of {factor}: must be a positive number, and other than 1 only with \
+             simulation time (wall-clock stamps cannot run faster or slower than the wall clock)"
         )));
     }
     let lockstep = match &options.lockstep {
@@ -422,14 +422,10 @@ fn lockstep_gate(
 ) -> Result<Lockstep, LiveError> {
     let invalid = |m: String| Err(LiveError::Invalid(format!("lock-step: {m}")));
     if !sim_time {
-        return invalid(
-            "it needs simulation time (--sim-time): its ticks are not the wall clock's".into(),
-        );
+        return invalid("it needs simulation time: its ticks are not the wall clock's".into());
     }
     if options.actuators.is_empty() {
-        return invalid(
-            "name the actuators whose controllers it waits for (--lockstep-actuator NAME)".into(),
-        );
+        return invalid("name the actuators whose controllers it waits for".into());
     }
     if options.delay_ticks == 0 {
         return invalid(
