@@ -4,6 +4,7 @@
 pub mod cdr;
 pub mod metadata;
 pub mod reader;
+pub mod recorder;
 pub mod recover;
 pub mod schema;
 pub mod writer;

@@ -6,11 +6,12 @@ use std::sync::Arc;
 
 use anyhow::Context;
 
+use mountsim::bag::recorder::MOTION_METADATA;
 use mountsim::bag::{recover::recover, Bag, BagError, ReadMode, RUN_METADATA};
 use mountsim::config::{read_text_file, yaml, Config, Excitation};
 use mountsim::engine::BodyMotion;
 use mountsim::engine::EngineKind;
-use mountsim::run::{peak_rss_mib, Ending, OfflineRun, MOTION_METADATA};
+use mountsim::run::{peak_rss_mib, Ending, OfflineRun};
 
 /// `--substeps N` or `--substeps auto`.
 #[derive(Debug, Clone, Copy)]

@@ -21,6 +21,7 @@ use self::inputs::Source;
 use self::outputs::{publish_samples, publish_static_frames, Outgoing, Outputs, PublisherContext};
 use self::stats::Histogram;
 use self::tick::{run_ticks, Lockstep, TickError, TickShared};
+use crate::bag::recorder::{Recorder, RecorderThread};
 use crate::config::Config;
 use crate::engine::{EngineKind, Sample};
 use crate::model::{BASE_FRAME, DRIVE_UNIT_FRAME};
@@ -30,7 +31,6 @@ use crate::rig::Rig;
 pub use crate::ros::node::LiveError;
 use crate::ros::node::{dds, wait_for_matches, wrench_subscription};
 use crate::ros::parameters::{self, RuntimeControls};
-use crate::run::{Recorder, RecorderThread};
 
 /// Settings of a live run.
 #[derive(Debug, Clone)]

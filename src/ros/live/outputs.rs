@@ -12,6 +12,7 @@ use ros2_client::{Node, Publisher, QosProfile};
 
 use super::stats::Histogram;
 use super::{Counters, LiveOptions};
+use crate::bag::recorder::RecorderThread;
 use crate::bag::{EXCITATION_APPLIED, MOUNT_FORCE, MOUNT_FORCE_IDEAL, TOTAL_FORCE};
 use crate::config::Config;
 use crate::engine::Sample;
@@ -22,7 +23,6 @@ use crate::ros::messages::{
     Transform, TransformStamped, Vector3, WrenchStamped,
 };
 use crate::ros::node::{dds, publisher, publisher_qos, wrench_publisher, LiveError};
-use crate::run::RecorderThread;
 
 /// Per-mount wrenches on one topic (frame_id = mount name) or on one topic per mount.
 struct MountTopics {
@@ -355,7 +355,7 @@ pub(super) fn publish_samples(
     }
     let motion = cx.motion.get().cloned().unwrap_or_default();
     let recorded = cx.recorder.map(|r| {
-        r.finish_with(crate::run::motion_record(&motion))
+        r.finish_with(crate::bag::recorder::motion_record(&motion))
             .map(|info| info.message_count)
             .map_err(|e| e.to_string())
     });
