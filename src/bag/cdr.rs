@@ -18,7 +18,7 @@ pub struct WrenchStamped<'a> {
 impl WrenchStamped<'_> {
     /// The header stamp in ns since the epoch (negative stamps clamp to 0).
     pub fn stamp_ns(&self) -> u64 {
-        (i64::from(self.sec) * 1_000_000_000 + i64::from(self.nanosec)).max(0) as u64
+        join_stamp(self.sec, self.nanosec)
     }
 }
 
@@ -37,7 +37,15 @@ pub enum CdrError {
     Stamp(u64),
 }
 
-/// Splits ns since the epoch into (sec, nanosec).
+/// ns since the epoch of a `builtin_interfaces/Time` (stamps before the epoch clamp to 0).
+pub fn join_stamp(sec: i32, nanosec: u32) -> u64 {
+    (i64::from(sec) * 1_000_000_000 + i64::from(nanosec)).max(0) as u64
+}
+
+/// The last stamp a `builtin_interfaces/Time` holds (its `int32 sec` ends in January 2038), ns.
+pub const MAX_STAMP_NS: u64 = i32::MAX as u64 * 1_000_000_000 + 999_999_999;
+
+/// Splits ns since the epoch into (sec, nanosec): an error beyond [`MAX_STAMP_NS`].
 pub fn split_stamp(stamp_ns: u64) -> Result<(i32, u32), CdrError> {
     let sec = i32::try_from(stamp_ns / 1_000_000_000).map_err(|_| CdrError::Stamp(stamp_ns))?;
     Ok((sec, (stamp_ns % 1_000_000_000) as u32))

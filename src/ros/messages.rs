@@ -1,5 +1,6 @@
 //! ROS 2 message types as serde structs, fields in `.msg` order (CDR is positional).
 
+use crate::bag::cdr::{join_stamp, split_stamp, MAX_STAMP_NS};
 use serde::{Deserialize, Serialize};
 
 use crate::excitation::Wrench as WrenchArray;
@@ -11,15 +12,16 @@ pub struct Time {
 }
 
 impl Time {
+    /// The stamp of `ns` since the epoch, as the bags write it ([`split_stamp`]). Beyond
+    /// [`MAX_STAMP_NS`] it holds the last representable stamp: runs whose stamps would go past it
+    /// are refused before they start (see `run_live`), so a published stamp never does.
     pub fn from_ns(ns: u64) -> Time {
-        Time {
-            sec: (ns / 1_000_000_000) as i32,
-            nanosec: (ns % 1_000_000_000) as u32,
-        }
+        let (sec, nanosec) = split_stamp(ns.min(MAX_STAMP_NS)).unwrap_or((i32::MAX, 999_999_999));
+        Time { sec, nanosec }
     }
 
     pub fn to_ns(self) -> u64 {
-        (i64::from(self.sec) * 1_000_000_000 + i64::from(self.nanosec)).max(0) as u64
+        join_stamp(self.sec, self.nanosec)
     }
 }
 

@@ -12,6 +12,7 @@ use ros2_client::{
 };
 
 use super::messages::WrenchStamped;
+use crate::bag::schema::WRENCH_STAMPED;
 
 /// Why the node could not run.
 #[derive(Debug, thiserror::Error)]
@@ -67,18 +68,26 @@ pub fn create_node(domain_id: u16, name: &str, options: NodeOptions) -> Result<N
         .map_err(dds)
 }
 
-/// A publisher of `package/msg/Type` on `namespace` + `topic` with `qos`.
+/// A ROS 2 type name as bags write it (`geometry_msgs/msg/WrenchStamped`), as DDS needs it.
+fn message_type(full: &str) -> Result<MessageTypeName, LiveError> {
+    let (package, name) = full
+        .split_once("/msg/")
+        .ok_or_else(|| LiveError::Invalid(format!("`{full}` is not a package/msg/Type name")))?;
+    Ok(MessageTypeName::new(package, name))
+}
+
+/// A publisher of `type_name` (`package/msg/Type`) on `namespace` + `topic` with `qos`.
 pub fn publisher<M: serde::Serialize>(
     node: &mut Node,
     namespace: &str,
     topic: &str,
-    (package, type_name): (&str, &str),
+    type_name: &str,
     qos: &QosProfile,
 ) -> Result<Publisher<M>, LiveError> {
     let t = node
         .create_topic(
             &topic_name(namespace, topic)?,
-            MessageTypeName::new(package, type_name),
+            message_type(type_name)?,
             qos,
         )
         .map_err(dds)?;
@@ -94,8 +103,6 @@ pub fn wrench_publisher(
     publisher(node, namespace, topic, WRENCH_STAMPED, &publisher_qos())
 }
 
-pub const WRENCH_STAMPED: (&str, &str) = ("geometry_msgs", "WrenchStamped");
-
 /// A WrenchStamped subscription on `namespace` + `topic`: best effort, so it matches reliable and
 /// best-effort publishers alike, with a history deep enough for bursts at 4 kHz.
 pub fn wrench_subscription(
@@ -109,7 +116,7 @@ pub fn wrench_subscription(
     let t = node
         .create_topic(
             &topic_name(namespace, topic)?,
-            MessageTypeName::new(WRENCH_STAMPED.0, WRENCH_STAMPED.1),
+            message_type(WRENCH_STAMPED)?,
             &qos,
         )
         .map_err(dds)?;

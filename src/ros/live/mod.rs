@@ -215,6 +215,17 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
         })
         .build()?;
     let mounts = rig.mounts();
+    let last_tick = options.duration_s.map_or(0, |d| (d * rate).round() as u64);
+    let last_stamp = rig
+        .stamp_ns(0)
+        .saturating_add(last_tick.saturating_mul(period_ns));
+    if last_stamp > crate::bag::cdr::MAX_STAMP_NS {
+        return Err(LiveError::Invalid(format!(
+            "the run's stamps would reach {last_stamp} ns, beyond what builtin_interfaces/Time holds \
+             ({} ns, January 2038): use simulation time",
+            crate::bag::cdr::MAX_STAMP_NS
+        )));
+    }
 
     // DDS.
     let controls = Arc::new(RuntimeControls::new(options.builtin_excitation));

@@ -109,7 +109,7 @@ impl Outputs {
                     node,
                     "",
                     "/clock",
-                    ("rosgraph_msgs", "Clock"),
+                    "rosgraph_msgs/msg/Clock",
                     &publisher_qos(),
                 )
             })
@@ -124,7 +124,7 @@ impl Outputs {
                 node,
                 ns,
                 "/diagnostics",
-                ("diagnostic_msgs", "DiagnosticArray"),
+                "diagnostic_msgs/msg/DiagnosticArray",
                 &publisher_qos(),
             )?,
             names,
@@ -171,7 +171,7 @@ pub(super) fn publish_static_frames(
         .reliability_reliable(WhenFull::Wait(Duration::from_millis(100)))
         .durability(Durability::TransientLocal)
         .history(History::KeepLast { depth: 1 });
-    let tf = publisher(node, "", "/tf_static", ("tf2_msgs", "TFMessage"), &qos)?;
+    let tf = publisher(node, "", "/tf_static", "tf2_msgs/msg/TFMessage", &qos)?;
     let frame = |child: &str, at: [f64; 3]| TransformStamped {
         header: Header {
             stamp: Time::from_ns(stamp_ns),
