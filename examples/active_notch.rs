@@ -24,18 +24,15 @@
 //! the first `--off` seconds, then on, and the reduction.
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-
-use futures::StreamExt;
 
 use mountsim::config::{Config, Excitation, Signal};
 use mountsim::engine::{EngineKind, Sample};
 use mountsim::rig::control::{Commands, Controller};
 use mountsim::rig::schedule::{Command, Target};
-use mountsim::ros::messages::WrenchStamped;
-use mountsim::ros::node::{create_node, next_within, wrench_publisher, wrench_subscription};
+use mountsim::ros::controller::{run_live, LiveControllerOptions};
 use mountsim::run::OfflineRun;
 
 struct Args {
@@ -323,46 +320,22 @@ fn offline(args: &Args) -> Result<(), String> {
 
 /// Over DDS, against a running `mountsim run`.
 fn live(args: &Args) -> Result<(), String> {
-    let (_, mount) = config_and_mount(args)?;
-    let err = |e: &dyn std::fmt::Debug| format!("{e:?}");
-    let mut node = create_node(
-        args.domain_id,
-        "active_notch",
-        ros2_client::NodeOptions::new().enable_rosout(false),
-    )
-    .map_err(|e| err(&e))?;
-    let subscription = wrench_subscription(&mut node, "", "/mount/force").map_err(|e| err(&e))?;
-    let actuator = format!("/mount/{}/actuator", args.mount);
-    let publisher = wrench_publisher(&mut node, "", &actuator).map_err(|e| err(&e))?;
-    let spinner = node.spinner().map_err(|e| err(&e))?;
-    std::thread::spawn(move || {
-        let _ = smol::block_on(spinner.spin());
-    });
+    let (config, mount) = config_and_mount(args)?;
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, Arc::clone(&stop)).map_err(|e| err(&e))?;
+        signal_hook::flag::register(signal, Arc::clone(&stop)).map_err(|e| e.to_string())?;
     }
-
+    let options = LiveControllerOptions {
+        domain_id: args.domain_id,
+        namespace: String::new(),
+        node_name: "active_notch".into(),
+        mounts: config.mounts.iter().map(|m| m.name.clone()).collect(),
+        silence: Duration::from_secs(20),
+    };
     let mut notch = Notch::new(args, mount);
-    // What a subscriber of /mount/force sees of one tick: this mount's wrench.
-    let mut sample = Sample::new(mount + 1);
-    let mut commands = Commands::new();
     let start = Instant::now();
-    let mut arrivals = subscription.async_stream().boxed().fuse();
-    smol::block_on(async {
-        while start.elapsed().as_secs_f64() < args.duration_s && !stop.load(Ordering::Relaxed) {
-            let next = next_within(&mut arrivals, Duration::from_millis(100)).await;
-            let Some(Ok((msg, _))) = next else { continue };
-            if msg.header.frame_id != args.mount {
-                continue;
-            }
-            sample.mounts[mount] = msg.to_array();
-            notch.on_sample(msg.header.stamp.to_ns(), &sample, &mut commands);
-            for c in commands.drain() {
-                let _ = publisher.publish(WrenchStamped::new(c.stamp_ns, &args.mount, &c.wrench));
-            }
-        }
-    });
+    let until = |_| start.elapsed().as_secs_f64() < args.duration_s;
+    run_live(&mut notch, &options, until, &stop).map_err(|e| e.to_string())?;
     println!("{}", notch.summary()?);
     Ok(())
 }

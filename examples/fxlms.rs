@@ -20,11 +20,10 @@
 //! order over the second half of the run-up. Live (the node with `--sim-time`, which repeats the
 //! run-up every duration + 1 s) it stays off for the first pass and compares it with the last.
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Duration;
 
-use futures::StreamExt;
 use nalgebra::Complex;
 
 use mountsim::config::{Config, Excitation, Input, Order, Signal};
@@ -34,8 +33,7 @@ use mountsim::excitation::{runup_revolutions, runup_speed};
 use mountsim::linear::LinearModel;
 use mountsim::rig::control::{Commands, Controller};
 use mountsim::rig::schedule::{Command, Target};
-use mountsim::ros::messages::WrenchStamped;
-use mountsim::ros::node::{create_node, next_within, wrench_publisher, wrench_subscription};
+use mountsim::ros::controller::{run_live, LiveControllerOptions};
 use mountsim::run::{OfflineRun, OFFLINE_EPOCH_NS};
 use mountsim::sensor::Sensor;
 
@@ -327,67 +325,46 @@ fn offline(args: &Args) -> Result<Vec<f64>, String> {
 /// Live: against `mountsim run b0 --sim-time --excitation <the run-up>`, over DDS.
 fn live(args: &Args) -> Result<Vec<f64>, String> {
     let config = config()?;
-    let err = |e: &dyn std::fmt::Debug| format!("{e:?}");
-    let mut node = create_node(
-        args.domain_id,
-        "fxlms",
-        ros2_client::NodeOptions::new().enable_rosout(false),
-    )
-    .map_err(|e| err(&e))?;
-    let subscription = wrench_subscription(&mut node, "", "/mount/force").map_err(|e| err(&e))?;
-    let publisher = wrench_publisher(&mut node, "", &format!("/mount/{MOUNT}/actuator"))
-        .map_err(|e| err(&e))?;
-    let spinner = node.spinner().map_err(|e| err(&e))?;
-    std::thread::spawn(move || {
-        let _ = smol::block_on(spinner.spin());
-    });
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, Arc::clone(&stop)).map_err(|e| err(&e))?;
+        signal_hook::flag::register(signal, Arc::clone(&stop)).map_err(|e| e.to_string())?;
     }
+    let options = LiveControllerOptions {
+        domain_id: args.domain_id,
+        namespace: String::new(),
+        node_name: "fxlms".into(),
+        mounts: config.mounts.iter().map(|m| m.name.clone()).collect(),
+        silence: Duration::from_secs(30),
+    };
     // The node repeats a run-up every duration + 1 s from stamp 0 (simulation time).
     let mut controller = OrderFxlms::new(&config, args, 0, Some(RUNUP_S + 1.0))?;
-    let mount = controller.mount;
-    let mut sample = Sample::new(mount + 1);
-    let mut commands = Commands::new();
-    let mut arrivals = subscription.async_stream().boxed().fuse();
-    let started = std::time::Instant::now();
-    let result = smol::block_on(async {
-        while !stop.load(Ordering::Relaxed) {
-            let next = next_within(&mut arrivals, Duration::from_millis(100)).await;
-            let Some(Ok((msg, _))) = next else {
-                if started.elapsed() > Duration::from_secs(30) && controller.mean.is_none() {
-                    return Err("no samples of mount_2 arrived: is `mountsim run b0 --sim-time` on this domain?".to_string());
-                }
-                continue;
-            };
-            if msg.header.frame_id != MOUNT {
-                continue;
-            }
-            let stamp = msg.header.stamp.to_ns();
-            if stamp > 1_000_000_000_000_000 {
-                return Err("the node stamps with the wall clock: start it with --sim-time (the run-up's phase is its simulation time)".into());
-            }
-            let (pass, _) = controller.phase_of(stamp);
-            if pass as u32 >= args.passes {
-                return Ok(());
-            }
-            // The first pass is the reference: control off.
-            controller.enabled = pass > 0;
-            sample.mounts[mount] = msg.to_array();
-            controller.on_sample(stamp, &sample, &mut commands);
-            for c in commands.drain() {
-                let _ = publisher.publish(WrenchStamped::new(c.stamp_ns, MOUNT, &c.wrench));
-            }
-        }
-        Ok(())
-    });
-    result?;
+    let mut wall_clock_stamps = false;
+    let until = |stamp: u64| {
+        wall_clock_stamps = stamp > 1_000_000_000_000_000;
+        !wall_clock_stamps && stamp < u64::from(args.passes) * ((RUNUP_S + 1.0) * 1e9) as u64
+    };
+    // Control stays off for the first pass: the reference.
+    let mut gated = FirstPassOff(&mut controller);
+    run_live(&mut gated, &options, until, &stop).map_err(|e| e.to_string())?;
+    if wall_clock_stamps {
+        return Err("the node stamps with the wall clock: start it with --sim-time (the run-up's phase is its simulation time)".into());
+    }
     let energy = &controller.energy;
     if energy.len() < 2 {
         return Err("fewer than two passes of the run-up were measured".into());
     }
     Ok(controller.removed(&energy[0], &energy[energy.len() - 1]))
+}
+
+/// The controller with its control off during the run-up's first pass.
+struct FirstPassOff<'a>(&'a mut OrderFxlms);
+
+impl Controller for FirstPassOff<'_> {
+    fn on_sample(&mut self, stamp: u64, sample: &Sample, commands: &mut Commands) {
+        let (pass, _) = self.0.phase_of(stamp);
+        self.0.enabled = pass > 0;
+        self.0.on_sample(stamp, sample, commands);
+    }
 }
 
 fn main() {

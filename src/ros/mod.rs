@@ -12,8 +12,10 @@
 //!   `ros2 param` sees, and the few writable ones reach the tick through atomics.
 //!
 //! [`node`] holds what every publisher here shares (topic names, QoS); [`replay`] republishes bags;
-//! [`echo`] is the loop-back controller that lets the node measure its closed loop.
+//! [`echo`] is the loop-back controller that lets the node measure its closed loop; [`controller`]
+//! runs a [`crate::rig::control::Controller`] against a live node.
 
+pub mod controller;
 pub mod echo;
 pub mod live;
 pub mod messages;
