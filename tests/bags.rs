@@ -458,6 +458,15 @@ fn bag_info_summarises() {
         text.contains("/mount/force") && text.contains("4000"),
         "{text}"
     );
+    // The rate is per frame id: one mount's 4 kHz, not the sum over the mounts.
+    let mounts = config("a1").mounts.len();
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("/mount/force "))
+        .unwrap();
+    let fields: Vec<&str> = line.split_whitespace().collect();
+    assert_eq!(fields[fields.len() - 2], mounts.to_string(), "{line}");
+    assert_eq!(fields[fields.len() - 1], "4000.0", "{line}");
     assert!(text.contains("messages:  8000"), "{text}");
 }
 

@@ -7,6 +7,7 @@ pub mod reader;
 pub mod recorder;
 pub mod recover;
 pub mod schema;
+pub mod summary;
 pub mod writer;
 
 use std::path::{Path, PathBuf};

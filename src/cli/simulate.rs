@@ -7,6 +7,7 @@ use std::sync::Arc;
 use anyhow::Context;
 
 use mountsim::bag::recorder::MOTION_METADATA;
+use mountsim::bag::summary::summarize;
 use mountsim::bag::{recover::recover, Bag, BagError, ReadMode, RUN_METADATA};
 use mountsim::config::{read_text_file, yaml, Config, Excitation};
 use mountsim::engine::BodyMotion;
@@ -504,21 +505,8 @@ pub fn report_damage(summaries: &[mountsim::bag::FileSummary], files: &[PathBuf]
 
 fn info(path: &std::path::Path, mode: ReadMode) -> anyhow::Result<()> {
     let bag = Bag::open(path)?;
-    let mut counts: std::collections::BTreeMap<String, (String, u64, u64, u64)> =
-        Default::default();
-    let summaries = bag.for_each_message_in(mode, |m| {
-        let entry = counts
-            .entry(m.topic().to_string())
-            .or_insert_with(|| (m.type_name().to_string(), 0, u64::MAX, 0));
-        entry.1 += 1;
-        entry.2 = entry.2.min(m.log_time);
-        entry.3 = entry.3.max(m.log_time);
-        Ok(())
-    })?;
-    report_damage(&summaries, &bag.files);
-    let start = counts.values().map(|c| c.2).min().unwrap_or(0);
-    let end = counts.values().map(|c| c.3).max().unwrap_or(0);
-    let duration = (end.saturating_sub(start)) as f64 * 1e-9;
+    let summary = summarize(&bag, mode)?;
+    report_damage(&summary.files, &bag.files);
     println!("bag:       {}", path.display());
     println!(
         "files:     {}",
@@ -528,7 +516,7 @@ fn info(path: &std::path::Path, mode: ReadMode) -> anyhow::Result<()> {
             .collect::<Vec<_>>()
             .join(", ")
     );
-    if let Some(first) = summaries.first() {
+    if let Some(first) = summary.files.first() {
         println!(
             "profile:   {} (written by {})",
             first.profile, first.library
@@ -551,29 +539,27 @@ fn info(path: &std::path::Path, mode: ReadMode) -> anyhow::Result<()> {
             print_motion(&motion);
         }
     }
-    println!("duration:  {duration:.6} s");
-    println!("messages:  {}", counts.values().map(|c| c.1).sum::<u64>());
+    println!("duration:  {:.6} s", summary.duration_s);
+    println!("messages:  {}", summary.messages);
     println!(
-        "{:<24} {:<36} {:>10} {:>12}",
-        "topic", "type", "count", "rate (Hz)"
+        "{:<24} {:<36} {:>10} {:>7} {:>12}",
+        "topic", "type", "count", "frames", "rate (Hz)"
     );
-    for (topic, (type_name, count, _, _)) in &counts {
-        let rate = if duration > 0.0 {
-            (*count as f64 - 1.0) / duration
-        } else {
-            0.0
-        };
-        println!("{topic:<24} {type_name:<36} {count:>10} {rate:>12.1}");
+    for (topic, t) in &summary.topics {
+        println!(
+            "{topic:<24} {:<36} {:>10} {:>7} {:>12.1}",
+            t.type_name,
+            t.count,
+            t.frames,
+            t.rate_hz(summary.duration_s)
+        );
     }
-    if let Some(info) = &bag.info {
-        if info.message_count != counts.values().map(|c| c.1).sum::<u64>() {
-            println!(
-                "warning: metadata.yaml says {} messages",
-                info.message_count
-            );
+    match &bag.info {
+        Some(info) if info.message_count != summary.messages => {
+            println!("warning: metadata.yaml says {} messages", info.message_count)
         }
-    } else {
-        println!("warning: no metadata.yaml (ros2 bag play needs one: run `mountsim bag recover` to rebuild one)");
+        Some(_) => {}
+        None => println!("warning: no metadata.yaml (ros2 bag play needs one: run `mountsim bag recover` to rebuild one)"),
     }
     Ok(())
 }

@@ -299,14 +299,20 @@ impl Rig {
         let mut on_unit = Vector6::from(applied);
         for a in self.actuators.iter_mut() {
             let mut w = Vector6::zeros();
+            let mut acting = false;
             if self.gain != 0.0 && !a.excitation.is_silent() {
                 w += self.gain * Vector6::from(a.excitation.sample(source_tick));
+                acting = true;
             }
             if let Some(held) = a.held.advance(tick, now_ns, self.stale_ticks) {
                 w += Vector6::from(*held);
+                acting = true;
             }
             a.in_force = w;
-            on_unit += a.on_unit * w;
+            // An idle actuator costs nothing (most runs have no actuator input at all).
+            if acting {
+                on_unit += a.on_unit * w;
+            }
         }
         self.engine.step(&on_unit.into(), &mut self.sample)?;
         self.sample.applied = applied;
