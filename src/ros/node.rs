@@ -18,7 +18,7 @@ use crate::bag::schema::WRENCH_STAMPED;
 #[derive(Debug, thiserror::Error)]
 pub enum LiveError {
     #[error("ROS 2 / DDS: {0}")]
-    Dds(String),
+    Dds(#[source] Box<dyn std::error::Error + Send + Sync>),
     #[error(transparent)]
     Engine(#[from] crate::engine::EngineError),
     #[error(transparent)]
@@ -56,8 +56,9 @@ pub fn wait_for_matches(
     }
 }
 
-pub fn dds(e: impl std::fmt::Debug) -> LiveError {
-    LiveError::Dds(format!("{e:?}"))
+/// A ROS 2 / DDS error, its cause kept.
+pub fn dds(e: impl std::error::Error + Send + Sync + 'static) -> LiveError {
+    LiveError::Dds(Box::new(e))
 }
 
 /// A node on its own DDS participant in `domain_id`.
