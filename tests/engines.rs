@@ -358,3 +358,24 @@ fn a_diverging_run_stops_with_the_body_and_time() {
         "no NaN leaves the engine"
     );
 }
+
+#[test]
+fn the_bench_layouts_hold_and_the_mode_error_measure_tells_the_engines_apart() {
+    let base = config("b0");
+    for count in [2, 3, 4, 6, 8] {
+        let layout = mountsim::design::ring_layout(&base, count);
+        let checked = Config::from_yaml_str(&layout.to_yaml(), "ring layout").unwrap();
+        assert_eq!(checked.mounts.len(), count);
+        assert!(LinearModel::new(&checked).modes().is_ok(), "{count} mounts");
+    }
+    let linear = LinearModel::new(&base);
+    let mut exact = LinearEngine::new(&linear, RATE).unwrap();
+    let e = mountsim::engine::identify::mode_error(&mut exact, &linear).unwrap();
+    assert!(e.all < 1e-8, "the exact engine: {e:?}");
+    let mut rapier = RapierEngine::new(&linear, RATE, base.simulation.substeps).unwrap();
+    let e = mountsim::engine::identify::mode_error(&mut rapier, &linear).unwrap();
+    assert!(
+        e.mounts > 1e-5 && e.mounts < 1e-3,
+        "rapier at its substeps: {e:?}"
+    );
+}

@@ -415,6 +415,13 @@ fn best_time(
     Ok(best)
 }
 
+/// The worst mount-mode error of `engine` on `config` (its configured substeps).
+fn mode_error(config: &Config, engine: EngineKind) -> anyhow::Result<f64> {
+    let mut built = mountsim::engine::build(engine, config, Some(config.simulation.substeps))?;
+    let linear = mountsim::linear::LinearModel::new(config);
+    Ok(mountsim::engine::identify::mode_error(built.as_mut(), &linear)?.mounts)
+}
+
 /// Peak RSS (MiB) that a child `mountsim` reports for these arguments.
 fn child_peak_rss(args: &[&str]) -> anyhow::Result<f64> {
     let exe = std::env::current_exe()?;
@@ -450,11 +457,13 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
         }
     );
     println!(
-        "{:<8} {:>9} {:>13} {:>13} {:>14} {:>22} {:>22}",
+        "{:<8} {:>9} {:>13} {:>14} {:>13} {:>14} {:>14} {:>22} {:>22}",
         "config",
         "substeps",
         "rapier (×RT)",
+        "rapier modes",
         "linear (×RT)",
+        "linear modes",
         "linear/rapier",
         "rapier rec. wall/CPU",
         "linear rec. wall/CPU"
@@ -482,6 +491,11 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
             args.repeat,
         )?;
         pin_to_one_core(true);
+        let (rapier_modes, linear_modes) = (
+            mode_error(&config, EngineKind::Rapier)?,
+            mode_error(&config, EngineKind::Linear)?,
+        );
+
         let cost = |with: (f64, f64), without: (f64, f64)| {
             format!(
                 "{:+.1}% / {:+.1}%",
@@ -490,20 +504,52 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
             )
         };
         println!(
-            "{:<8} {:>9} {:>13.1} {:>13.0} {:>14.1} {:>22} {:>22}",
+            "{:<8} {:>9} {:>13.1} {:>13.3}% {:>13.0} {:>13.1e}% {:>14.1} {:>22} {:>22}",
             config.name,
             config.simulation.substeps,
             args.seconds / rapier.0,
+            100.0 * rapier_modes,
             args.seconds / linear.0,
+            100.0 * linear_modes,
             rapier.0 / linear.0,
             cost(rapier_rec, rapier),
             cost(linear_rec, linear),
         );
     }
     println!(
-        "(rec.: extra wall time / extra CPU time of recording every tick as a bag, the writer on its own \
-         thread, relative to the same run without)"
+        "(modes: the worst mount-mode frequency error of the engine's own one-step map, identified by \
+         finite differences, against the exact model; rec.: extra wall time / extra CPU time of \
+         recording every tick as a bag, the writer on its own thread, relative to the same run without)"
     );
+
+    let base = super::load(Some("b0"))?;
+    println!(
+        "\ncost against the number of mounts (b0's unit and mount on a ring of N, {} s per run, best of {}):",
+        args.seconds, args.repeat
+    );
+    println!(
+        "{:>7} {:>13} {:>14} {:>13} {:>14} {:>16}",
+        "mounts",
+        "rapier (×RT)",
+        "rapier modes",
+        "linear (×RT)",
+        "µs/tick rapier",
+        "µs/tick linear"
+    );
+    for count in [2, 3, 4, 6, 8] {
+        let config = mountsim::design::ring_layout(&base, count);
+        let rapier = best_time(&config, EngineKind::Rapier, args.seconds, None, args.repeat)?;
+        let linear = best_time(&config, EngineKind::Linear, args.seconds, None, args.repeat)?;
+        let ticks = args.seconds * config.simulation.rate_hz;
+        println!(
+            "{count:>7} {:>13.1} {:>13.3}% {:>13.0} {:>14.2} {:>16.3}",
+            args.seconds / rapier.0,
+            100.0 * mode_error(&config, EngineKind::Rapier)?,
+            args.seconds / linear.0,
+            1e6 * rapier.0 / ticks,
+            1e6 * linear.0 / ticks,
+        );
+    }
 
     if args.quick {
         return Ok(());

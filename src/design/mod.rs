@@ -133,3 +133,31 @@ impl MountGeometry {
         density * area * self.length
     }
 }
+
+/// `base` with its mounts replaced by `count` copies of its first mount on an ellipse around the
+/// drive unit's centre of mass (semi-axes 0.32 m and 0.28 m, 0.1 m below it, starting 0.3 rad off
+/// the x axis so no layout is mirror-symmetric): layouts of any size for scaling studies. The
+/// bushings' rotational stiffness is raised to at least 5 kN·m/rad, so that two mounts (a line)
+/// also hold the unit's rotation about it.
+pub fn ring_layout(base: &crate::config::Config, count: usize) -> crate::config::Config {
+    let mut config = base.clone();
+    let mut template = base.mounts[0].clone();
+    for bushing in [&mut template.base_bushing, &mut template.unit_bushing] {
+        let k = &mut bushing.stiffness;
+        for v in [&mut k.rx, &mut k.ry, &mut k.rz] {
+            *v = v.max(5e3);
+        }
+    }
+    let c = base.drive_unit.center_of_mass;
+    config.name = format!("{}_{count}_mounts", base.name);
+    config.mounts = (0..count)
+        .map(|i| {
+            let phi = 0.3 + 2.0 * PI * i as f64 / count as f64;
+            let mut m = template.clone();
+            m.name = format!("mount_{}", i + 1);
+            m.position = [c[0] + 0.32 * phi.cos(), c[1] + 0.28 * phi.sin(), c[2] - 0.1];
+            m
+        })
+        .collect();
+    config
+}

@@ -53,3 +53,41 @@ pub fn modes(a: &DMatrix<f64>, h: f64) -> Vec<DiscreteMode> {
     modes.sort_by(|x, y| x.frequency_hz.total_cmp(&y.frequency_hz));
     modes
 }
+
+/// How far an engine's own modes are from the exact model's, relative.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModeError {
+    /// Worst over the modes a mount ring carries most of (the highest, the hardest to integrate).
+    pub mounts: f64,
+    /// Worst over every mode.
+    pub all: f64,
+}
+
+/// The modes of `engine`'s identified step map against the exact ones of `linear` (paired in
+/// ascending order; the engine must have been built from the same configuration).
+pub fn mode_error(
+    engine: &mut dyn Engine,
+    linear: &crate::linear::LinearModel,
+) -> Result<ModeError, EngineError> {
+    let h = engine.period();
+    let identified = modes(&step_map(engine, 1e-7)?, h);
+    let exact = linear
+        .modes()
+        .map_err(|e| EngineError::Model(e.to_string()))?;
+    let unit = &linear.model.bodies[crate::model::DRIVE_UNIT].name;
+    let mut error = ModeError {
+        mounts: 0.0,
+        all: 0.0,
+    };
+    for (m, e) in identified.iter().zip(&exact) {
+        let relative = (m.frequency_hz - e.frequency_hz).abs() / e.frequency_hz;
+        error.all = error.all.max(relative);
+        if !e.label.starts_with(unit.as_str()) {
+            error.mounts = error.mounts.max(relative);
+        }
+    }
+    if identified.len() != exact.len() {
+        error.all = f64::INFINITY;
+    }
+    Ok(error)
+}
