@@ -51,7 +51,9 @@ def resident_kib(pid: int) -> int:
 
 
 def finish(node: subprocess.Popen, timeout: float = 60) -> str:
+    """The node's stdout once it ended well; its stderr stays in `node.stderr_text` for diagnoses."""
     out, err = node.communicate(timeout=timeout)
+    node.stderr_text = err
     assert node.returncode == 0, f"mountsim failed: {err}"
     return out
 

@@ -80,7 +80,9 @@ def test_fastdds_readers_with_the_qos_ros2_topic_echo_chooses_match_and_read_the
     out = finish(node)
     print("echo QoS: " + "; ".join(f"{name}: {lost(r)} lost, {received(r)} received" for name, r in results))
     for name, r in results:
-        assert set(r["frames"]) == {"mount_1", "mount_2", "mount_3"}, f"{name}: {r}"
+        # Seen once in CI (not reproduced since): the reliable reader received nothing at all while
+        # the best-effort one beside it did. The node's log says whether it matched that reader.
+        assert set(r["frames"]) == {"mount_1", "mount_2", "mount_3"}, f"{name}: {r}; node log: {node.stderr_text[-3000:]}"
         assert all(f["out_of_order"] == 0 for f in r["frames"].values()), f"{name}: {r}"
         assert lost(r) < 0.15 * (lost(r) + received(r)), f"{name}: {r}"
     assert_node_kept_its_schedule(out)
