@@ -203,7 +203,9 @@ int publish(const Options& o, DomainParticipant* participant) {
         std::fprintf(stderr, "no reader matched\n");
         return 1;
     }
-    std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    // Matched on this side; the node's best-effort reader drops what comes before it has matched
+    // this writer on its side (CI once lost the first samples with 200 ms here).
+    std::this_thread::sleep_for(std::chrono::milliseconds(1000));
     long long total = static_cast<long long>(o.seconds * o.rate), sent = 0;
     auto start = std::chrono::steady_clock::now();
     for (long long i = 0; i < total; ++i) {
