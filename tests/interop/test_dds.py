@@ -100,6 +100,13 @@ def test_every_mount_force_arrives_at_4_khz_without_loss(reliability):
         messages = collect(reader, 10.0)
     finally:
         out = finish(node)
+    # Everything to the node's last tick: a keep-all reader holds what it has not taken yet, so the
+    # count does not depend on how far the node's publishing was behind the wall clock when a
+    # 10 s window closed (CI once saw it 77 ms behind, which cost a window 309 samples, none lost).
+    deadline = time.monotonic() + 3
+    while time.monotonic() < deadline:
+        messages.extend(take(reader))
+        time.sleep(0.05)
     by_frame = {}
     for m in messages:
         assert all(math.isfinite(v) for v in wrench(m)), "no NaN"
@@ -109,8 +116,8 @@ def test_every_mount_force_arrives_at_4_khz_without_loss(reliability):
         stamps.sort()
         steps = {b - a for a, b in zip(stamps, stamps[1:])}
         assert steps == {PERIOD_NS}, f"{frame}: stamp steps {sorted(steps)[:5]} (a gap is a lost sample)"
-        # 10 s at 4 kHz, give or take the edges of the window.
-        assert len(stamps) >= 39_000, f"{frame}: {len(stamps)} samples in 10 s"
+        # A 16 s run, less at most 6 s before the reader's first sample: at least 10 s at 4 kHz.
+        assert len(stamps) >= 40_000, f"{frame}: {len(stamps)} contiguous samples"
     assert "0 dropped" in out and ", 0 undelivered" in out, out
 
 
