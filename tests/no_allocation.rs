@@ -50,9 +50,9 @@ fn allocations() -> u64 {
 }
 
 const SUBSTEPS: u32 = 8;
-const TICKS: u64 = 1000;
 
-fn allocations_in_steps(engine: EngineKind) -> u64 {
+/// b0 with a noisy, filtered load cell on mount_1.
+fn b0_with_a_load_cell() -> mountsim::config::Config {
     let mut config = builtin("b0").unwrap().unwrap();
     config.mounts[0].sensor = Some(LoadCell {
         bandwidth_hz: Some(800.0),
@@ -62,6 +62,12 @@ fn allocations_in_steps(engine: EngineKind) -> u64 {
         },
         bias: ForceTorque::default(),
     });
+    config
+}
+const TICKS: u64 = 1000;
+
+fn allocations_in_steps(engine: EngineKind) -> u64 {
+    let config = b0_with_a_load_cell();
     let mut engine = build(engine, &config, Some(SUBSTEPS)).unwrap();
     let mut cells = LoadCells::new(&config);
     let mut sample = Sample::new(engine.mounts());
@@ -114,15 +120,7 @@ impl Controller for Busy {
 /// A rig with a load cell, an actuator signal in its excitation, an external excitation input and
 /// a controller in the loop (commands applied on arrival and scheduled ahead).
 fn allocations_in_rig_ticks(engine: EngineKind) -> u64 {
-    let mut config = builtin("b0").unwrap().unwrap();
-    config.mounts[0].sensor = Some(LoadCell {
-        bandwidth_hz: Some(800.0),
-        noise_std: ForceTorque {
-            force: 0.1,
-            torque: 0.0,
-        },
-        bias: ForceTorque::default(),
-    });
+    let mut config = b0_with_a_load_cell();
     config.excitation.push(Excitation {
         component: "mount_3.actuator.force.y".parse().unwrap(),
         signal: Signal::Sine {
