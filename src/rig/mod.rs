@@ -17,6 +17,7 @@ pub mod schedule;
 
 use nalgebra::{Matrix6, Vector6};
 
+pub use self::schedule::Scheduled;
 use self::schedule::{Command, Held, Refusal, Target};
 use crate::config::{Config, Signal};
 use crate::engine::{self, BodyMotion, Engine, EngineError, EngineKind, Sample};
@@ -181,15 +182,6 @@ pub struct Rig {
     sample: Sample,
 }
 
-/// What became of a command.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Scheduled {
-    /// It applies from the next tick stepped.
-    Now,
-    /// It waits for the tick its stamp names.
-    Ahead,
-}
-
 impl Rig {
     /// A rig of `config` on the rapier engine at the configuration's substeps, no external inputs.
     pub fn builder(config: &Config) -> RigBuilder<'_> {
@@ -265,16 +257,7 @@ impl Rig {
             Target::Actuator(i) => self.actuators.get_mut(i).map(|a| &mut a.held),
         }
         .ok_or(Refusal::UnknownTarget)?;
-        let ahead = command.stamp_ns > now_ns && command.stamp_ns - now_ns <= self.horizon_ns;
-        if held.take(command, self.tick, now_ns, self.horizon_ns) {
-            Ok(if ahead {
-                Scheduled::Ahead
-            } else {
-                Scheduled::Now
-            })
-        } else {
-            Err(Refusal::ScheduleFull)
-        }
+        held.take(command, self.tick, now_ns, self.horizon_ns)
     }
 
     /// Steps one tick and returns its sample (what the sensors publish).

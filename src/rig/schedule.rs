@@ -25,6 +25,15 @@ pub struct Command {
     pub wrench: Wrench,
 }
 
+/// What became of a command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Scheduled {
+    /// It applies from the next tick stepped.
+    Now,
+    /// It waits for the tick its stamp names.
+    Ahead,
+}
+
 /// Why a command was refused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum Refusal {
@@ -83,18 +92,24 @@ impl Held {
     }
 
     /// Takes a message at tick `tick` whose stamp is `now_ns`: stamped at or before it (or beyond
-    /// the horizon: another clock), it applies now; otherwise it waits for its tick. Returns
-    /// `false` if it could not be queued (the queue is full; it is dropped).
-    pub fn take(&mut self, command: &Command, tick: u64, now_ns: u64, horizon_ns: u64) -> bool {
+    /// the horizon: another clock), it applies now; otherwise it waits for its tick. A full queue
+    /// refuses it (it is dropped).
+    pub fn take(
+        &mut self,
+        command: &Command,
+        tick: u64,
+        now_ns: u64,
+        horizon_ns: u64,
+    ) -> Result<Scheduled, Refusal> {
         if command.stamp_ns <= now_ns || command.stamp_ns - now_ns > horizon_ns {
             self.apply(command.wrench, tick);
-            true
+            Ok(Scheduled::Now)
         } else if self.pending.len() < self.pending.capacity() {
             // Within capacity: VecDeque does not reallocate, so the tick never allocates here.
             self.pending.push_back((command.stamp_ns, command.wrench));
-            true
+            Ok(Scheduled::Ahead)
         } else {
-            false
+            Err(Refusal::ScheduleFull)
         }
     }
 
@@ -137,19 +152,27 @@ mod tests {
         let mut held = Held::new();
         let at = |tick: u64| 1_000_000_000 + tick * period;
         // Stamped in the past: applies at this tick.
-        assert!(held.take(&input(at(3), 1.0), 5, at(5), 1_000_000_000));
+        assert!(held
+            .take(&input(at(3), 1.0), 5, at(5), 1_000_000_000)
+            .is_ok());
         assert_eq!(
             held.advance(5, at(5), 100),
             Some(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
         );
         // Stamped for tick 8 and tick 9: nothing changes before.
-        assert!(held.take(&input(at(8), 2.0), 6, at(6), 1_000_000_000));
-        assert!(held.take(&input(at(9) - 1, 3.0), 6, at(6), 1_000_000_000));
+        assert!(held
+            .take(&input(at(8), 2.0), 6, at(6), 1_000_000_000)
+            .is_ok());
+        assert!(held
+            .take(&input(at(9) - 1, 3.0), 6, at(6), 1_000_000_000)
+            .is_ok());
         assert_eq!(held.advance(7, at(7), 100).unwrap()[0], 1.0);
         assert_eq!(held.advance(8, at(8), 100).unwrap()[0], 2.0);
         assert_eq!(held.advance(9, at(9), 100).unwrap()[0], 3.0);
         // A stamp from another clock (far ahead) does not wait forever.
-        assert!(held.take(&input(u64::MAX / 2, 4.0), 10, at(10), 1_000_000_000));
+        assert!(held
+            .take(&input(u64::MAX / 2, 4.0), 10, at(10), 1_000_000_000)
+            .is_ok());
         assert_eq!(held.advance(10, at(10), 100).unwrap()[0], 4.0);
         // Stale after the timeout.
         assert_eq!(held.advance(111, at(111), 100), None);
@@ -160,9 +183,12 @@ mod tests {
         let mut held = Held::new();
         let capacity = held.pending.capacity();
         for i in 0..capacity as u64 {
-            assert!(held.take(&input(10 + i, 0.0), 0, 0, u64::MAX));
+            assert!(held.take(&input(10 + i, 0.0), 0, 0, u64::MAX).is_ok());
         }
-        assert!(!held.take(&input(1_000_000, 0.0), 0, 0, u64::MAX));
+        assert_eq!(
+            held.take(&input(1_000_000, 0.0), 0, 0, u64::MAX),
+            Err(Refusal::ScheduleFull)
+        );
         assert_eq!(held.pending.capacity(), capacity);
     }
 }
