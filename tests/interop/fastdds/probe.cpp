@@ -29,6 +29,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <map>
+#include <mutex>
 #include <string>
 #include <thread>
 
@@ -104,6 +105,47 @@ struct Frame {
     long long count = 0, missing = 0, first = -1, last = -1, out_of_order = 0;
 };
 
+// What the reader's own DDS says happened to it (matches, QoS refusals, samples lost or
+// rejected), with seconds since the reader was created: printed with the JSON line, so that a
+// test that fails shows whether Fast DDS itself lost the match or the samples.
+class Events : public DataReaderListener {
+public:
+    explicit Events(double t0) : t0_(t0) {}
+    void on_subscription_matched(DataReader*, const SubscriptionMatchedStatus& s) override {
+        add("matched current " + std::to_string(s.current_count) + " (" + std::to_string(s.current_count_change) + ")");
+    }
+    void on_requested_incompatible_qos(DataReader*, const RequestedIncompatibleQosStatus& s) override {
+        add("incompatible qos policy " + std::to_string(s.last_policy_id));
+    }
+    void on_sample_lost(DataReader*, const SampleLostStatus& s) override {
+        if (s.total_count_change > 0 && lost_reports_++ < 20) add("sample lost, total " + std::to_string(s.total_count));
+    }
+    void on_sample_rejected(DataReader*, const SampleRejectedStatus& s) override {
+        if (rejected_reports_++ < 20) add("sample rejected, reason " + std::to_string(s.last_reason) + ", total " + std::to_string(s.total_count));
+    }
+    void on_liveliness_changed(DataReader*, const LivelinessChangedStatus& s) override {
+        add("liveliness alive " + std::to_string(s.alive_count) + " not alive " + std::to_string(s.not_alive_count));
+    }
+    std::string json() {
+        std::lock_guard<std::mutex> lock(mutex_);
+        std::string out = "[";
+        for (size_t i = 0; i < events_.size(); ++i) out += (i ? ", \"" : "\"") + events_[i] + "\"";
+        return out + "]";
+    }
+
+private:
+    void add(const std::string& what) {
+        char at[32];
+        std::snprintf(at, sizeof at, "%.3f s: ", now_s() - t0_);
+        std::lock_guard<std::mutex> lock(mutex_);
+        events_.push_back(at + what);
+    }
+    double t0_;
+    int lost_reports_ = 0, rejected_reports_ = 0;
+    std::mutex mutex_;
+    std::vector<std::string> events_;
+};
+
 int subscribe(const Options& o, DomainParticipant* participant) {
     TypeSupport type(o.type == "Wrench_" ? static_cast<TopicDataType*>(new gm::Wrench_PubSubType())
                                           : static_cast<TopicDataType*>(new gm::WrenchStamped_PubSubType()));
@@ -119,7 +161,12 @@ int subscribe(const Options& o, DomainParticipant* participant) {
         qos.history().kind = KEEP_LAST_HISTORY_QOS;
         qos.history().depth = o.depth;
     }
-    DataReader* reader = subscriber->create_datareader(topic, qos);
+    Events events(now_s());
+    // Loss is what best effort means, and a callback per lost sample costs its receive thread.
+    StatusMask mask = StatusMask::subscription_matched() << StatusMask::requested_incompatible_qos()
+                      << StatusMask::liveliness_changed();
+    if (o.reliable) mask << StatusMask::sample_lost() << StatusMask::sample_rejected();
+    DataReader* reader = subscriber->create_datareader(topic, qos, &events, mask);
     if (reader == nullptr) {
         std::fprintf(stderr, "could not create the reader\n");
         return 1;
@@ -173,7 +220,8 @@ int subscribe(const Options& o, DomainParticipant* participant) {
                     comma ? ", " : "", name.c_str(), f.count, f.missing, f.out_of_order, f.first, f.last);
         comma = true;
     }
-    std::printf("}}\n");
+    reader->set_listener(nullptr);
+    std::printf("}, \"events\": %s}\n", events.json().c_str());
     std::fflush(stdout);
     return 0;
 }
