@@ -11,9 +11,11 @@ keep-all reliable readers, one of each implementation, which must lose nothing w
 drops nothing, refuses nothing and hands every tick to DDS within 100 ms of its wake-up.
 """
 
+import contextlib
 import json
 import shutil
 import signal
+import socket
 import subprocess
 import time
 
@@ -65,8 +67,9 @@ def test_fastdds_readers_with_the_qos_ros2_topic_echo_chooses_match_and_read_the
     """Reliable keep-last 10 (echo against a reliable publisher) and best effort keep-last 5
     (`--qos-profile sensor_data`), counted from 1 s after their first sample. At 12 000 samples
     a second a keep-last 10 (5) reader must take each sample within 0.8 (0.4) ms or its own history
-    replaces it, which on this shared 2-core machine costs it about 2 % (5–8 %): a DDS rule of the
-    reader's QoS, the same with the unpatched rustdds (measured, see the README), never
+    replaces it, which on this shared 2-core machine costs it 2–5 % (5–15 %, varying from day to
+    day): a DDS rule of the reader's QoS, the same with the unpatched rustdds (measured, see the
+    README), never
     a sample the node failed to send (it counts none undelivered). A keep-all reader is lossless
     (the other tests)."""
     domain = 51
@@ -80,11 +83,14 @@ def test_fastdds_readers_with_the_qos_ros2_topic_echo_chooses_match_and_read_the
     out = finish(node)
     print("echo QoS: " + "; ".join(f"{name}: {lost(r)} lost, {received(r)} received" for name, r in results))
     for name, r in results:
-        # Seen once in CI (not reproduced since): the reliable reader received nothing at all while
-        # the best-effort one beside it did. The node's log says whether it matched that reader.
+        # CI saw the reliable reader receive nothing (or its first 10 samples only) about once in
+        # ten runs: a probe held the node's default data port, so its ACKNACKs never reached the
+        # node (fixed; test_repair_reaches_the_node_when_its_default_port_was_taken). The probe's
+        # own DDS events and the node's log say what happened if it comes back.
         assert set(r["frames"]) == {"mount_1", "mount_2", "mount_3"}, f"{name}: {r}; node log: {node.stderr_text[-3000:]}"
         assert all(f["out_of_order"] == 0 for f in r["frames"].values()), f"{name}: {r}"
-        assert lost(r) < 0.15 * (lost(r) + received(r)), f"{name}: {r}"
+        share = 0.15 if name.startswith("reliable") else 0.25
+        assert lost(r) < share * (lost(r) + received(r)), f"{name}: {r}"
     assert_node_kept_its_schedule(out)
 
 
@@ -153,39 +159,79 @@ def test_one_reader_never_costs_the_others_a_sample(implementation, disruption):
         assert json.loads(other_out)["received"] == 0
 
 
+@contextlib.contextmanager
+def dropping_udp(one_in: int):
+    """Drops one in `one_in` UDP packets in the namespace while the block runs (nftables)."""
+    nft = shutil.which("nft")
+    if not nft:
+        pytest.fail("nft (Debian nftables) is needed for the lossy-link tests; .ci/test installs it")
+    table = "mountsim_lossy"
+    subprocess.run([nft, "add", "table", "inet", table], check=True)
+    try:
+        subprocess.run([nft, f"add chain inet {table} in {{ type filter hook input priority 0; }}"], check=True)
+        subprocess.run([nft, f"add rule inet {table} in meta l4proto udp numgen random mod {one_in} 0 drop"],
+                       check=True)
+        yield
+    finally:
+        subprocess.run([nft, "delete", "table", "inet", table], check=False)
+
+
+def test_repair_reaches_the_node_when_its_default_port_was_taken():
+    """Another participant on the host holds the user-traffic port the RTPS formula gives the
+    node's participant id (a startup race CI hit once in ~10 runs: a Fast DDS reader that started
+    with the node took it). The node then listens on another port; its writers must announce that
+    one, or every reader's ACKNACKs go to the other process and nothing is ever repaired (the
+    reliable depth-10 echo reader stalled after its first 10 samples). With 1 % of packets
+    dropped, a keep-all Cyclone reader must still be repaired to a lossless stream."""
+    domain = 62
+    squatters = []
+    # The user-traffic ports of participant ids 0-3 (RTPS 9.6.1.1: 7400 + 250 d + 11 + 2 id), the
+    # discovery ports left free: the node keeps id 0 and cannot have its data port.
+    for participant_id in range(4):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("0.0.0.0", 7400 + 250 * domain + 11 + 2 * participant_id))
+        squatters.append(s)
+    try:
+        node = start_node(domain, "b0", "--duration", "7")
+        time.sleep(0.5)
+        reader = probe("cyclone", domain, "sub", "--keep-all", "--seconds", "4")
+        time.sleep(1.0)
+        with dropping_udp(one_in=100):
+            r = result(reader)
+        out = finish(node)
+    finally:
+        for s in squatters:
+            s.close()
+    assert_node_kept_its_schedule(out)
+    assert_healthy("keep-all Cyclone reader beside a taken port", r, 3.5)
+
+
 def test_on_a_lossy_link_reliable_readers_lose_nothing_and_the_tick_keeps_time():
     """10 % of UDP packets dropped in the namespace (nftables; this kernel has no netem) from 2.5 s
     on. The node keeps its tick and sends everything (unpatched, it stalled 4.9 s and dropped
-    11 513 ticks here). Fast DDS readers that can hold what waits for repair (keep-all, or
-    keep-last 10 000) are repaired to a lossless stream; a keep-last 10 reader loses what its own
-    history cannot hold meanwhile, and best effort loses what the link loses.
+    11 513 ticks here). Readers that can hold what waits for repair (keep-all, or keep-last
+    10 000), Fast DDS and Cyclone DDS alike, are repaired to a lossless stream; a keep-last 10
+    reader loses what its own history cannot hold meanwhile, and best effort loses what the link
+    loses.
 
-    The Cyclone keep-all reader is not kept whole: it asks for repair only after its NackDelay
-    (100 ms by default) and an ACKNACK can name only the 256 sequence numbers after the first one
-    missing, so its in-order frontier advances at most ~2 560 samples a second against the
-    stream's 12 000, until the writer's 16 384-sample history has moved past what it still needs
-    (with NackDelay 5 ms its loss halves). Its figure is bounded here and printed."""
-    nft = shutil.which("nft")
-    if not nft:
-        pytest.fail("nft (Debian nftables) is needed for the lossy-link test; .ci/test installs it")
+    The Cyclone keep-all reader lost 25-38 % here before the writer's repair was changed
+    (vendor/rustdds/UPSTREAM.md): it keeps at most 128 samples out of order and then asks for
+    everything again, 128 per ACKNACK, and 8 KiB repair rounds answered that slower than the
+    stream's 12 000 samples/s."""
     domain = 61
-    node = start_node(domain, "b0", "--duration", "11")
+    # Five reliable readers catching up on repair load both cores: the tick runs as a real-time
+    # user would run it (SCHED_FIFO, CI is root), so that its lateness measures DDS, not them.
+    node = start_node(domain, "b0", "--duration", "11", "--rt-priority", "50")
     time.sleep(0.5)
     healthy = healthy_readers(domain)
     echo = probe("fastdds", domain, "sub", "--depth", "10", "--seconds", str(HEALTHY_S))
     sensor = probe("fastdds", domain, "sub", "--best-effort", "--depth", "5", "--seconds", str(HEALTHY_S))
     deep = probe("fastdds", domain, "sub", "--depth", "10000", "--seconds", str(HEALTHY_S))
     time.sleep(2.0)
-    table = "mountsim_lossy"
-    subprocess.run([nft, "add", "table", "inet", table], check=True)
-    try:
-        subprocess.run([nft, f"add chain inet {table} in {{ type filter hook input priority 0; }}"], check=True)
-        subprocess.run([nft, f"add rule inet {table} in meta l4proto udp numgen random mod 10 0 drop"], check=True)
+    with dropping_udp(one_in=10):
         results = [(impl, result(p)) for impl, p in healthy]
         others = {"reliable depth 10": result(echo), "best effort depth 5": result(sensor),
                   "reliable depth 10000": result(deep)}
-    finally:
-        subprocess.run([nft, "delete", "table", "inet", table], check=False)
     out = finish(node)
     n = assert_node_kept_its_schedule(out)
     print(f"lossy link: node {n}; healthy {[(i, lost(r), r['max_arrival_gap_ms']) for i, r in results]}; "
@@ -193,6 +239,7 @@ def test_on_a_lossy_link_reliable_readers_lose_nothing_and_the_tick_keeps_time()
                       for k, r in others.items()))
     fastdds, cyclone = (r for _, r in results)
     assert_healthy("keep-all Fast DDS reader", fastdds, HEALTHY_S - 0.5)
+    # Its in-order delivery waits up to ~1.2 s for repair, so its window ends further behind.
+    assert_healthy("keep-all Cyclone reader", cyclone, HEALTHY_S - 1.5)
     assert_healthy("reliable depth 10000", others["reliable depth 10000"], HEALTHY_S - 0.5)
-    assert received(cyclone) > 0.4 * (received(cyclone) + lost(cyclone)), cyclone
     assert n["lateness_max_us"] < 50_000, out
