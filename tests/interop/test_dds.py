@@ -68,7 +68,7 @@ def stamp(msg) -> int:
 
 def take(reader) -> list:
     """Data samples only: a writer going away also delivers lifecycle (invalid) samples."""
-    return [s for s in reader.take(N=10_000) if hasattr(s, "header") or hasattr(s, "node_entities_info_seq")]
+    return [s for s in reader.take(N=10_000) if any(hasattr(s, f) for f in ("header", "clock", "node_entities_info_seq"))]
 
 
 def collect(reader, seconds: float, first_timeout: float = 20.0) -> list:
@@ -114,8 +114,12 @@ def test_every_mount_force_arrives_at_4_khz_without_loss(reliability):
     assert set(by_frame) == {"mount_1", "mount_2", "mount_3"}
     for frame, stamps in by_frame.items():
         stamps.sort()
-        steps = {b - a for a, b in zip(stamps, stamps[1:])}
-        assert steps == {PERIOD_NS}, f"{frame}: stamp steps {sorted(steps)[:5]} (a gap is a lost sample)"
+        missing = [(b - a) // PERIOD_NS - 1 for a, b in zip(stamps, stamps[1:]) if b - a != PERIOD_NS]
+        where = [(i, a + PERIOD_NS) for i, (a, b) in enumerate(zip(stamps, stamps[1:])) if b - a != PERIOD_NS]
+        assert not missing, (
+            f"{frame}: {sum(missing)} lost (a gap is a lost sample): after sample index and from stamp "
+            f"{where[:5]}, first stamp {stamps[0]}; the node said: {out.strip()[-600:]}"
+        )
         # A 16 s run, less at most 6 s before the reader's first sample: at least 10 s at 4 kHz.
         assert len(stamps) >= 40_000, f"{frame}: {len(stamps)} contiguous samples"
     assert "0 dropped" in out and ", 0 undelivered" in out, out
@@ -499,7 +503,7 @@ def collect_all(readers: dict, seconds: float, first_timeout: float = 20.0) -> d
     while end is None or time.monotonic() < end:
         got = False
         for key, reader in readers.items():
-            batch = [s for s in reader.take(N=10_000) if hasattr(s, "header") or hasattr(s, "clock")]
+            batch = take(reader)
             received[key].extend(batch)
             got = got or bool(batch)
         if got and end is None:
@@ -523,6 +527,11 @@ def test_per_mount_topics_and_sim_time_on_clock():
         got = collect_all(readers, 3.0)
     finally:
         finish(node)
+    # Everything to the node's last tick (keep-all readers hold it), so the count does not depend on
+    # how far the node's publishing was behind the wall clock when the 3 s window closed.
+    for name, reader in readers.items():
+        while batch := take(reader):
+            got[name].extend(batch)
     assert got["shared"] == [], "with --per-mount-topics nothing goes to /mount/force"
     clock = sorted(c.clock.sec * 1_000_000_000 + c.clock.nanosec for c in got["clock"])
     assert clock and clock[-1] < 7_000_000_000, "sim time starts at 0"
