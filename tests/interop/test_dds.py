@@ -71,6 +71,16 @@ def take(reader) -> list:
     return [s for s in reader.take(N=10_000) if any(hasattr(s, f) for f in ("header", "clock", "node_entities_info_seq"))]
 
 
+def drain(reader, seconds: float = 3.0) -> list:
+    """What a keep-all reader still holds or receives over `seconds`, once its writer has ended."""
+    received = []
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        received.extend(take(reader))
+        time.sleep(0.05)
+    return received
+
+
 def collect(reader, seconds: float, first_timeout: float = 20.0) -> list:
     """Everything the reader receives over `seconds` after its first sample."""
     deadline = time.monotonic() + first_timeout
@@ -103,10 +113,7 @@ def test_every_mount_force_arrives_at_4_khz_without_loss(reliability):
     # Everything to the node's last tick: a keep-all reader holds what it has not taken yet, so the
     # count does not depend on how far the node's publishing was behind the wall clock when a
     # 10 s window closed (CI once saw it 77 ms behind, which cost a window 309 samples, none lost).
-    deadline = time.monotonic() + 3
-    while time.monotonic() < deadline:
-        messages.extend(take(reader))
-        time.sleep(0.05)
+    messages.extend(drain(reader))
     by_frame = {}
     for m in messages:
         assert all(math.isfinite(v) for v in wrench(m)), "no NaN"
@@ -114,11 +121,12 @@ def test_every_mount_force_arrives_at_4_khz_without_loss(reliability):
     assert set(by_frame) == {"mount_1", "mount_2", "mount_3"}
     for frame, stamps in by_frame.items():
         stamps.sort()
-        missing = [(b - a) // PERIOD_NS - 1 for a, b in zip(stamps, stamps[1:]) if b - a != PERIOD_NS]
-        where = [(i, a + PERIOD_NS) for i, (a, b) in enumerate(zip(stamps, stamps[1:])) if b - a != PERIOD_NS]
-        assert not missing, (
-            f"{frame}: {sum(missing)} lost (a gap is a lost sample): after sample index and from stamp "
-            f"{where[:5]}, first stamp {stamps[0]}; the node said: {out.strip()[-600:]}"
+        # Each gap: after which sample, from which stamp, how many lost.
+        gaps = [(i, a + PERIOD_NS, (b - a) // PERIOD_NS - 1)
+                for i, (a, b) in enumerate(zip(stamps, stamps[1:])) if b - a != PERIOD_NS]
+        assert not gaps, (
+            f"{frame}: {sum(n for _, _, n in gaps)} lost (a gap is a lost sample): (index, stamp, lost) "
+            f"{gaps[:5]}, first stamp {stamps[0]}; the node said: {out.strip()[-600:]}"
         )
         # A 16 s run, less at most 6 s before the reader's first sample: at least 10 s at 4 kHz.
         assert len(stamps) >= 40_000, f"{frame}: {len(stamps)} contiguous samples"
@@ -530,8 +538,7 @@ def test_per_mount_topics_and_sim_time_on_clock():
     # Everything to the node's last tick (keep-all readers hold it), so the count does not depend on
     # how far the node's publishing was behind the wall clock when the 3 s window closed.
     for name, reader in readers.items():
-        while batch := take(reader):
-            got[name].extend(batch)
+        got[name].extend(drain(reader))
     assert got["shared"] == [], "with --per-mount-topics nothing goes to /mount/force"
     clock = sorted(c.clock.sec * 1_000_000_000 + c.clock.nanosec for c in got["clock"])
     assert clock and clock[-1] < 7_000_000_000, "sim time starts at 0"
