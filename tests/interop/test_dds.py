@@ -315,6 +315,21 @@ def test_undecodable_inputs_are_rejected_counted_and_logged_briefly():
     assert rss_growth < 10_000, f"resident memory grew by {rss_growth} KiB"
 
 
+def test_a_publisher_of_another_type_on_an_input_topic_is_not_matched():
+    """DDS matches endpoints on topic *and* type. Cyclone and Fast DDS refuse from their side;
+    rustdds matched on the topic name alone, on both sides (vendor/rustdds/UPSTREAM.md item 2),
+    so another rustdds program's messages of another type arrived as undecodable input. Node A
+    listens for excitation on /clock, where node B publishes rosgraph_msgs/Clock at the tick rate:
+    nothing of B's may reach A. (Either side's check is enough between two patched nodes.)"""
+    domain = 42
+    node_b = start_node(domain, "b0", "--duration", "6", "--namespace", "/b", "--sim-time")
+    node_a = start_node(domain, "b0", "--duration", "4", "--no-excitation", "--excitation-topic", "/clock")
+    out_a = finish(node_a)
+    out_b = finish(node_b)
+    assert " 16000 ticks" in out_a and " 24000 ticks" in out_b, (out_a, out_b)
+    assert "inputs 0 accepted, 0 rejected, 0 dropped" in out_a, out_a
+
+
 def test_an_actuator_step_shows_in_that_mounts_transmitted_force(tmp_path):
     domain = 16
     bag = tmp_path / "actuator"
