@@ -5,7 +5,6 @@ with metadata.yaml. Run through `.ci/test`, which builds mountsim and sets MOUNT
 """
 
 import math
-import os
 import signal
 import subprocess
 import time
@@ -18,16 +17,10 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
+from live_node import PERIOD_NS, mountsim
+
 REPO = Path(__file__).resolve().parents[2]
 REFERENCE_BAG = REPO / "bags" / "b0_chirp_3s"
-PERIOD_NS = 250_000
-
-
-def mountsim() -> str:
-    binary = os.environ.get("MOUNTSIM_BIN")
-    if not binary or not Path(binary).exists():
-        pytest.fail("MOUNTSIM_BIN must name the mountsim binary (run these tests through .ci/test)")
-    return binary
 
 
 def run(*args: str) -> subprocess.CompletedProcess:
