@@ -30,6 +30,7 @@ use std::time::{Duration, Instant};
 
 use mountsim::config::{Config, Excitation, Signal};
 use mountsim::engine::{EngineKind, Sample};
+use mountsim::linear::LinearModel;
 use mountsim::rig::control::{Commands, Controller};
 use mountsim::rig::schedule::{Command, Target};
 use mountsim::ros::controller::{run_live, LiveControllerOptions};
@@ -263,7 +264,9 @@ impl Controller for Notch {
 }
 
 fn config_and_mount(args: &Args) -> Result<(Config, usize), String> {
-    let config = Config::resolve(&args.config).map_err(|e| e.to_string())?;
+    let config = Config::resolve(&args.config)
+        .and_then(|config| LinearModel::solvable(config, &args.config))
+        .map_err(|e| e.to_string())?;
     let mount = config
         .mounts
         .iter()

@@ -240,3 +240,42 @@ fn errors_are_messages_not_panics() {
     .unwrap();
     assert!(stderr.contains("stiffness"), "{stderr}");
 }
+
+#[test]
+fn every_command_refuses_a_model_nothing_holds() {
+    // Every field is sound, but nothing resists the mounts' rotations: the model's own check,
+    // which runs apart from the field checks, must still stop each command that takes a config.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("loose.yaml");
+    let text = include_str!("../launch_configs/b0.yaml").replacen(
+        "rx: 200.0, ry: 200.0, rz: 200.0",
+        "rx: 0.0, ry: 0.0, rz: 0.0",
+        1,
+    );
+    std::fs::write(&path, text).unwrap();
+    let config = path.to_str().unwrap();
+    let bag = dir.path().join("bag");
+    for args in [
+        &["check", config][..],
+        &["modes", config],
+        &["frf", config],
+        &[
+            "run",
+            config,
+            "--offline",
+            "--duration",
+            "0.01",
+            "--record",
+            bag.to_str().unwrap(),
+        ],
+    ] {
+        let out = mountsim(args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} accepted a loose model");
+        assert!(
+            stderr.contains("unconstrained") && stderr.contains("loose.yaml"),
+            "{args:?}: {stderr}"
+        );
+    }
+    assert!(!bag.exists(), "a refused run left a recording");
+}

@@ -3,6 +3,7 @@
 use std::path::Path;
 
 use mountsim::config::{builtin, builtin_names, Config, ConfigError};
+use mountsim::linear::LinearModel;
 
 #[test]
 fn every_launch_config_loads_and_matches_its_builtin() {
@@ -13,7 +14,9 @@ fn every_launch_config_loads_and_matches_its_builtin() {
         if path.extension().is_some_and(|e| e == "yaml")
             && path.file_stem().is_some_and(|s| s != "mount_sim_params")
         {
-            let config = Config::load(&path).unwrap_or_else(|e| panic!("{e}"));
+            let config = Config::load(&path)
+                .and_then(|config| LinearModel::solvable(config, "launch config"))
+                .unwrap_or_else(|e| panic!("{e}"));
             assert_eq!(
                 Some(config.name.as_str()),
                 path.file_stem().and_then(|s| s.to_str())
@@ -46,6 +49,22 @@ fn reject(from: &str, to: &str) -> ConfigError {
     let text = BASE.replacen(from, to, 1);
     match Config::from_yaml_str(&text, "edited.yaml") {
         Ok(_) => panic!("accepted a config with `{from}` → `{to}`"),
+        Err(e) => e,
+    }
+}
+
+/// Applies a textual edit to b0 whose every field is sound, and returns the error the model's own
+/// check ([`LinearModel::solvable`]) must then give.
+fn reject_model(from: &str, to: &str) -> ConfigError {
+    assert!(
+        BASE.contains(from),
+        "test edit `{from}` not found in b0.yaml"
+    );
+    let text = BASE.replacen(from, to, 1);
+    let config = Config::from_yaml_str(&text, "edited.yaml")
+        .unwrap_or_else(|e| panic!("the fields of `{from}` → `{to}` are sound, yet: {e}"));
+    match LinearModel::solvable(config, "edited.yaml") {
+        Ok(_) => panic!("the model accepted `{from}` → `{to}`"),
         Err(e) => e,
     }
 }
@@ -142,7 +161,7 @@ fn unknown_key() {
 #[test]
 fn unconstrained_model() {
     // Without rotational stiffness nothing holds the ring's rotations.
-    let e = reject(
+    let e = reject_model(
         "rx: 200.0, ry: 200.0, rz: 200.0",
         "rx: 0.0, ry: 0.0, rz: 0.0",
     );
@@ -287,7 +306,7 @@ fn a_name_must_be_a_string() {
 fn a_mass_matrix_that_floating_point_cannot_factor_is_named_by_validation() {
     // Principal moments 2e-12 and 1e6 kg·m² in a rotated frame: each check passes on its own, yet
     // the modes' Cholesky factorisation fails; `check` used to call this valid.
-    let e = reject(
+    let e = reject_model(
         "inertia: &ring_inertia {xx: 7.0e-4, yy: 7.0e-4, zz: 1.0e-3}",
         "inertia: &ring_inertia {xx: 2.0e-12, yy: 1.0e6, zz: 1.0e6}\n    orientation_deg: [30.0, 40.0, 50.0]",
     );

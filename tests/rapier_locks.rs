@@ -7,6 +7,7 @@ use mountsim::config::Excitation as ExcitationEntry;
 use mountsim::config::{builtin, Component, Config, Dof, Gravity, Signal};
 use mountsim::engine::{build, EngineKind, Sample};
 use mountsim::excitation::Excitation;
+use mountsim::linear::LinearModel;
 
 mod common;
 use common::Rng;
@@ -174,8 +175,10 @@ fn random_layout(rng: &mut Rng) -> Option<(Config, Component)> {
     .map(|(c, _)| c)
     .collect();
     let input = free[rng.below(free.len())].parse().unwrap();
-    // Validated as a file would be (this also rejects a model nothing holds).
-    let config = Config::from_yaml_str(&config.to_yaml(), "random layout").ok()?;
+    // Validated as a file would be, and a model nothing holds is refused.
+    let config = Config::from_yaml_str(&config.to_yaml(), "random layout")
+        .and_then(|config| LinearModel::solvable(config, "random layout"))
+        .ok()?;
     Some((config, input))
 }
 

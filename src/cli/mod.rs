@@ -10,7 +10,7 @@ mod sweep;
 use clap::{Parser, Subcommand};
 
 use mountsim::config::{builtin_names, Config, Input, DEFAULT_MODEL};
-use mountsim::linear::Damping;
+use mountsim::linear::{Damping, LinearModel};
 use mountsim::sensor::Sensor;
 
 /// Drive unit on massive rubber mounts: modes, frequency responses, mount design, time-domain runs
@@ -136,7 +136,11 @@ pub struct DesignArgs {
 }
 
 fn load(spec: Option<&str>) -> anyhow::Result<Config> {
-    Ok(Config::resolve_or_default(spec)?)
+    let config = Config::resolve_or_default(spec)?;
+    Ok(LinearModel::solvable(
+        config,
+        spec.unwrap_or(DEFAULT_MODEL),
+    )?)
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {

@@ -12,6 +12,7 @@ use mountsim::bag::{recover::recover, Bag, BagError, ReadMode, RUN_METADATA};
 use mountsim::config::{read_text_file, yaml, Config, Excitation};
 use mountsim::engine::BodyMotion;
 use mountsim::engine::EngineKind;
+use mountsim::linear::LinearModel;
 use mountsim::run::{peak_rss_mib, Ending, OfflineRun};
 
 /// `--substeps N` or `--substeps auto`.
@@ -147,7 +148,8 @@ fn effective_config(args: &RunArgs) -> anyhow::Result<Config> {
         config.simulation.rate_hz = rate;
     }
     // Validate the edited configuration exactly as a file would be.
-    Ok(Config::from_yaml_str(&config.to_yaml(), "command line")?)
+    let config = Config::from_yaml_str(&config.to_yaml(), "command line")?;
+    Ok(LinearModel::solvable(config, "command line")?)
 }
 
 /// Each body's largest motion, and a warning where the small-motion assumption breaks.

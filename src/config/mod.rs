@@ -629,7 +629,9 @@ impl ConfigError {
 }
 
 impl Config {
-    /// Parses and validates YAML text. `origin` (a file name or `built-in b0`) prefixes every error.
+    /// Parses YAML text and checks every field. `origin` (a file name or `built-in b0`) prefixes
+    /// every error. Whether the model the fields describe can be solved (nothing left free to
+    /// move at 0 Hz) is the model's check: [`crate::linear::LinearModel::solvable`].
     pub fn from_yaml_str(text: &str, origin: &str) -> Result<Config, ConfigError> {
         let config: Config = yaml::from_str(text).map_err(|e| ConfigError::Parse {
             origin: origin.to_string(),

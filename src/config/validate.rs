@@ -436,11 +436,5 @@ pub(super) fn validate(config: &Config) -> Vec<FieldError> {
         }
     }
 
-    // The model-level check needs every number sound: only run it on an otherwise clean file.
-    if check.errors.is_empty() {
-        if let Some(error) = crate::linear::LinearModel::unconstrained(config) {
-            check.errors.push(error);
-        }
-    }
     check.errors
 }

@@ -14,7 +14,7 @@ mod statics;
 
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, Matrix6xX, Rotation3, Vector3, Vector6};
 
-use crate::config::{Config, Dof, FieldError, Input};
+use crate::config::{Config, ConfigError, Dof, FieldError, Input};
 use crate::model::{arm_map, wrench_shift, Anchor, Model, DRIVE_UNIT};
 use crate::sensor::{Location, Sensor};
 
@@ -307,6 +307,20 @@ impl LinearModel {
         self.coordinates
             .iter()
             .position(|c| c.body == body && c.dof == dof)
+    }
+
+    /// `config` (whose fields [`Config::from_yaml_str`] has checked) if its exact model can be
+    /// solved; else an error from `origin` naming the field to fix. Every configuration from a
+    /// user goes through this before an engine sees it: the field checks live with the
+    /// configuration, this one with the model it needs, so neither module depends on the other.
+    pub fn solvable(config: Config, origin: &str) -> Result<Config, ConfigError> {
+        match LinearModel::unconstrained(&config) {
+            None => Ok(config),
+            Some(error) => Err(ConfigError::Invalid {
+                origin: origin.to_string(),
+                errors: vec![error],
+            }),
+        }
     }
 
     /// When the configuration leaves a rigid-body motion unresisted, the field to fix and why.

@@ -8,6 +8,7 @@ use crate::bag::cdr::decode_wrench_stamped;
 use crate::bag::schema::WRENCH_STAMPED;
 use crate::bag::{Bag, BagError, FileSummary, ReadMode, RUN_METADATA};
 use crate::config::{Component, Config, Signal as ExcitationSignal};
+use crate::linear::LinearModel;
 
 /// One scalar signal in a bag: a component of the WrenchStamped messages on a topic, optionally only
 /// those with a given frame_id (the per-mount messages share `/mount/force`).
@@ -55,6 +56,9 @@ pub enum FftError {
     #[error("{0}")]
     Signals(String),
 }
+
+/// Where an overlay's model comes from, in its errors.
+const ORIGIN: &str = "the bag's embedded configuration";
 
 /// Pending samples waiting for their partner are bounded: two signals whose stamps never meet
 /// are an error, not a memory leak.
@@ -205,7 +209,9 @@ pub fn welch_from_bag(
     let rate_hz = 1e9 / step as f64;
     let mut warnings = Vec::new();
     let config = match config_yaml {
-        Some(text) => match Config::from_yaml_str(&text, "the bag's embedded configuration") {
+        Some(text) => match Config::from_yaml_str(&text, ORIGIN)
+            .and_then(|config| LinearModel::solvable(config, ORIGIN))
+        {
             Ok(config) => Some(config),
             Err(e) => {
                 warnings.push(format!("no model overlay: {e}"));
