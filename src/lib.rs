@@ -8,7 +8,8 @@
 //! [`rig`] (the plant, one tick: engine, inputs, actuators, sensors; controllers in its loop) →
 //! [`run`] and [`ros`] (offline runs; the live ROS 2 node) → [`bag`] (rosbag2 MCAP recordings) →
 //! [`spectrum`] and [`report`] (FFT, peaks, bands, CSV, plots,
-//! the paper reproduced). [`design`] retunes mounts and sweeps designs.
+//! the paper reproduced). [`design`] retunes mounts and sweeps designs; [`measure`] watches a
+//! mountsim process from outside for the benchmarks.
 
 pub mod bag;
 pub mod config;
@@ -16,6 +17,7 @@ pub mod design;
 pub mod engine;
 pub mod excitation;
 pub mod linear;
+pub mod measure;
 pub mod model;
 pub mod report;
 pub mod rig;

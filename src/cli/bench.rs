@@ -10,6 +10,7 @@ use std::sync::atomic::AtomicBool;
 
 use mountsim::config::Config;
 use mountsim::engine::EngineKind;
+use mountsim::measure::{peak_rss, watch, PrivateNetwork, Watched};
 use mountsim::run::OfflineRun;
 
 #[derive(Debug, clap::Args)]
@@ -49,39 +50,6 @@ enum Loop {
     Loopback,
     /// `mountsim loopback` on mount_1, the node in lock-step with it at this delay.
     Lockstep(u32),
-}
-
-/// ((thread name, tid), CPU seconds) of every thread of a process, from /proc.
-fn thread_cpu(pid: u32) -> Vec<((String, String), f64)> {
-    // SAFETY: sysconf has no preconditions.
-    let ticks = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
-    let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
-        return Vec::new();
-    };
-    tasks
-        .filter_map(|t| t.ok())
-        .filter_map(|t| {
-            let stat = std::fs::read_to_string(t.path().join("stat")).ok()?;
-            let name = stat.split('(').nth(1)?.split(')').next()?.to_string();
-            let tid = t.file_name().to_string_lossy().into_owned();
-            let rest: Vec<&str> = stat.rsplit(')').next()?.split_whitespace().collect();
-            // Fields 14 and 15 of stat (utime, stime) are 11 and 12 after the name.
-            let cpu = rest.get(11)?.parse::<f64>().ok()? + rest.get(12)?.parse::<f64>().ok()?;
-            Some(((name, tid), cpu / ticks))
-        })
-        .collect()
-}
-
-fn rss_mib(pid: u32) -> Option<f64> {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let kib: f64 = status
-        .lines()
-        .find(|l| l.starts_with("VmRSS:"))?
-        .split_whitespace()
-        .nth(1)?
-        .parse()
-        .ok()?;
-    Some(kib / 1024.0)
 }
 
 /// The live node for a while, measured from outside. As root it runs in a private network namespace
@@ -127,16 +95,12 @@ fn bare_timer_floor(seconds: f64) -> (f64, f64, f64, f64) {
 /// What one live run printed and how it looked from outside.
 struct LiveMeasurement {
     report: serde_json::Value,
-    /// CPU seconds per thread name, over `wall` seconds.
-    cpu: std::collections::BTreeMap<String, f64>,
-    wall: f64,
-    /// Resident memory 5 s in and at the end, MiB.
-    rss: Option<(f64, f64)>,
+    watched: Watched,
 }
 
-/// Runs `mountsim run` for `seconds` with recording (and `loopback`: a loop-back controller on
-/// mount_1 beside it), measuring the node's threads from /proc. As root in a private network
-/// namespace (loopback only), so the benchmark's DDS traffic stays on this machine.
+/// Runs `mountsim run` for `seconds` with recording (and, closing the loop, a loop-back
+/// controller on mount_1 beside it), measuring the node's threads from /proc. As root in a
+/// private network namespace (loopback only), so the benchmark's DDS traffic stays on this machine.
 fn live_run(seconds: f64, closed: Loop) -> anyhow::Result<LiveMeasurement> {
     let scratch = tempfile::tempdir()?;
     let bag = scratch.path().join("live");
@@ -158,36 +122,17 @@ fn live_run(seconds: f64, closed: Loop) -> anyhow::Result<LiveMeasurement> {
             "'{exe}' loopback --mount mount_1 --ahead {ahead} --duration {controller_s} >/dev/null 2>&1 & "
         )
     };
+    // `sh -c … exec` runs the node in place: the watched pid is the node's own.
     let script = format!(
         "{controller}exec '{exe}' run --duration {seconds} --record '{}' --json{lockstep}",
         bag.display()
     );
-    let namespace = format!("mountsim-bench-{}", std::process::id());
-    // SAFETY: getuid has no preconditions.
-    let isolated = unsafe { libc::getuid() } == 0
-        && Command::new("ip")
-            .args(["netns", "add", &namespace])
-            .status()
-            .is_ok_and(|s| s.success());
-    let mut command = if isolated {
-        let _ = Command::new("ip")
-            .args([
-                "netns",
-                "exec",
-                &namespace,
-                "sh",
-                "-c",
-                "ip link set lo up multicast on && ip route add 224.0.0.0/4 dev lo",
-            ])
-            .status();
-        let mut c = Command::new("ip");
-        c.args(["netns", "exec", &namespace, "sh", "-c", &script]);
-        c
-    } else {
-        let mut c = Command::new("sh");
-        c.args(["-c", &script]);
-        c
+    let network = PrivateNetwork::create("bench");
+    let mut command = match &network {
+        Some(network) => network.command("sh"),
+        None => Command::new("sh"),
     };
+    command.args(["-c", &script]);
     println!(
         "\nlive run of the default model for {seconds} s with publishing and recording{}{}",
         match closed {
@@ -196,57 +141,22 @@ fn live_run(seconds: f64, closed: Loop) -> anyhow::Result<LiveMeasurement> {
             Loop::Lockstep(d) =>
                 format!(" in lock-step (delay {d} tick) with a loop-back controller on mount_1"),
         },
-        if isolated {
+        if network.is_some() {
             " (in a private network namespace)"
         } else {
             ""
         }
     );
-    let mut child = command
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::null())
-        .spawn()?;
-    // The node's own pid (`ip netns exec` and `sh -c … exec` both exec in place: the same pid).
-    let pid = child.id();
-    let started = std::time::Instant::now();
-    let (mut first_rss, mut last_rss) = (None, None);
-    // Per thread the largest CPU time seen: threads end (and leave /proc) before the process does.
-    let mut per_thread: std::collections::BTreeMap<(String, String), f64> = Default::default();
-    while child.try_wait()?.is_none() {
-        std::thread::sleep(std::time::Duration::from_millis(500));
-        if let Some(r) = rss_mib(pid) {
-            if started.elapsed().as_secs_f64() > 5.0 && first_rss.is_none() {
-                first_rss = Some(r);
-            }
-            last_rss = Some(r);
-        }
-        for (name, seconds) in thread_cpu(pid) {
-            let entry = per_thread.entry(name).or_insert(0.0);
-            *entry = entry.max(seconds);
-        }
-    }
-    let wall = started.elapsed().as_secs_f64();
-    let mut out = String::new();
-    if let Some(mut stdout) = child.stdout.take() {
-        std::io::Read::read_to_string(&mut stdout, &mut out)?;
-    }
-    if isolated {
-        let _ = Command::new("ip")
-            .args(["netns", "del", &namespace])
-            .status();
-    }
-    let report = serde_json::from_str(&out)
-        .with_context(|| format!("the live run printed no report: {out}"))?;
-    let mut cpu = std::collections::BTreeMap::new();
-    for ((name, _), seconds) in per_thread {
-        *cpu.entry(name).or_insert(0.0) += seconds;
-    }
-    Ok(LiveMeasurement {
-        report,
-        cpu,
-        wall,
-        rss: first_rss.zip(last_rss),
-    })
+    let watched = watch(command, std::time::Duration::from_millis(500))?;
+    anyhow::ensure!(
+        watched.status.success(),
+        "the live run failed ({}): {}",
+        watched.status,
+        watched.stderr.trim()
+    );
+    let report = serde_json::from_str(&watched.stdout)
+        .with_context(|| format!("the live run printed no report: {}", watched.stdout))?;
+    Ok(LiveMeasurement { report, watched })
 }
 
 impl LiveMeasurement {
@@ -293,18 +203,22 @@ impl LiveMeasurement {
 
     fn print_resources(&self) {
         println!("CPU per thread of the node (% of one core; threads of one name summed):");
-        for (name, seconds) in &self.cpu {
-            if seconds / self.wall > 0.001 {
-                println!("  {name:<16} {:>6.1} %", 100.0 * seconds / self.wall);
+        for (name, seconds) in &self.watched.cpu_s {
+            if seconds / self.watched.wall_s > 0.001 {
+                println!(
+                    "  {name:<16} {:>6.1} %",
+                    100.0 * seconds / self.watched.wall_s
+                );
             }
         }
         let share = |names: &[&str]| -> f64 {
-            self.cpu
+            self.watched
+                .cpu_s
                 .iter()
                 .filter(|(n, _)| names.iter().any(|p| n.starts_with(p)))
                 .map(|(_, s)| s)
                 .sum::<f64>()
-                / self.wall
+                / self.watched.wall_s
         };
         println!(
             "  {:<16} {:>6.1} %  (publishing + recording: publisher, recorder, RustDDS; target < 30 %)",
@@ -314,9 +228,9 @@ impl LiveMeasurement {
         println!(
             "  {:<16} {:>6.1} %",
             "all",
-            100.0 * self.cpu.values().sum::<f64>() / self.wall
+            100.0 * self.watched.cpu_s.values().sum::<f64>() / self.watched.wall_s
         );
-        if let Some((a, b)) = self.rss {
+        if let Some((a, b)) = self.watched.rss_mib {
             println!("resident memory: {a:.1} MiB after 5 s, {b:.1} MiB at the end (target < 100 MiB, flat)");
         }
     }
@@ -422,23 +336,14 @@ fn mode_error(config: &Config, engine: EngineKind) -> anyhow::Result<f64> {
     Ok(mountsim::engine::identify::mode_error(built.as_mut(), &linear)?.mounts)
 }
 
-/// Peak RSS (MiB) that a child `mountsim` reports for these arguments.
+/// Peak resident memory (MiB) of a separate `mountsim` process with these arguments, as the
+/// kernel accounted it.
 fn child_peak_rss(args: &[&str]) -> anyhow::Result<f64> {
-    let exe = std::env::current_exe()?;
-    let out = Command::new(exe).args(args).output()?;
-    anyhow::ensure!(
-        out.status.success(),
-        "mountsim {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8_lossy(&out.stdout);
-    text.lines()
-        .find_map(|l| {
-            l.strip_prefix("peak RSS ")
-                .and_then(|r| r.split_whitespace().next())
-                .and_then(|v| v.parse().ok())
-        })
-        .ok_or_else(|| anyhow::anyhow!("mountsim {args:?} reported no peak RSS"))
+    let mut command = Command::new(std::env::current_exe()?);
+    command.args(args);
+    let (status, stderr, mib) = peak_rss(command)?;
+    anyhow::ensure!(status.success(), "mountsim {args:?}: {}", stderr.trim());
+    Ok(mib)
 }
 
 pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
