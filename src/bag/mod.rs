@@ -52,6 +52,10 @@ pub enum BagError {
     Closed(PathBuf),
     #[error("message: {0}")]
     Message(String),
+    /// A visitor of [`Bag::for_each_message`] ended the pass early on purpose (a stop request);
+    /// not a failure of the bag.
+    #[error("stopped before the end of the bag")]
+    Stopped,
 }
 
 impl BagError {

@@ -110,12 +110,9 @@ pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayRe
     loop {
         let start = Instant::now();
         let mut first: Option<u64> = None;
-        let mut stopped = false;
         let result = bag.for_each_message(|m| {
             if stop.load(Ordering::Relaxed) {
-                // Ends the pass; `stopped` tells it from a failure.
-                stopped = true;
-                return Err(BagError::Message("replay stopped".into()));
+                return Err(BagError::Stopped);
             }
             let Some(publisher) = publishers.get(m.topic()) else {
                 return Ok(());
@@ -145,7 +142,7 @@ pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayRe
         });
         match result {
             Ok(_) => report.passes += 1,
-            Err(_) if stopped => break,
+            Err(BagError::Stopped) => break,
             Err(e) => return Err(e.into()),
         }
         if !options.looped || stop.load(Ordering::Relaxed) {

@@ -47,12 +47,6 @@ pub struct BagSpectra {
 pub enum FftError {
     #[error(transparent)]
     Bag(#[from] BagError),
-    #[error("{topic}: message at log time {log_time} ns: {message}")]
-    Message {
-        topic: String,
-        log_time: u64,
-        message: String,
-    },
     #[error("{0}")]
     Signals(String),
 }
@@ -115,71 +109,80 @@ pub fn welch_from_bag(
         samples += 1;
     };
 
+    // The visitor's own errors end the pass as `BagError::Stopped` and are kept here, so that
+    // they are never confused with the bag's.
+    let mut failure: Option<FftError> = None;
     let summaries = bag.for_each_message_in(mode, |m| {
-        let is_input = input.is_some_and(|s| s.topic == m.topic());
-        let is_output = output.topic == m.topic();
-        if !(is_input || is_output) {
-            return Ok(());
-        }
-        if m.type_name() != WRENCH_STAMPED || m.channel.message_encoding != "cdr" {
-            return Err(BagError::Message(format!(
-                "{}: type {} ({}), expected {WRENCH_STAMPED} (cdr)",
-                m.topic(),
-                m.type_name(),
-                m.channel.message_encoding
-            )));
-        }
-        let msg = decode_wrench_stamped(m.data).map_err(|e| {
-            BagError::Message(format!("{} at log time {} ns: {e}", m.topic(), m.log_time))
-        })?;
-        let stamp = msg.stamp_ns();
-        let value = |signal: &Signal| {
-            let v = msg.wrench[signal.component.index()];
-            if v.is_finite() {
-                Ok(v)
-            } else {
-                Err(BagError::Message(format!(
-                    "{} at log time {} ns: {} is {v}: a spectrum of it would be meaningless",
-                    m.topic(),
-                    m.log_time,
-                    signal.component
-                )))
+        let mut visit = || -> Result<(), FftError> {
+            let is_input = input.is_some_and(|s| s.topic == m.topic());
+            let is_output = output.topic == m.topic();
+            if !(is_input || is_output) {
+                return Ok(());
             }
-        };
-        if let Some(s) = input.filter(|s| s.matches(m.topic(), msg.frame_id)) {
-            let u = value(s)?;
-            match pending_y.remove(&stamp) {
-                Some(y) => push(stamp, u, y),
-                None => {
-                    pending_u.insert(stamp, u);
+            if m.type_name() != WRENCH_STAMPED || m.channel.message_encoding != "cdr" {
+                return Err(FftError::Signals(format!(
+                    "{}: type {} ({}), expected {WRENCH_STAMPED} (cdr)",
+                    m.topic(),
+                    m.type_name(),
+                    m.channel.message_encoding
+                )));
+            }
+            let msg = decode_wrench_stamped(m.data).map_err(|e| {
+                FftError::Signals(format!("{} at log time {} ns: {e}", m.topic(), m.log_time))
+            })?;
+            let stamp = msg.stamp_ns();
+            let value = |signal: &Signal| {
+                let v = msg.wrench[signal.component.index()];
+                if v.is_finite() {
+                    Ok(v)
+                } else {
+                    Err(FftError::Signals(format!(
+                        "{} at log time {} ns: {} is {v}: a spectrum of it would be meaningless",
+                        m.topic(),
+                        m.log_time,
+                        signal.component
+                    )))
+                }
+            };
+            if let Some(s) = input.filter(|s| s.matches(m.topic(), msg.frame_id)) {
+                let u = value(s)?;
+                match pending_y.remove(&stamp) {
+                    Some(y) => push(stamp, u, y),
+                    None => {
+                        pending_u.insert(stamp, u);
+                    }
                 }
             }
-        }
-        if output.matches(m.topic(), msg.frame_id) {
-            seen_output = true;
-            let y = value(output)?;
-            match input {
-                None => push(stamp, 0.0, y),
-                Some(_) => match pending_u.remove(&stamp) {
-                    Some(u) => push(stamp, u, y),
-                    None => {
-                        pending_y.insert(stamp, y);
-                    }
-                },
+            if output.matches(m.topic(), msg.frame_id) {
+                seen_output = true;
+                let y = value(output)?;
+                match input {
+                    None => push(stamp, 0.0, y),
+                    Some(_) => match pending_u.remove(&stamp) {
+                        Some(u) => push(stamp, u, y),
+                        None => {
+                            pending_y.insert(stamp, y);
+                        }
+                    },
+                }
             }
-        }
-        if pending_u.len().max(pending_y.len()) > MAX_PENDING {
-            return Err(BagError::Message(
-                "the input and output stamps do not line up (over a million unmatched samples)"
-                    .into(),
-            ));
-        }
-        Ok(())
+            if pending_u.len().max(pending_y.len()) > MAX_PENDING {
+                return Err(FftError::Signals(
+                    "the input and output stamps do not line up (over a million unmatched samples)"
+                        .into(),
+                ));
+            }
+            Ok(())
+        };
+        visit().map_err(|e| {
+            failure = Some(e);
+            BagError::Stopped
+        })
     });
-    let summaries = summaries.map_err(|e| match e {
-        BagError::Message(message) => FftError::Signals(message),
-        other => FftError::Bag(other),
-    })?;
+    if let Some(failure) = failure {
+        return Err(failure);
+    }
+    let summaries = summaries?;
     if let Some(run) = summaries.first().and_then(|s| s.metadata.get(RUN_METADATA)) {
         config_yaml = run.get("config").cloned();
     }
