@@ -380,18 +380,26 @@ def test_a_signal_during_a_live_recording_leaves_a_valid_bag(tmp_path, sig):
 def test_fxlms_live_removes_both_orders_of_a_runup_as_offline():
     """examples/fxlms.rs live: the node (sim time, repeating the run-up) and the order-tracking
     FxLMS over DDS, first pass off, second on: both orders come down as far as offline (where the
-    example's own test holds them: 42.6 and 29.2 dB)."""
+    example's own test holds them: 42.6 and 29.2 dB).
+
+    A command that misses the tick it is stamped for applies late, out of phase. With the
+    example's 10 ms lead, two busy processes beside the run brought the figures down to 8-33 and
+    0-24 dB (the loop up to 140 ms late; CI once measured 34.6 and 19.3). Stamped 30 ms ahead
+    (offline the same within 0.4 dB; 40 ms destabilises the LMS) the same load left them at
+    41.8 and 29.3 dB."""
     domain = 31
     example = Path(mountsim()).parent / "examples" / "fxlms"
     runup = ("[{component: torque.x, signal: {type: motor_runup, speed_rpm: [1500, 6000], duration_s: 8, "
              "orders: [{order: 6, amplitude: 10}, {order: 12, amplitude: 5}]}}]")
-    node = start_node(domain, "b0", "--sim-time", "--excitation", runup, "--duration", "19")
-    controller = subprocess.run([str(example), "--passes", "2", "--domain-id", str(domain)],
+    node = start_node(domain, "b0", "--sim-time", "--excitation", runup, "--duration", "19",
+                      "--rt-priority", "50")
+    controller = subprocess.run([str(example), "--passes", "2", "--lead", "0.03", "--domain-id", str(domain)],
                                 capture_output=True, text=True, timeout=90)
     out = finish(node)
     assert controller.returncode == 0, controller.stderr
     line = controller.stdout.strip().splitlines()[-1]
     print(line)
+    print(out.splitlines()[0])
     removed = [float(x) for x in re.findall(r"order \d+: ([\d.]+) dB", line)]
     assert len(removed) == 2 and removed[0] > 30.0 and removed[1] > 20.0, (line, out)
 
