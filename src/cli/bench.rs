@@ -52,8 +52,6 @@ enum Loop {
     Lockstep(u32),
 }
 
-/// The live node for a while, measured from outside. As root it runs in a private network namespace
-/// (loopback only), so the benchmark's DDS traffic stays on this machine.
 /// The machine's own floor: a thread that only sleeps to 250 µs absolute deadlines (1 µs timer
 /// slack, as the tick thread) — the share of wake-ups more than a period late, p99, p99.9, max (µs).
 fn bare_timer_floor(seconds: f64) -> (f64, f64, f64, f64) {
