@@ -343,6 +343,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     let tick_counters = Arc::clone(&counters);
     let tick_latency = Arc::clone(&loop_latency);
     let tick_controls = Arc::clone(&controls);
+    let publisher = publisher_thread.thread().clone();
     let tick_thread = std::thread::Builder::new()
         .name("tick".into())
         .spawn(move || -> Result<LiveReport, TickError> {
@@ -362,6 +363,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
                 lockstep: lockstep.as_ref(),
                 commands: &from_inputs,
                 to_publisher: &to_publisher,
+                publisher: Some(&publisher),
                 free: &free,
                 controls: &tick_controls,
                 counters: &tick_counters,

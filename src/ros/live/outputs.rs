@@ -3,7 +3,7 @@
 
 use std::io::IsTerminal;
 use std::sync::atomic::Ordering;
-use std::sync::mpsc::{Receiver, SyncSender};
+use std::sync::mpsc::{Receiver, SyncSender, TryRecvError};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -240,7 +240,16 @@ pub(super) fn publish_samples(
     let mut seen = 0u64;
     let second = Histogram::new(20_001);
     let (mut last_seen, mut last_overruns) = (0u64, 0u64);
-    for (stamp, late_us, deadline, sample) in samples {
+    loop {
+        // Polled, never a blocking `recv`: see `TickShared::publisher` (the tick unparks us).
+        let (stamp, late_us, deadline, sample) = match samples.try_recv() {
+            Ok(outgoing) => outgoing,
+            Err(TryRecvError::Empty) => {
+                std::thread::park_timeout(Duration::from_millis(1));
+                continue;
+            }
+            Err(TryRecvError::Disconnected) => break,
+        };
         second.add(late_us);
         let failed = cx.outputs.publish(stamp, &sample);
         if failed > 0 {

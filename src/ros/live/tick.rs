@@ -47,6 +47,11 @@ pub(super) enum TickError {
 pub(super) struct TickShared<'a> {
     pub commands: &'a Receiver<Command>,
     pub to_publisher: &'a SyncSender<Outgoing>,
+    /// The publisher's thread, woken after each sample. It polls `to_publisher` and parks instead
+    /// of blocking in `recv`: a receiver blocked in a std channel makes every `try_send` take the
+    /// channel's waker mutex, and a publisher preempted while holding it (on a loaded machine, for
+    /// tens of ms) would hold the real-time tick back with it. `unpark` takes no lock.
+    pub publisher: Option<&'a std::thread::Thread>,
     /// Empty samples back from the publisher.
     pub free: &'a Receiver<Sample>,
     pub controls: &'a RuntimeControls,
@@ -156,6 +161,9 @@ pub(super) fn run_ticks(
                 {
                     dropped += 1;
                     counters.dropped.store(dropped, Ordering::Relaxed);
+                }
+                if let Some(publisher) = shared.publisher {
+                    publisher.unpark();
                 }
             }
             Err(_) => {
@@ -289,6 +297,7 @@ mod tests {
         let shared = TickShared {
             commands: &commands,
             to_publisher: &to_publisher,
+            publisher: None,
             free: &free,
             controls: &controls,
             counters: &counters,
@@ -416,6 +425,7 @@ mod tests {
         let shared = TickShared {
             commands: &commands,
             to_publisher: &to_publisher,
+            publisher: None,
             free: &free,
             controls: &controls,
             counters: &counters,
