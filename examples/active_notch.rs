@@ -264,9 +264,7 @@ impl Controller for Notch {
 }
 
 fn config_and_mount(args: &Args) -> Result<(Config, usize), String> {
-    let config = Config::resolve(&args.config)
-        .and_then(|config| LinearModel::solvable(config, &args.config))
-        .map_err(|e| e.to_string())?;
+    let config = LinearModel::resolve_config(&args.config).map_err(|e| e.to_string())?;
     let mount = config
         .mounts
         .iter()

@@ -176,9 +176,7 @@ fn random_layout(rng: &mut Rng) -> Option<(Config, Component)> {
     .collect();
     let input = free[rng.below(free.len())].parse().unwrap();
     // Validated as a file would be, and a model nothing holds is refused.
-    let config = Config::from_yaml_str(&config.to_yaml(), "random layout")
-        .and_then(|config| LinearModel::solvable(config, "random layout"))
-        .ok()?;
+    let config = LinearModel::config_from_yaml(&config.to_yaml(), "random layout").ok()?;
     Some((config, input))
 }
 

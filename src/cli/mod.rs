@@ -136,11 +136,7 @@ pub struct DesignArgs {
 }
 
 fn load(spec: Option<&str>) -> anyhow::Result<Config> {
-    let config = Config::resolve_or_default(spec)?;
-    Ok(LinearModel::solvable(
-        config,
-        spec.unwrap_or(DEFAULT_MODEL),
-    )?)
+    Ok(LinearModel::resolve_config(spec.unwrap_or(DEFAULT_MODEL))?)
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {

@@ -148,8 +148,10 @@ fn effective_config(args: &RunArgs) -> anyhow::Result<Config> {
         config.simulation.rate_hz = rate;
     }
     // Validate the edited configuration exactly as a file would be.
-    let config = Config::from_yaml_str(&config.to_yaml(), "command line")?;
-    Ok(LinearModel::solvable(config, "command line")?)
+    Ok(LinearModel::config_from_yaml(
+        &config.to_yaml(),
+        "command line",
+    )?)
 }
 
 /// Each body's largest motion, and a warning where the small-motion assumption breaks.

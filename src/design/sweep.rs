@@ -145,9 +145,7 @@ pub fn apply(
     }
     // JSON is YAML: the edited tree is validated exactly as a file would be.
     let text = serde_json::to_string(&tree).map_err(|e| e.to_string())?;
-    Config::from_yaml_str(&text, "design")
-        .and_then(|config| LinearModel::solvable(config, "design"))
-        .map_err(|e| e.to_string())
+    LinearModel::config_from_yaml(&text, "design").map_err(|e| e.to_string())
 }
 
 /// The most designs one study evaluates (each is an exact frequency response).

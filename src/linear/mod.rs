@@ -323,6 +323,18 @@ impl LinearModel {
         }
     }
 
+    /// YAML text as a configuration an engine can run: [`Config::from_yaml_str`], then
+    /// [`LinearModel::solvable`].
+    pub fn config_from_yaml(text: &str, origin: &str) -> Result<Config, ConfigError> {
+        LinearModel::solvable(Config::from_yaml_str(text, origin)?, origin)
+    }
+
+    /// A file or built-in model as a configuration an engine can run: [`Config::resolve`], then
+    /// [`LinearModel::solvable`].
+    pub fn resolve_config(spec: &str) -> Result<Config, ConfigError> {
+        LinearModel::solvable(Config::resolve(spec)?, spec)
+    }
+
     /// When the configuration leaves a rigid-body motion unresisted, the field to fix and why.
     pub fn unconstrained(config: &Config) -> Option<FieldError> {
         let linear = LinearModel::new(config);

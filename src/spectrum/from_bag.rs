@@ -51,9 +51,6 @@ pub enum FftError {
     Signals(String),
 }
 
-/// Where an overlay's model comes from, in its errors.
-const ORIGIN: &str = "the bag's embedded configuration";
-
 /// Pending samples waiting for their partner are bounded: two signals whose stamps never meet
 /// are an error, not a memory leak.
 const MAX_PENDING: usize = 1 << 20;
@@ -212,15 +209,15 @@ pub fn welch_from_bag(
     let rate_hz = 1e9 / step as f64;
     let mut warnings = Vec::new();
     let config = match config_yaml {
-        Some(text) => match Config::from_yaml_str(&text, ORIGIN)
-            .and_then(|config| LinearModel::solvable(config, ORIGIN))
-        {
-            Ok(config) => Some(config),
-            Err(e) => {
-                warnings.push(format!("no model overlay: {e}"));
-                None
+        Some(text) => {
+            match LinearModel::config_from_yaml(&text, "the bag's embedded configuration") {
+                Ok(config) => Some(config),
+                Err(e) => {
+                    warnings.push(format!("no model overlay: {e}"));
+                    None
+                }
             }
-        },
+        }
         None => None,
     };
     if let Some(config) = &config {
