@@ -347,7 +347,7 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
     println!(
         "{}: {} ticks in {:.3} s ({:.1} Hz); lateness p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; \
          {} overruns, {} dropped; {} messages published, {} undelivered, handed to DDS p99 {:.0} µs, max {:.0} µs \
-         after their tick; inputs {} accepted, {} rejected, {} dropped{}{}",
+         after their tick; inputs {} accepted, {} rejected, {} dropped{}{}{}",
         config.name,
         r.ticks,
         r.wall_s,
@@ -369,6 +369,14 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
             format!(
                 "; actuator loop latency p50 {:.0}, p99 {:.0}, max {:.0} ticks over {} commands",
                 r.loop_latency_p50_ticks, r.loop_latency_p99_ticks, r.loop_latency_max_ticks, r.loop_latency_samples
+            )
+        } else {
+            String::new()
+        },
+        if r.slips > 0 {
+            format!(
+                "; simulation time held back after {} stalls, {:.1} ms in all",
+                r.slips, r.slipped_ms
             )
         } else {
             String::new()

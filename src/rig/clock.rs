@@ -6,23 +6,46 @@ use std::time::{Duration, Instant};
 pub trait Clock {
     /// Waits until tick `tick` is due; returns its deadline and how late the caller woke.
     fn wait_for(&mut self, tick: u64) -> (Instant, Duration);
+
+    /// How often, and by how much wall time in all, the schedule was moved on instead of caught
+    /// up (see [`WallClock::slipping_after`]).
+    fn slipped(&self) -> (u64, Duration) {
+        (0, Duration::ZERO)
+    }
 }
 
-/// Ticks on absolute deadlines of the monotonic clock: `start + tick × period` (no drift).
+/// Ticks on absolute deadlines of the monotonic clock: `start + tick × period` (no drift), plus
+/// whatever the schedule slipped.
 #[derive(Debug, Clone)]
 pub struct WallClock {
     start: Instant,
     /// Wall time between ticks, ns (the tick period over the real-time factor).
     period_ns: f64,
+    slip_after: Option<Duration>,
+    slips: u64,
+    slipped: Duration,
 }
 
 impl WallClock {
-    /// Tick 0 is due now; then one every `period_ns` of wall time.
+    /// Tick 0 is due now; then one every `period_ns` of wall time. A late wake-up is caught up:
+    /// the ticks it missed run back to back, so stamps stay on the wall clock.
     pub fn starting_now(period_ns: f64) -> WallClock {
         WallClock {
             start: Instant::now(),
             period_ns,
+            slip_after: None,
+            slips: 0,
+            slipped: Duration::ZERO,
         }
+    }
+
+    /// A wake-up later than `late` moves the schedule on by that lateness instead of running
+    /// the missed ticks back to back. For simulation time, whose stamps are not the wall clock's:
+    /// a burst of ticks after a stall of the machine would reach a controller faster than its
+    /// answers can come back, so every command stamped ahead for those ticks would miss them.
+    pub fn slipping_after(mut self, late: Duration) -> WallClock {
+        self.slip_after = Some(late);
+        self
     }
 
     pub fn start(&self) -> Instant {
@@ -32,12 +55,22 @@ impl WallClock {
 
 impl Clock for WallClock {
     fn wait_for(&mut self, tick: u64) -> (Instant, Duration) {
-        let deadline = self.start + Duration::from_nanos((self.period_ns * tick as f64) as u64);
+        let deadline =
+            self.start + self.slipped + Duration::from_nanos((self.period_ns * tick as f64) as u64);
         let now = Instant::now();
         if now < deadline {
             std::thread::sleep(deadline - now);
         }
-        (deadline, Instant::now().saturating_duration_since(deadline))
+        let late = Instant::now().saturating_duration_since(deadline);
+        if self.slip_after.is_some_and(|after| late > after) {
+            self.slips += 1;
+            self.slipped += late;
+        }
+        (deadline, late)
+    }
+
+    fn slipped(&self) -> (u64, Duration) {
+        (self.slips, self.slipped)
     }
 }
 
@@ -48,5 +81,44 @@ pub struct VirtualClock;
 impl Clock for VirtualClock {
     fn wait_for(&mut self, _tick: u64) -> (Instant, Duration) {
         (Instant::now(), Duration::ZERO)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const PERIOD: Duration = Duration::from_micros(250);
+
+    /// Ticks 0 and 1 on schedule, then a 20 ms stall before tick 2: the deadline tick 3 gets.
+    fn deadline_after_a_stall(clock: WallClock) -> (WallClock, Instant, Instant) {
+        let mut clock = clock;
+        let (zero, _) = clock.wait_for(0);
+        clock.wait_for(1);
+        std::thread::sleep(Duration::from_millis(20));
+        let (_, late) = clock.wait_for(2);
+        assert!(late >= Duration::from_millis(19), "{late:?}");
+        let (third, _) = clock.wait_for(3);
+        (clock, zero, third)
+    }
+
+    #[test]
+    fn a_stall_is_caught_up_so_stamps_stay_on_the_wall_clock() {
+        let (clock, zero, third) =
+            deadline_after_a_stall(WallClock::starting_now(PERIOD.as_nanos() as f64));
+        assert_eq!(third - zero, 3 * PERIOD);
+        assert_eq!(clock.slipped(), (0, Duration::ZERO));
+    }
+
+    #[test]
+    fn a_stall_longer_than_the_slip_limit_moves_the_schedule_on() {
+        let clock = WallClock::starting_now(PERIOD.as_nanos() as f64)
+            .slipping_after(Duration::from_millis(5));
+        let (clock, zero, third) = deadline_after_a_stall(clock);
+        let (slips, slipped) = clock.slipped();
+        assert_eq!(slips, 1);
+        assert!(slipped >= Duration::from_millis(19), "{slipped:?}");
+        // Tick 3 is one period after tick 2 woke, not due at once.
+        assert_eq!(third - zero, 3 * PERIOD + slipped);
     }
 }

@@ -11,6 +11,7 @@ import os
 import re
 import signal
 import subprocess
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +26,8 @@ from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
 from cyclonedds.util import duration
 
-from live_node import PERIOD_NS, finish, mountsim, require_private_network, resident_kib, start_node
+from live_node import (PERIOD_NS, figures, finish, mountsim, probe, require_private_network, resident_kib, result,
+                       start_node)
 from ros_types import Header_, Time_, Vector3_, Wrench_, WrenchStamped_
 
 require_private_network()
@@ -377,24 +379,42 @@ def test_a_signal_during_a_live_recording_leaves_a_valid_bag(tmp_path, sig):
     assert count > 4 * 4000, count
 
 
+def stall_now_and_then(process: subprocess.Popen, times: int, stopped_s: float, every_s: float) -> threading.Thread:
+    """Stops `process` for `stopped_s` every `every_s` (SIGSTOP, SIGCONT), as a host stalling the
+    CPU it runs on does, or a user's Ctrl-Z and `fg`."""
+    def stall():
+        for _ in range(times):
+            time.sleep(every_s - stopped_s)
+            process.send_signal(signal.SIGSTOP)
+            time.sleep(stopped_s)
+            process.send_signal(signal.SIGCONT)
+
+    thread = threading.Thread(target=stall, daemon=True)
+    thread.start()
+    return thread
+
+
 def test_fxlms_live_removes_both_orders_of_a_runup_as_offline():
     """examples/fxlms.rs live: the node (sim time, repeating the run-up) and the order-tracking
     FxLMS over DDS, first pass off, second on: both orders come down as far as offline (where the
-    example's own test holds them: 42.6 and 29.2 dB).
+    example's own test holds them: 42.6 and 29.2 dB), with the node stalled for 60 ms once a second.
 
-    A command that misses the tick it is stamped for applies late, out of phase. With the
-    example's 10 ms lead, two busy processes beside the run brought the figures down to 8-33 and
-    0-24 dB (the loop up to 140 ms late; CI once measured 34.6 and 19.3). Stamped 30 ms ahead
-    (offline the same within 0.4 dB; 40 ms destabilises the LMS) the same load left them at
-    41.8 and 29.3 dB."""
+    A command that misses the tick it is stamped for applies late, out of phase; the commands are
+    stamped 30 ms ahead (offline the same within 0.4 dB; 40 ms destabilises the LMS). CI once
+    measured 8.7 and 9.2 dB: its host stalled the node's CPU (a SCHED_FIFO tick up to 52 ms late),
+    the node then ran the missed ticks back to back, and every answer to that burst came too late.
+    With simulation time the node now holds its clock back after a stall instead (these stalls, not
+    held back: 7.4 and 6.6 dB; held back: 41.8 and 29.3)."""
     domain = 31
     example = Path(mountsim()).parent / "examples" / "fxlms"
     runup = ("[{component: torque.x, signal: {type: motor_runup, speed_rpm: [1500, 6000], duration_s: 8, "
              "orders: [{order: 6, amplitude: 10}, {order: 12, amplitude: 5}]}}]")
     node = start_node(domain, "b0", "--sim-time", "--excitation", runup, "--duration", "19",
                       "--rt-priority", "50")
+    stalls = stall_now_and_then(node, times=16, stopped_s=0.06, every_s=1.0)
     controller = subprocess.run([str(example), "--passes", "2", "--lead", "0.03", "--domain-id", str(domain)],
                                 capture_output=True, text=True, timeout=90)
+    stalls.join()
     out = finish(node)
     assert controller.returncode == 0, controller.stderr
     line = controller.stdout.strip().splitlines()[-1]
@@ -402,6 +422,31 @@ def test_fxlms_live_removes_both_orders_of_a_runup_as_offline():
     print(out.splitlines()[0])
     removed = [float(x) for x in re.findall(r"order \d+: ([\d.]+) dB", line)]
     assert len(removed) == 2 and removed[0] > 30.0 and removed[1] > 20.0, (line, out)
+    held_back = re.search(r"simulation time held back after (\d+) stalls", out)
+    assert held_back and int(held_back.group(1)) >= 16, out
+
+
+def test_a_node_stopped_and_continued_publishes_on_and_ends():
+    """Ctrl-Z and `fg` (SIGSTOP, SIGCONT). Linux's epoll_wait then fails with EINTR, with no signal
+    handler involved, and RustDDS ended its event-loop and discovery threads on it: the node
+    published nothing more and hung at exit (fixed, vendor/rustdds/UPSTREAM.md). Stopped six
+    times for 0.1 s, it must publish on, lose nothing to a keep-all reader, drop nothing, and end."""
+    domain = 32
+    node = start_node(domain, "b0", "--duration", "6")
+    time.sleep(0.5)
+    reader = probe("cyclone", domain, "sub", "--keep-all", "--seconds", "5")
+    time.sleep(0.5)
+    stall_now_and_then(node, times=6, stopped_s=0.1, every_s=0.5).join()
+    r = result(reader)
+    out = finish(node, timeout=30)
+    n = figures(out)
+    print(f"stopped six times: node {n}; reader {[(k, f['count'], f['missing']) for k, f in r['frames'].items()]}")
+    assert n["dropped"] == 0 and n["undelivered"] == 0, out
+    assert set(r["frames"]) == {"mount_1", "mount_2", "mount_3"}, r
+    for frame, f in r["frames"].items():
+        assert f["missing"] == 0 and f["out_of_order"] == 0, (frame, r)
+        # From before the first stop to well after the second.
+        assert f["last_ns"] - f["first_ns"] > 3.0e9, (frame, r)
 
 
 def assert_same(got: list, expected: list, context: str):

@@ -79,6 +79,10 @@ pub struct LockstepOptions {
     pub timeout_s: f64,
 }
 
+/// With simulation time, a stall of up to this much is caught up (its ticks run back to back);
+/// a longer one moves the schedule on, so a controller answering 10 ms or more ahead keeps up.
+pub const SIM_TIME_CATCH_UP: Duration = Duration::from_millis(5);
+
 /// How long lock-step waits for its controllers to be discovered before tick 0.
 const LOCKSTEP_DISCOVERY: Duration = Duration::from_secs(30);
 
@@ -98,8 +102,12 @@ pub struct LiveReport {
     pub publish_p999_us: f64,
     pub publish_max_us: f64,
     pub published_late: u64,
-    /// Ticks that woke more than one period late (they were caught up, not skipped).
+    /// Ticks that woke more than one period late (caught up, not skipped; with simulation time,
+    /// those later than [`SIM_TIME_CATCH_UP`] moved the schedule on instead).
     pub overruns: u64,
+    /// Simulation time: stalls after which the schedule moved on, and the wall time they took, ms.
+    pub slips: u64,
+    pub slipped_ms: f64,
     /// Samples the publisher could not take in time (its pool was exhausted).
     pub dropped: u64,
     pub published: u64,
@@ -285,7 +293,9 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
             .name("inputs".into())
             .spawn(move || {
                 inputs::forward(&sources, &to_tick, limit, &counters, &stop);
-                drop(node);
+                // Handed back, not dropped: the publisher may still be sending its last samples
+                // through this node's writers, and a write on a dropped participant never returns.
+                node
             })
             .map_err(|e| LiveError::Invalid(e.to_string()))?
     };
@@ -337,6 +347,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     // The tick thread.
     let total_ticks = options.duration_s.map(|d| (d * rate).round() as u64);
     let rt_priority = options.rt_priority;
+    let sim_time = options.sim_time;
     // Wall time between ticks, ns (the tick period scaled by the real-time factor).
     let wall_period_ns = period_ns as f64 / factor;
     let tick_stop = Arc::clone(&stop);
@@ -352,7 +363,10 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
                 libc::prctl(libc::PR_SET_TIMERSLACK, 1u64);
             }
             let rt_enabled = rt_priority.is_some_and(enable_realtime);
-            let wall = WallClock::starting_now(wall_period_ns);
+            let mut wall = WallClock::starting_now(wall_period_ns);
+            if sim_time {
+                wall = wall.slipping_after(SIM_TIME_CATCH_UP);
+            }
             let started = wall.start();
             let mut clock: Box<dyn Clock> = if lockstep.is_some() {
                 Box::new(VirtualClock)
@@ -378,6 +392,8 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
                 wall_s: started.elapsed().as_secs_f64(),
                 lockstep_late: ticks.late,
                 lockstep_replaced: ticks.replaced,
+                slips: ticks.slips,
+                slipped_ms: ticks.slipped.as_secs_f64() * 1e3,
                 lateness_p50_us: ticks.lateness_p50_us,
                 lateness_p99_us: ticks.lateness_p99_us,
                 lateness_p999_us: ticks.lateness_p999_us,
@@ -398,7 +414,8 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     let (recording_error, recorded) = publisher_thread
         .join()
         .map_err(|_| LiveError::Invalid("the publisher thread panicked".into()))?;
-    let _ = input_thread.join();
+    // Only now, with every sample sent, may DDS shut down.
+    drop(input_thread.join());
     let mut report = tick_result.map_err(|e| match e {
         TickError::Engine(e) => LiveError::Engine(e),
         silent @ TickError::Silent { .. } => LiveError::ControllerSilent(silent.to_string()),

@@ -76,6 +76,9 @@ pub(super) struct TickReport {
     /// that replaced another for the same tick.
     pub late: u64,
     pub replaced: u64,
+    /// How often the clock moved its schedule on after a stall, and by how much in all.
+    pub slips: u64,
+    pub slipped: Duration,
 }
 
 /// Steps `rig` on `clock` until `total_ticks` (or forever) or `stop`; `wall_period` is the wall
@@ -183,6 +186,8 @@ pub(super) fn run_ticks(
         dropped,
         late: gate.late,
         replaced: gate.replaced,
+        slips: clock.slipped().0,
+        slipped: clock.slipped().1,
     })
 }
 
