@@ -1,6 +1,8 @@
 //! Measuring a mountsim process from outside, as `mountsim bench` does: a private network
 //! namespace for its DDS traffic, its threads' CPU time and its memory from `/proc`, and its peak
 //! resident memory from the kernel's own accounting (never by reading what the process prints).
+//! And the machine's own timer floor ([`timer_floor`]): how late it wakes a thread that does
+//! nothing, the bound under any live run's lateness.
 //!
 //! Linux only, like the live node's real-time setup.
 
@@ -257,4 +259,118 @@ mod tests {
         });
         assert!(!alive, "the child's background process outlived it");
     }
+}
+
+/// The longest floor measurement, s (its wake-ups are kept, 4 bytes each).
+pub const FLOOR_MAX_SECONDS: f64 = 600.0;
+
+/// How late one thread that only sleeps to absolute deadlines woke (1 µs timer slack, as the
+/// tick thread). On a virtual machine whose CPUs the host stalls, every thread on a stalled
+/// CPU is late, real-time or not: no live run on it can do better.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct TimerFloor {
+    /// The CPU the sleeper was pinned to (`None`: wherever the scheduler put it).
+    pub cpu: Option<usize>,
+    /// Whether it ran as SCHED_FIFO at the priority asked for.
+    pub realtime: bool,
+    pub wake_ups: u64,
+    /// The sleeper's period, µs (the node's tick: 250).
+    pub period_us: u32,
+    /// Share of wake-ups more than one period late.
+    pub overrun_share: f64,
+    pub p99_us: f64,
+    pub p999_us: f64,
+    pub max_us: f64,
+    /// Wake-ups more than 10 ms late: stalls of the machine, not jitter.
+    pub stalls_over_10ms: u64,
+}
+
+/// Sleeps to deadlines `period` apart for `seconds` on a thread of its own, pinned to `cpu` if
+/// given, as SCHED_FIFO at `rt_priority` if given and permitted (memory locked, as the node's
+/// tick). A longer period costs the machine less and still sees every stall longer than it.
+pub fn timer_floor(
+    seconds: f64,
+    period: Duration,
+    cpu: Option<usize>,
+    rt_priority: Option<i32>,
+) -> TimerFloor {
+    let period = period.max(Duration::from_micros(1));
+    let ticks = (seconds.clamp(0.0, FLOOR_MAX_SECONDS) / period.as_secs_f64()) as usize;
+    let sleeper = std::thread::spawn(move || {
+        // SAFETY: prctl with PR_SET_TIMERSLACK and a value; sched_setaffinity and
+        // sched_setscheduler on the calling thread with initialised arguments; failure of either
+        // only means "not permitted" and is reported, not relied on.
+        let realtime = unsafe {
+            libc::prctl(libc::PR_SET_TIMERSLACK, 1u64);
+            if let Some(cpu) = cpu {
+                let mut set: libc::cpu_set_t = std::mem::zeroed();
+                libc::CPU_SET(cpu, &mut set);
+                libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
+            }
+            rt_priority.is_some_and(|priority| {
+                let param = libc::sched_param {
+                    sched_priority: priority,
+                };
+                libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0
+                    && libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) == 0
+            })
+        };
+        let mut late_us: Vec<u32> = Vec::with_capacity(ticks);
+        let start = Instant::now();
+        for k in 0..ticks as u32 {
+            let deadline = start + period * k;
+            let now = Instant::now();
+            if now < deadline {
+                std::thread::sleep(deadline - now);
+            }
+            late_us.push(deadline.elapsed().as_micros().min(u32::MAX as u128) as u32);
+        }
+        (realtime, late_us)
+    });
+    let (realtime, mut late_us) = sleeper.join().unwrap_or_default();
+    late_us.sort_unstable();
+    let n = late_us.len();
+    let at = |p: f64| {
+        late_us
+            .get(((p * n as f64) as usize).min(n.saturating_sub(1)))
+            .map_or(f64::NAN, |&l| f64::from(l))
+    };
+    let period_us = period.as_micros().min(u32::MAX as u128) as u32;
+    TimerFloor {
+        cpu,
+        realtime,
+        wake_ups: n as u64,
+        period_us,
+        overrun_share: late_us.iter().filter(|&&l| l > period_us).count() as f64 / n.max(1) as f64,
+        p99_us: at(0.99),
+        p999_us: at(0.999),
+        max_us: late_us.last().map_or(f64::NAN, |&l| f64::from(l)),
+        stalls_over_10ms: late_us.iter().filter(|&&l| l > 10_000).count() as u64,
+    }
+}
+
+/// [`timer_floor`] on every CPU this process may run on, all at once: the tick thread shares
+/// whichever CPU it is on with one of them, so a stall it saw is seen there too.
+pub fn timer_floor_per_cpu(
+    seconds: f64,
+    period: Duration,
+    rt_priority: Option<i32>,
+) -> Vec<TimerFloor> {
+    // SAFETY: an all-zero cpu_set_t is valid for the kernel to fill.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    // SAFETY: `set` is valid for writes of its size.
+    let got =
+        unsafe { libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) };
+    let cpus: Vec<usize> = (0..libc::CPU_SETSIZE as usize)
+        // SAFETY: `cpu` is below CPU_SETSIZE.
+        .filter(|&cpu| got == 0 && unsafe { libc::CPU_ISSET(cpu, &set) })
+        .collect();
+    if cpus.is_empty() {
+        return vec![timer_floor(seconds, period, None, rt_priority)];
+    }
+    let sleepers: Vec<_> = cpus
+        .into_iter()
+        .map(|cpu| std::thread::spawn(move || timer_floor(seconds, period, Some(cpu), rt_priority)))
+        .collect();
+    sleepers.into_iter().filter_map(|s| s.join().ok()).collect()
 }

@@ -279,3 +279,33 @@ fn every_command_refuses_a_model_nothing_holds() {
     }
     assert!(!bag.exists(), "a refused run left a recording");
 }
+
+#[test]
+fn floor_measures_every_cpu_and_refuses_absurd_durations() {
+    let out = mountsim(&["floor", "--seconds", "0.2", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let cpus = report["cpus"].as_array().unwrap();
+    assert!(!cpus.is_empty());
+    for cpu in cpus {
+        // 0.2 s of 250 µs deadlines, each woken no earlier than due.
+        assert_eq!(cpu["wake_ups"], 800, "{cpu}");
+        let (p99, max) = (
+            cpu["p99_us"].as_f64().unwrap(),
+            cpu["max_us"].as_f64().unwrap(),
+        );
+        assert!(p99 >= 0.0 && p99 <= max, "{cpu}");
+    }
+    for (seconds, says) in [("0", "--seconds"), ("nan", "--seconds"), ("601", "600")] {
+        let out = mountsim(&["floor", "--seconds", seconds]);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && stderr.contains(says),
+            "{seconds}: {stderr}"
+        );
+    }
+}

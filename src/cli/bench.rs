@@ -10,7 +10,7 @@ use std::sync::atomic::AtomicBool;
 
 use mountsim::config::Config;
 use mountsim::engine::EngineKind;
-use mountsim::measure::{peak_rss, watch, PrivateNetwork, Watched};
+use mountsim::measure::{peak_rss, timer_floor, watch, PrivateNetwork, Watched};
 use mountsim::run::OfflineRun;
 
 #[derive(Debug, clap::Args)]
@@ -50,44 +50,6 @@ enum Loop {
     Loopback,
     /// `mountsim loopback` on mount_1, the node in lock-step with it at this delay.
     Lockstep(u32),
-}
-
-/// The machine's own floor: a thread that only sleeps to 250 µs absolute deadlines (1 µs timer
-/// slack, as the tick thread) — the share of wake-ups more than a period late, p99, p99.9, max (µs).
-fn bare_timer_floor(seconds: f64) -> (f64, f64, f64, f64) {
-    let handle = std::thread::spawn(move || {
-        // SAFETY: prctl with PR_SET_TIMERSLACK and a value.
-        unsafe {
-            libc::prctl(libc::PR_SET_TIMERSLACK, 1u64);
-        }
-        let period = std::time::Duration::from_micros(250);
-        let ticks = (seconds * 4000.0) as u32;
-        let mut late = Vec::with_capacity(ticks as usize);
-        let start = std::time::Instant::now();
-        for k in 0..ticks {
-            let deadline = start + period * k;
-            let now = std::time::Instant::now();
-            if now < deadline {
-                std::thread::sleep(deadline - now);
-            }
-            late.push(deadline.elapsed().as_secs_f64() * 1e6);
-        }
-        late
-    });
-    let mut late = handle.join().unwrap_or_default();
-    late.sort_by(f64::total_cmp);
-    let at = |p: f64| {
-        late.get(((p * late.len() as f64) as usize).min(late.len().saturating_sub(1)))
-            .copied()
-            .unwrap_or(f64::NAN)
-    };
-    let over = late.iter().filter(|&&l| l > 250.0).count() as f64 / late.len().max(1) as f64;
-    (
-        over,
-        at(0.99),
-        at(0.999),
-        late.last().copied().unwrap_or(f64::NAN),
-    )
 }
 
 /// What one live run printed and how it looked from outside.
@@ -238,11 +200,14 @@ impl LiveMeasurement {
 /// recording), then the closed loop through a loop-back controller.
 fn realtime(args: &BenchArgs) -> anyhow::Result<()> {
     let floor_s = 10.0;
-    let (over, p99, p999, max) = bare_timer_floor(floor_s);
+    let floor = timer_floor(floor_s, std::time::Duration::from_micros(250), None, None);
     println!(
         "machine floor ({floor_s} s, a thread that only sleeps to 250 µs deadlines): {:.3} % of wake-ups more \
-         than 250 µs late; p99 {p99:.0} µs, p99.9 {p999:.0} µs, max {max:.0} µs",
-        100.0 * over
+         than 250 µs late; p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs",
+        100.0 * floor.overrun_share,
+        floor.p99_us,
+        floor.p999_us,
+        floor.max_us
     );
     let plain = live_run(args.realtime_seconds, Loop::Open)?;
     plain.print_timing();

@@ -74,6 +74,26 @@ enum Command {
         #[arg(long, default_value = "")]
         namespace: String,
     },
+    /// How late this machine wakes a thread that only sleeps to absolute deadlines, on every CPU
+    /// at once: the floor under any live run's lateness. Run it beside a node to tell the node's
+    /// stalls from the machine's.
+    Floor {
+        /// Seconds to measure (at most 600).
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Deadlines this far apart, µs: 250 as the node's tick; longer ones cost the machine less
+        /// and still see every stall longer than the period.
+        #[arg(long, default_value_t = 250,
+          value_parser = clap::value_parser!(u32).range(10..=1_000_000))]
+        period_us: u32,
+        /// Sleep as SCHED_FIFO at this priority with memory locked, as the node's tick thread
+        /// with `run --rt-priority` (root or CAP_SYS_NICE).
+        #[arg(long, value_parser = clap::value_parser!(i32).range(1..=99))]
+        rt_priority: Option<i32>,
+        /// Print `{"cpus": [{"cpu", "realtime", "wake_ups", "p99_us", "max_us", …}, …]}`.
+        #[arg(long)]
+        json: bool,
+    },
     /// List the built-in models.
     Models,
 }
@@ -176,6 +196,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             println!("answered {sent} force samples of {mount}");
             Ok(())
         }
+        Some(Command::Floor {
+            seconds,
+            period_us,
+            rt_priority,
+            json,
+        }) => floor(seconds, period_us, rt_priority, json),
         Some(Command::Models) => {
             for name in builtin_names() {
                 let config = load(Some(name))?;
@@ -189,4 +215,39 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             Ok(())
         }
     }
+}
+
+fn floor(seconds: f64, period_us: u32, rt_priority: Option<i32>, json: bool) -> anyhow::Result<()> {
+    use mountsim::measure::{timer_floor_per_cpu, FLOOR_MAX_SECONDS};
+    anyhow::ensure!(
+        seconds.is_finite() && seconds > 0.0 && seconds <= FLOOR_MAX_SECONDS,
+        "--seconds must be a number of seconds in (0, {FLOOR_MAX_SECONDS}], got {seconds}"
+    );
+    let period = std::time::Duration::from_micros(u64::from(period_us));
+    let cpus = timer_floor_per_cpu(seconds, period, rt_priority);
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({ "seconds": seconds, "cpus": cpus })
+        );
+    } else {
+        for f in &cpus {
+            println!(
+                "cpu {}{}: {} wake-ups, {:.3} % more than {period_us} µs late; p99 {:.0} µs, \
+                 p99.9 {:.0} µs, max {:.0} µs; {} stalls over 10 ms",
+                f.cpu.map_or("any".to_string(), |c| c.to_string()),
+                if f.realtime { " (SCHED_FIFO)" } else { "" },
+                f.wake_ups,
+                100.0 * f.overrun_share,
+                f.p99_us,
+                f.p999_us,
+                f.max_us,
+                f.stalls_over_10ms
+            );
+        }
+    }
+    if rt_priority.is_some() && !cpus.iter().all(|f| f.realtime) {
+        eprintln!("warning: SCHED_FIFO was not permitted; the floor is that of ordinary threads");
+    }
+    Ok(())
 }

@@ -44,6 +44,28 @@ def start_node(domain: int, *args: str) -> subprocess.Popen:
     )
 
 
+# The machine's floor is measured above every thread of the node (its tick runs at 50 in the
+# timing tests): what it sees no node on this machine could avoid.
+FLOOR_PRIORITY = "60"
+
+
+def start_floor(seconds: float) -> subprocess.Popen:
+    """`mountsim floor` beside a node: on every CPU a real-time thread that only sleeps to
+    deadlines. On these shared virtual machines the host stalls whole CPUs (measured idle: 6-17 ms
+    most runs, 120 ms once), and a stalled CPU delays every thread on it, a real-time tick too."""
+    # 1 ms deadlines: a quarter of the tick's wake-ups, so it costs the readers beside it little.
+    return subprocess.Popen([mountsim(), "floor", "--seconds", str(seconds), "--period-us", "1000",
+                             "--rt-priority", FLOOR_PRIORITY, "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def floor_max_us(floor: subprocess.Popen) -> float:
+    """The largest wake-up lateness the floor saw on any CPU, µs."""
+    out, err = floor.communicate(timeout=700)
+    assert floor.returncode == 0, f"mountsim floor failed: {err}"
+    return max(cpu["max_us"] for cpu in json.loads(out)["cpus"])
+
+
 def resident_kib(pid: int) -> int:
     """VmRSS of a running process, KiB."""
     with open(f"/proc/{pid}/status") as f:

@@ -8,7 +8,8 @@ samples missing between the first and the last stamp, which for a 4 kHz stream i
 Each disruption (a reliable reader that joins late, one of the wrong type, one killed without a
 goodbye, one that reads slowly, a link losing 10 % of its packets) runs beside two healthy
 keep-all reliable readers, one of each implementation, which must lose nothing while the node
-drops nothing, refuses nothing and hands every tick to DDS within 100 ms of its wake-up.
+drops nothing, refuses nothing and hands every tick to DDS within 50 ms of its wake-up beyond
+what the machine itself stalled a bare real-time thread meanwhile (`mountsim floor` beside it).
 """
 
 import contextlib
@@ -21,7 +22,7 @@ import time
 
 import pytest
 
-from live_node import figures, finish, probe, require_private_network, result, start_node
+from live_node import figures, finish, floor_max_us, probe, require_private_network, result, start_floor, start_node
 
 require_private_network()
 
@@ -44,14 +45,25 @@ def assert_healthy(name: str, r: dict, seconds: float) -> None:
         assert f["count"] >= 0.98 * seconds * TICKS_PER_S, f"{name} {frame}: {f['count']} in {seconds} s"
 
 
-def assert_node_kept_its_schedule(out: str) -> dict:
+# The node's own share of a stall #10 allows: 50 ms.
+STALL_US = 50_000
+
+
+def start_timed_node(domain: int, seconds: int, *args: str) -> tuple:
+    """The node, with the machine's floor measured beside it for as long."""
+    return start_node(domain, "b0", "--duration", str(seconds), *args), start_floor(seconds)
+
+
+def assert_node_kept_its_schedule(out: str, floor) -> dict:
+    """Nothing dropped or undelivered, and no tick reached DDS more than 50 ms after its wake-up
+    beyond the largest stall the machine imposed meanwhile: unpatched, one reader stalled the
+    node's publishing 0.15-5 s; a stall of the CPU the publisher runs on (a bare real-time
+    sleeper on these VMs: 6-17 ms most runs, 120 ms once) is not the node's doing."""
     n = figures(out)
+    n["floor_max_us"] = floor_max_us(floor)
     assert n["dropped"] == 0 and n["undelivered"] == 0, out
-    # A stall of DDS shows as ticks reaching it late beyond the tick's own wake-up lateness. #10
-    # asks for 50 ms; with a killed or slow reader CI measured 57-61 ms beyond it once (0 lost,
-    # 0 dropped), cause not yet found, so 100 ms is what is held (unpatched: 0.15-5 s).
     stall = n["publish_max_us"] - n["lateness_max_us"]
-    assert stall < 100_000, f"a publishing stall of {stall / 1e3:.1f} ms: {out}"
+    assert stall < STALL_US + n["floor_max_us"], f"a publishing stall of {stall / 1e3:.1f} ms: {n} {out}"
     return n
 
 
@@ -78,7 +90,7 @@ def test_fastdds_readers_with_the_qos_ros2_topic_echo_chooses_match_and_read_the
         ("best effort depth 5", probe("fastdds", domain, "sub", "--best-effort", "--depth", "5", "--seconds", "6",
                                       "--skip", "1")),
     ]
-    node = start_node(domain, "b0", "--duration", "9")
+    node, floor = start_timed_node(domain, 9)
     results = [(name, result(p)) for name, p in readers]
     out = finish(node)
     print("echo QoS: " + "; ".join(f"{name}: {lost(r)} lost, {received(r)} received" for name, r in results))
@@ -91,7 +103,7 @@ def test_fastdds_readers_with_the_qos_ros2_topic_echo_chooses_match_and_read_the
         assert all(f["out_of_order"] == 0 for f in r["frames"].values()), f"{name}: {r}"
         share = 0.15 if name.startswith("reliable") else 0.25
         assert lost(r) < share * (lost(r) + received(r)), f"{name}: {r}"
-    assert_node_kept_its_schedule(out)
+    assert_node_kept_its_schedule(out, floor)
 
 
 def test_fastdds_publishers_drive_the_torque_and_an_actuator(tmp_path):
@@ -133,7 +145,7 @@ def test_one_reader_never_costs_the_others_a_sample(implementation, disruption):
     (`ros2 topic echo /mount/force geometry_msgs/msg/Wrench`), is SIGKILLed, or takes 500
     samples a second of 12 000."""
     domain = 53 + 2 * DISRUPTIONS.index(disruption) + (implementation == "cyclone")
-    node = start_node(domain, "b0", "--duration", "11")
+    node, floor = start_timed_node(domain, 11)
     time.sleep(0.5)
     healthy = healthy_readers(domain)
     time.sleep(2.5)
@@ -150,7 +162,7 @@ def test_one_reader_never_costs_the_others_a_sample(implementation, disruption):
     results = [(impl, result(p)) for impl, p in healthy]
     other_out, _ = other.communicate(timeout=60)
     out = finish(node)
-    n = assert_node_kept_its_schedule(out)
+    n = assert_node_kept_its_schedule(out, floor)
     print(f"{implementation} {disruption}: node {n}; healthy {[(i, lost(r), r['max_arrival_gap_ms']) for i, r in results]}; "
           f"disruptor {other_out.strip()[:300]}")
     for impl, r in results:
@@ -192,7 +204,7 @@ def test_repair_reaches_the_node_when_its_default_port_was_taken():
         s.bind(("0.0.0.0", 7400 + 250 * domain + 11 + 2 * participant_id))
         squatters.append(s)
     try:
-        node = start_node(domain, "b0", "--duration", "7")
+        node, floor = start_timed_node(domain, 7)
         time.sleep(0.5)
         reader = probe("cyclone", domain, "sub", "--keep-all", "--seconds", "4")
         time.sleep(1.0)
@@ -202,7 +214,7 @@ def test_repair_reaches_the_node_when_its_default_port_was_taken():
     finally:
         for s in squatters:
             s.close()
-    assert_node_kept_its_schedule(out)
+    assert_node_kept_its_schedule(out, floor)
     assert_healthy("keep-all Cyclone reader beside a taken port", r, 3.5)
 
 
@@ -221,7 +233,7 @@ def test_on_a_lossy_link_reliable_readers_lose_nothing_and_the_tick_keeps_time()
     domain = 61
     # Five reliable readers catching up on repair load both cores: the tick runs as a real-time
     # user would run it (SCHED_FIFO, CI is root), so that its lateness measures DDS, not them.
-    node = start_node(domain, "b0", "--duration", "11", "--rt-priority", "50")
+    node, floor = start_timed_node(domain, 11, "--rt-priority", "50")
     time.sleep(0.5)
     healthy = healthy_readers(domain)
     echo = probe("fastdds", domain, "sub", "--depth", "10", "--seconds", str(HEALTHY_S))
@@ -233,7 +245,7 @@ def test_on_a_lossy_link_reliable_readers_lose_nothing_and_the_tick_keeps_time()
         others = {"reliable depth 10": result(echo), "best effort depth 5": result(sensor),
                   "reliable depth 10000": result(deep)}
     out = finish(node)
-    n = assert_node_kept_its_schedule(out)
+    n = assert_node_kept_its_schedule(out, floor)
     print(f"lossy link: node {n}; healthy {[(i, lost(r), r['max_arrival_gap_ms']) for i, r in results]}; "
           + "; ".join(f"{k}: {lost(r)} of {lost(r) + received(r)} lost"
                       for k, r in others.items()))
@@ -242,4 +254,6 @@ def test_on_a_lossy_link_reliable_readers_lose_nothing_and_the_tick_keeps_time()
     # Its in-order delivery waits up to ~1.2 s for repair, so its window ends further behind.
     assert_healthy("keep-all Cyclone reader", cyclone, HEALTHY_S - 1.5)
     assert_healthy("reliable depth 10000", others["reliable depth 10000"], HEALTHY_S - 0.5)
-    assert n["lateness_max_us"] < 50_000, out
+    # CI measured 52-73 ms here on a SCHED_FIFO tick, while a bare real-time sleeper beside it on
+    # this machine sees 6-120 ms: the bound is the machine's stall plus #10's 50 ms.
+    assert n["lateness_max_us"] < STALL_US + n["floor_max_us"], f"the tick woke late: {n} {out}"
