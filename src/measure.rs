@@ -218,49 +218,6 @@ pub fn peak_rss(mut command: Command) -> std::io::Result<(ExitStatus, String, f6
     ))
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn peak_rss_is_the_childs_own() {
-        // A shell that holds ~64 MiB (a string doubled 26 times) peaks well above one that does
-        // nothing; both are measured by the kernel, not by anything they print.
-        let mut idle = Command::new("sh");
-        idle.args(["-c", "true"]);
-        let (status, _, small) = peak_rss(idle).unwrap();
-        assert!(status.success());
-        let mut big = Command::new("sh");
-        big.args([
-            "-c",
-            "s=x; i=0; while [ $i -lt 26 ]; do s=$s$s; i=$((i+1)); done; echo ${#s} >&2",
-        ]);
-        let (status, stderr, large) = peak_rss(big).unwrap();
-        assert!(status.success());
-        assert_eq!(stderr.trim(), (1u64 << 26).to_string());
-        assert!(large > small + 50.0, "{small} MiB vs {large} MiB");
-    }
-
-    #[test]
-    fn watch_reads_everything_and_ends_what_the_child_started() {
-        // 1 MiB on stdout would block a child whose pipe nobody reads until it exits.
-        let marker = format!("{}.5", 1000 + std::process::id() % 1000);
-        let mut command = Command::new("sh");
-        command.args([
-            "-c",
-            &format!("sleep {marker} & head -c 1048576 /dev/zero | tr '\\0' x"),
-        ]);
-        let watched = watch(command, Duration::from_millis(20)).unwrap();
-        assert!(watched.status.success());
-        assert_eq!(watched.stdout.len(), 1 << 20);
-        let alive = std::fs::read_dir("/proc").unwrap().flatten().any(|p| {
-            std::fs::read(p.path().join("cmdline"))
-                .is_ok_and(|c| c.split(|&b| b == 0).any(|arg| arg == marker.as_bytes()))
-        });
-        assert!(!alive, "the child's background process outlived it");
-    }
-}
-
 /// The longest floor measurement, s (its wake-ups are kept, 4 bytes each).
 pub const FLOOR_MAX_SECONDS: f64 = 600.0;
 
@@ -373,4 +330,47 @@ pub fn timer_floor_per_cpu(
         .map(|cpu| std::thread::spawn(move || timer_floor(seconds, period, Some(cpu), rt_priority)))
         .collect();
     sleepers.into_iter().filter_map(|s| s.join().ok()).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn peak_rss_is_the_childs_own() {
+        // A shell that holds ~64 MiB (a string doubled 26 times) peaks well above one that does
+        // nothing; both are measured by the kernel, not by anything they print.
+        let mut idle = Command::new("sh");
+        idle.args(["-c", "true"]);
+        let (status, _, small) = peak_rss(idle).unwrap();
+        assert!(status.success());
+        let mut big = Command::new("sh");
+        big.args([
+            "-c",
+            "s=x; i=0; while [ $i -lt 26 ]; do s=$s$s; i=$((i+1)); done; echo ${#s} >&2",
+        ]);
+        let (status, stderr, large) = peak_rss(big).unwrap();
+        assert!(status.success());
+        assert_eq!(stderr.trim(), (1u64 << 26).to_string());
+        assert!(large > small + 50.0, "{small} MiB vs {large} MiB");
+    }
+
+    #[test]
+    fn watch_reads_everything_and_ends_what_the_child_started() {
+        // 1 MiB on stdout would block a child whose pipe nobody reads until it exits.
+        let marker = format!("{}.5", 1000 + std::process::id() % 1000);
+        let mut command = Command::new("sh");
+        command.args([
+            "-c",
+            &format!("sleep {marker} & head -c 1048576 /dev/zero | tr '\\0' x"),
+        ]);
+        let watched = watch(command, Duration::from_millis(20)).unwrap();
+        assert!(watched.status.success());
+        assert_eq!(watched.stdout.len(), 1 << 20);
+        let alive = std::fs::read_dir("/proc").unwrap().flatten().any(|p| {
+            std::fs::read(p.path().join("cmdline"))
+                .is_ok_and(|c| c.split(|&b| b == 0).any(|arg| arg == marker.as_bytes()))
+        });
+        assert!(!alive, "the child's background process outlived it");
+    }
 }
