@@ -356,4 +356,11 @@ fn arguments_are_diagnosed_by_their_real_cause() {
         &["replay", "bags/b0_chirp_3s", "--domain-id", "233"],
         &["0..=232"],
     );
+    // SCHED_FIFO has priorities 1-99: anything else used to be tried, fail, and run unprivileged.
+    for priority in ["0", "100", "-1"] {
+        refused(
+            &["run", "--duration", "1", "--rt-priority", priority],
+            &["--rt-priority", "1..=99"],
+        );
+    }
 }

@@ -43,6 +43,7 @@ impl Substeps {
 }
 
 #[derive(Debug, clap::Args)]
+#[command(allow_negative_numbers = true)]
 pub struct RunArgs {
     config: Option<String>,
     /// Run as fast as possible without ROS 2, recording to --record.
@@ -95,8 +96,8 @@ pub struct RunArgs {
     /// controller can send commands ahead of time, free of transport jitter), s.
     #[arg(long, default_value_t = 1.0)]
     schedule_horizon: f64,
-    /// Live: SCHED_FIFO priority for the tick thread and locked memory, when permitted.
-    #[arg(long)]
+    /// Live: SCHED_FIFO priority (1–99) for the tick thread and locked memory, when permitted.
+    #[arg(long, value_parser = clap::value_parser!(i32).range(1..=99))]
     rt_priority: Option<i32>,
     /// Live: publish /mount/<name>/force (and force_ideal) per mount instead of one /mount/force.
     #[arg(long)]
