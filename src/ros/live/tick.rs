@@ -176,6 +176,7 @@ pub(super) fn run_ticks(
         }
         tick += 1;
     }
+    let (slips, slipped) = clock.slipped();
     Ok(TickReport {
         ticks: tick,
         lateness_p50_us: lateness.percentile(0.5),
@@ -186,8 +187,8 @@ pub(super) fn run_ticks(
         dropped,
         late: gate.late,
         replaced: gate.replaced,
-        slips: clock.slipped().0,
-        slipped: clock.slipped().1,
+        slips,
+        slipped,
     })
 }
 
