@@ -254,24 +254,16 @@ pub fn timer_floor(
     let period = period.max(Duration::from_micros(1));
     let ticks = (seconds.clamp(0.0, FLOOR_MAX_SECONDS) / period.as_secs_f64()) as usize;
     let sleeper = std::thread::spawn(move || {
-        // SAFETY: prctl with PR_SET_TIMERSLACK and a value; sched_setaffinity and
-        // sched_setscheduler on the calling thread with initialised arguments; failure of either
-        // only means "not permitted" and is reported, not relied on.
-        let realtime = unsafe {
-            libc::prctl(libc::PR_SET_TIMERSLACK, 1u64);
-            if let Some(cpu) = cpu {
+        if let Some(cpu) = cpu {
+            // SAFETY: an all-zero cpu_set_t is valid; sched_setaffinity on the calling thread
+            // with an initialised set; failure only leaves the sleeper unpinned.
+            unsafe {
                 let mut set: libc::cpu_set_t = std::mem::zeroed();
                 libc::CPU_SET(cpu, &mut set);
                 libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
             }
-            rt_priority.is_some_and(|priority| {
-                let param = libc::sched_param {
-                    sched_priority: priority,
-                };
-                libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0
-                    && libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) == 0
-            })
-        };
+        }
+        let realtime = crate::rig::clock::prepare_for_deadlines(rt_priority);
         let mut late_us: Vec<u32> = Vec::with_capacity(ticks);
         let start = Instant::now();
         for k in 0..ticks as u32 {

@@ -74,6 +74,27 @@ impl Clock for WallClock {
     }
 }
 
+/// Readies the calling thread to sleep to deadlines: 1 µs timer slack (a sleep wakes within 1 µs
+/// of its deadline, not 50), and with `rt_priority` SCHED_FIFO at that priority and the process's
+/// memory locked, so no page fault waits for the disk. Returns whether both of those were
+/// permitted (false without `rt_priority`).
+pub fn prepare_for_deadlines(rt_priority: Option<i32>) -> bool {
+    // SAFETY: prctl with PR_SET_TIMERSLACK and a value, sched_setscheduler on the calling thread
+    // with an initialised argument, mlockall: plain syscalls; failure only means "not permitted".
+    unsafe {
+        libc::prctl(libc::PR_SET_TIMERSLACK, 1u64);
+        rt_priority.is_some_and(|priority| {
+            let param = libc::sched_param {
+                sched_priority: priority,
+            };
+            let fifo = libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0;
+            // Tried even when SCHED_FIFO was refused: locked memory helps an ordinary thread too.
+            let locked = libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) == 0;
+            fifo && locked
+        })
+    }
+}
+
 /// Every tick is due at once and never late: as fast as the work goes, deterministic.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct VirtualClock;

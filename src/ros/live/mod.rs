@@ -25,7 +25,7 @@ use crate::bag::recorder::{Recorder, RecorderThread};
 use crate::config::Config;
 use crate::engine::{EngineKind, Sample};
 use crate::model::{BASE_FRAME, DRIVE_UNIT_FRAME};
-use crate::rig::clock::{Clock, VirtualClock, WallClock};
+use crate::rig::clock::{prepare_for_deadlines, Clock, VirtualClock, WallClock};
 use crate::rig::schedule::{Command, Target};
 use crate::rig::Rig;
 pub use crate::ros::node::LiveError;
@@ -144,19 +144,6 @@ struct Counters {
     undelivered: AtomicU64,
     overruns: AtomicU64,
     dropped: AtomicU64,
-}
-
-/// Tries to run this thread with SCHED_FIFO at `priority` and lock the process's memory.
-fn enable_realtime(priority: i32) -> bool {
-    // SAFETY: plain syscalls with valid arguments; failure only means "not permitted".
-    unsafe {
-        let param = libc::sched_param {
-            sched_priority: priority,
-        };
-        let fifo = libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0;
-        let locked = libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) == 0;
-        fifo && locked
-    }
 }
 
 fn wall_clock_ns() -> u64 {
@@ -358,11 +345,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     let tick_thread = std::thread::Builder::new()
         .name("tick".into())
         .spawn(move || -> Result<LiveReport, TickError> {
-            // SAFETY: prctl with PR_SET_TIMERSLACK and a value: sleeps wake within 1 µs, not 50.
-            unsafe {
-                libc::prctl(libc::PR_SET_TIMERSLACK, 1u64);
-            }
-            let rt_enabled = rt_priority.is_some_and(enable_realtime);
+            let rt_enabled = prepare_for_deadlines(rt_priority);
             let mut wall = WallClock::starting_now(wall_period_ns);
             if sim_time {
                 wall = wall.slipping_after(SIM_TIME_CATCH_UP);
