@@ -6,7 +6,8 @@
 //! [`engine`] (time-domain: exact ZOH or rapier, driven by [`excitation`]) → [`sensor`] (which
 //! transmitted wrench is read, and what a load cell would read of it; both use [`signal`]) →
 //! [`rig`] (the plant, one tick: engine, inputs, actuators, sensors; controllers in its loop) →
-//! [`run`] and [`ros`] (offline runs; the live ROS 2 node) → [`bag`] (rosbag2 MCAP recordings) →
+//! [`run`] and [`ros`] (offline runs; the live ROS 2 node) → [`bag`] (rosbag2 MCAP recordings;
+//! both speak the ROS 2 messages and topics of [`msg`]) →
 //! [`spectrum`] and [`report`] (FFT, peaks, bands, CSV, plots,
 //! the paper reproduced). [`design`] retunes mounts and sweeps designs; [`measure`] watches a
 //! mountsim process from outside for the benchmarks.
@@ -19,6 +20,7 @@ pub mod excitation;
 pub mod linear;
 pub mod measure;
 pub mod model;
+pub mod msg;
 pub mod report;
 pub mod rig;
 pub mod ros;

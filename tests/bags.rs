@@ -6,12 +6,13 @@ use std::process::{Command, Stdio};
 use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
-use mountsim::bag::cdr::decode_wrench_stamped;
-use mountsim::bag::schema::WRENCH_STAMPED;
-use mountsim::bag::{Bag, ReadMode, EXCITATION_APPLIED, MOUNT_FORCE, RUN_METADATA, TOTAL_FORCE};
+use mountsim::bag::{Bag, ReadMode, RUN_METADATA};
 use mountsim::config::{builtin, Config};
 use mountsim::engine::{build, EngineKind, Sample};
 use mountsim::excitation::Excitation;
+use mountsim::msg::schema::WRENCH_STAMPED;
+use mountsim::msg::topic::{EXCITATION_APPLIED, MOUNT_FORCE, TOTAL_FORCE};
+use mountsim::msg::WrenchStamped;
 use mountsim::run::{OfflineRun, OFFLINE_EPOCH_NS};
 
 const BIN: &str = env!("CARGO_BIN_EXE_mountsim");
@@ -46,7 +47,7 @@ fn read_all(dir: &Path) -> Vec<Message> {
     let mut out = Vec::new();
     bag.for_each_message(|m| {
         assert_eq!(m.type_name(), WRENCH_STAMPED);
-        let w = decode_wrench_stamped(m.data).unwrap();
+        let w = WrenchStamped::decode_cdr(m.data).unwrap();
         out.push(Message {
             topic: m.topic().to_string(),
             log_time: m.log_time,
@@ -472,8 +473,8 @@ fn bag_info_summarises() {
 
 #[test]
 fn load_cells_publish_what_a_sensor_reads_and_the_bag_keeps_the_ideal_force() {
-    use mountsim::bag::MOUNT_FORCE_IDEAL;
     use mountsim::config::{ForceTorque, LoadCell};
+    use mountsim::msg::topic::MOUNT_FORCE_IDEAL;
     use mountsim::sensor::LoadCells;
     use mountsim::spectrum::from_bag::{welch_from_bag, Signal};
 

@@ -5,8 +5,9 @@ use std::path::Path;
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
-use mountsim::bag::{BagWriter, MOUNT_FORCE, TOTAL_FORCE};
+use mountsim::bag::BagWriter;
 use mountsim::excitation::Wrench;
+use mountsim::msg::topic::{MOUNT_FORCE, TOTAL_FORCE};
 
 const BIN: &str = env!("CARGO_BIN_EXE_mountsim");
 

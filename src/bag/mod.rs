@@ -1,12 +1,10 @@
 //! Recordings as rosbag2 bags (MCAP storage), readable by `ros2 bag`, rosbags, the mcap tools and
 //! Foxglove: the writer, a streaming reader for any rosbag2 MCAP bag, crash recovery and `info`.
 
-pub mod cdr;
 pub mod metadata;
 pub mod reader;
 pub mod recorder;
 pub mod recover;
-pub mod schema;
 pub mod summary;
 pub mod writer;
 
@@ -15,15 +13,6 @@ use std::path::{Path, PathBuf};
 pub use reader::{Bag, Damage, FileSummary, ReadMode};
 pub use writer::{BagWriter, TopicId};
 
-/// Topic of each mount's transmitted wrench (frame_id = mount name).
-pub const MOUNT_FORCE: &str = "/mount/force";
-/// Topic of each mount's ideal transmitted wrench, recorded (and published) only when a mount has a
-/// load-cell model: then `/mount/force` carries what the load cells read.
-pub const MOUNT_FORCE_IDEAL: &str = "/mount/force_ideal";
-/// Topic of the sum over mounts (frame `base`, moments about the base origin).
-pub const TOTAL_FORCE: &str = "/mount/total_force";
-/// Topic of the wrench applied to the drive unit (frame `drive_unit`).
-pub const EXCITATION_APPLIED: &str = "/excitation/applied";
 /// Name of the MCAP metadata record holding the run's configuration and settings.
 pub const RUN_METADATA: &str = "mountsim";
 

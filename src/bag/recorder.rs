@@ -5,13 +5,11 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use super::{
-    BagError, BagWriter, TopicId, EXCITATION_APPLIED, MOUNT_FORCE, MOUNT_FORCE_IDEAL, RUN_METADATA,
-    TOTAL_FORCE,
-};
+use super::{BagError, BagWriter, TopicId, RUN_METADATA};
 use crate::config::Config;
 use crate::engine::{BodyMotion, EngineKind, Sample};
 use crate::model::{BASE_FRAME, DRIVE_UNIT_FRAME};
+use crate::msg::topic::{EXCITATION_APPLIED, MOUNT_FORCE, MOUNT_FORCE_IDEAL, TOTAL_FORCE};
 
 /// The recording side of a run: topics of the bag contract and a writer.
 pub struct Recorder {

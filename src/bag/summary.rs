@@ -3,10 +3,10 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use super::cdr::decode_wrench_stamped;
 use super::reader::{Bag, FileSummary, ReadMode};
-use super::schema::WRENCH_STAMPED;
 use super::BagError;
+use crate::msg::schema::WRENCH_STAMPED;
+use crate::msg::WrenchStamped;
 
 /// One topic of a bag.
 #[derive(Debug, Clone, PartialEq)]
@@ -60,9 +60,9 @@ pub fn summarize(bag: &Bag, mode: ReadMode) -> Result<BagSummary, BagError> {
         entry.first_ns = entry.first_ns.min(m.log_time);
         entry.last_ns = entry.last_ns.max(m.log_time);
         if m.type_name() == WRENCH_STAMPED {
-            if let Ok(w) = decode_wrench_stamped(m.data) {
+            if let Ok(w) = WrenchStamped::decode_cdr(m.data) {
                 let set = frames.entry(m.topic().to_string()).or_default();
-                if !set.contains(w.frame_id) {
+                if !set.contains(&*w.frame_id) {
                     set.insert(w.frame_id.to_string());
                 }
             }

@@ -6,12 +6,12 @@ use std::fs::{self, File};
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
-use super::cdr::encode_wrench_stamped;
 use super::metadata::{BagInfo, TopicCount, TopicMetadata, OFFERED_QOS};
 use super::reader::read_metadata_yaml;
-use super::schema::{ros2msg, WRENCH_STAMPED};
 use super::BagError;
 use crate::excitation::Wrench;
+use crate::msg::schema::{ros2msg, WRENCH_STAMPED};
+use crate::msg::WrenchStamped;
 
 /// What every bag we write names as its writer (fixed, so identical runs give identical files).
 pub const LIBRARY: &str = concat!("mountsim ", env!("CARGO_PKG_VERSION"));
@@ -204,8 +204,9 @@ impl BagWriter {
         frame_id: &str,
         wrench: &Wrench,
     ) -> Result<(), BagError> {
-        encode_wrench_stamped(&mut self.payload, stamp_ns, frame_id, wrench)
-            .map_err(|e| BagError::Message(e.to_string()))?;
+        WrenchStamped::new(stamp_ns, frame_id, *wrench)
+            .map_err(|e| BagError::Message(e.to_string()))?
+            .encode_cdr(&mut self.payload);
         let channel = self.topics[topic.0].channel;
         let header = mcap::records::MessageHeader {
             channel_id: channel,

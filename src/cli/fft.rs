@@ -6,8 +6,9 @@ use std::path::PathBuf;
 use anyhow::Context;
 use serde_json::json;
 
-use mountsim::bag::{Bag, EXCITATION_APPLIED, MOUNT_FORCE, TOTAL_FORCE};
+use mountsim::bag::Bag;
 use mountsim::config::Component;
+use mountsim::msg::topic::{EXCITATION_APPLIED, MOUNT_FORCE, TOTAL_FORCE};
 use mountsim::report::plot::{Curve, Figure};
 use mountsim::sensor::{Location, Sensor};
 use mountsim::spectrum::from_bag::{exact_response, welch_from_bag, Signal};

@@ -81,7 +81,7 @@ pub struct RunArgs {
     #[arg(long, default_value = "mount_sim")]
     node_name: String,
     /// Live: excitation input topics (WrenchStamped, summed); repeatable.
-    #[arg(long = "excitation-topic", default_value = "/excitation/torque")]
+    #[arg(long = "excitation-topic", default_value = mountsim::msg::topic::EXCITATION_TORQUE)]
     excitation_topics: Vec<String>,
     /// Live: drive only from the input topics, without the configuration's excitation.
     #[arg(long)]

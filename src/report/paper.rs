@@ -10,8 +10,9 @@ use std::sync::atomic::AtomicBool;
 use serde::Serialize;
 
 use super::plot::{Curve, Figure};
-use crate::bag::{Bag, EXCITATION_APPLIED, TOTAL_FORCE};
+use crate::bag::Bag;
 use crate::config::{builtin, Component, Config, Signal};
+use crate::msg::topic::{EXCITATION_APPLIED, TOTAL_FORCE};
 
 use crate::engine::EngineKind;
 use crate::linear::{frequency_grid, Damping, LinearModel};

@@ -6,14 +6,15 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use futures::StreamExt;
-use ros2_client::{NodeOptions, Publisher};
+use ros2_client::NodeOptions;
 
-use super::messages::WrenchStamped;
 use super::node::{
     create_node, dds, next_within, wrench_publisher, wrench_subscription, LiveError,
+    WrenchPublisher,
 };
-use crate::bag::MOUNT_FORCE;
 use crate::engine::Sample;
+use crate::msg::topic::{self, MOUNT_FORCE};
+use crate::msg::WrenchStamped;
 use crate::rig::control::{Commands, Controller};
 use crate::rig::schedule::Target;
 
@@ -53,16 +54,10 @@ pub fn run_live(
         NodeOptions::new().enable_rosout(false),
     )?;
     let forces = wrench_subscription(&mut node, &options.namespace, MOUNT_FORCE)?;
-    let actuators: Vec<Publisher<WrenchStamped>> = options
+    let actuators: Vec<WrenchPublisher> = options
         .mounts
         .iter()
-        .map(|m| {
-            wrench_publisher(
-                &mut node,
-                &options.namespace,
-                &format!("/mount/{m}/actuator"),
-            )
-        })
+        .map(|m| wrench_publisher(&mut node, &options.namespace, &topic::actuator(m)))
         .collect::<Result<_, _>>()?;
     let spinner = node.spinner().map_err(dds)?;
     std::thread::spawn(move || {
@@ -85,8 +80,8 @@ pub fn run_live(
                     Target::Excitation(_) => None,
                 };
                 let sent = to.is_some_and(|(p, mount)| {
-                    p.publish(WrenchStamped::new(c.stamp_ns, mount, &c.wrench))
-                        .is_ok()
+                    WrenchStamped::new(c.stamp_ns, mount.clone(), c.wrench)
+                        .is_ok_and(|message| p.publish(message).is_ok())
                 });
                 if sent {
                     report.commands += 1;
@@ -108,14 +103,10 @@ pub fn run_live(
                 continue;
             };
             heard = Instant::now();
-            let Some(i) = options
-                .mounts
-                .iter()
-                .position(|m| *m == msg.header.frame_id)
-            else {
+            let Some(i) = options.mounts.iter().position(|m| *m == msg.frame_id) else {
                 continue;
             };
-            let stamp = msg.header.stamp.to_ns();
+            let stamp = msg.stamp_ns();
             if let Some(previous) = pending.filter(|p| *p != stamp) {
                 flush(previous, &sample, &mut report);
                 pending = None;
@@ -123,7 +114,7 @@ pub fn run_live(
             if !keep_going(stamp) {
                 return Ok(());
             }
-            sample.mounts[i] = msg.to_array();
+            sample.mounts[i] = msg.wrench;
             pending = Some(stamp);
             if i == last {
                 flush(stamp, &sample, &mut report);

@@ -9,11 +9,11 @@ use std::time::{Duration, Instant};
 use futures::StreamExt;
 use ros2_client::NodeOptions;
 
-use super::messages::WrenchStamped;
 use super::node::{
     create_node, dds, next_within, wrench_publisher, wrench_subscription, LiveError,
 };
-use crate::bag::MOUNT_FORCE;
+use crate::msg::topic::{self, MOUNT_FORCE};
+use crate::msg::WrenchStamped;
 
 /// Answers `mount`'s samples on `namespace`/mount/force for `duration` (or until `stop`), each
 /// stamped `ahead` ticks after the sample it answers (0: the sample's own stamp; a lock-step node
@@ -32,7 +32,7 @@ pub fn echo(
         NodeOptions::new().enable_rosout(false),
     )?;
     let forces = wrench_subscription(&mut node, namespace, MOUNT_FORCE)?;
-    let commands = wrench_publisher(&mut node, namespace, &format!("/mount/{mount}/actuator"))?;
+    let commands = wrench_publisher(&mut node, namespace, &topic::actuator(mount))?;
     let spinner = node.spinner().map_err(dds)?;
     std::thread::spawn(move || {
         let _ = smol::block_on(spinner.spin());
@@ -44,10 +44,10 @@ pub fn echo(
         while !stop.load(Ordering::Relaxed) && Instant::now() < end {
             let next = next_within(&mut arrivals, Duration::from_millis(50)).await;
             if let Some(Ok((msg, _))) = next {
-                if msg.header.frame_id == mount {
-                    let stamp = msg.header.stamp.to_ns() + ahead_ns;
-                    let answer = WrenchStamped::new(stamp, mount, &[0.0; 6]);
-                    if commands.publish(answer).is_ok() {
+                if msg.frame_id == mount {
+                    let stamp = msg.stamp_ns() + ahead_ns;
+                    let answer = WrenchStamped::new(stamp, mount.to_string(), [0.0; 6]);
+                    if answer.is_ok_and(|answer| commands.publish(answer).is_ok()) {
                         sent += 1;
                     }
                 }

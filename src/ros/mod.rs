@@ -18,7 +18,6 @@
 pub mod controller;
 pub mod echo;
 pub mod live;
-pub mod messages;
 pub mod node;
 pub mod parameters;
 pub mod replay;

@@ -11,8 +11,8 @@ use ros2_client::{
     QosProfile, Subscription,
 };
 
-use super::messages::WrenchStamped;
-use crate::bag::schema::WRENCH_STAMPED;
+use crate::msg::schema::WRENCH_STAMPED;
+use crate::msg::WrenchStamped;
 
 /// Why the node could not run.
 #[derive(Debug, thiserror::Error)]
@@ -95,12 +95,16 @@ pub fn publisher<M: serde::Serialize>(
     node.create_publisher::<M>(&t, None).map_err(dds)
 }
 
+/// What every force topic is published with: samples own their frame id, as DDS serialises them
+/// after `publish` returns.
+pub type WrenchPublisher = Publisher<WrenchStamped<'static>>;
+
 /// A WrenchStamped publisher on `namespace` + `topic` with the node's publisher QoS.
 pub fn wrench_publisher(
     node: &mut Node,
     namespace: &str,
     topic: &str,
-) -> Result<Publisher<WrenchStamped>, LiveError> {
+) -> Result<WrenchPublisher, LiveError> {
     publisher(node, namespace, topic, WRENCH_STAMPED, &publisher_qos())
 }
 
@@ -110,7 +114,7 @@ pub fn wrench_subscription(
     node: &mut Node,
     namespace: &str,
     topic: &str,
-) -> Result<Subscription<WrenchStamped>, LiveError> {
+) -> Result<Subscription<WrenchStamped<'static>>, LiveError> {
     let qos = QosProfile::subscription_default()
         .reliability_best_effort()
         .history(History::KeepLast { depth: 1000 });

@@ -7,15 +7,15 @@ use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use ros2_client::{NodeOptions, Publisher};
+use ros2_client::NodeOptions;
 
-use super::messages::WrenchStamped;
 use super::node::{
     create_node, dds, publish_patiently, wait_for_matches, wrench_publisher, LiveError,
+    WrenchPublisher,
 };
-use crate::bag::cdr::decode_wrench_stamped;
-use crate::bag::schema::WRENCH_STAMPED;
 use crate::bag::{Bag, BagError};
+use crate::msg::schema::WRENCH_STAMPED;
+use crate::msg::WrenchStamped;
 
 /// Settings of a replay.
 #[derive(Debug, Clone)]
@@ -81,7 +81,7 @@ pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayRe
         &options.node_name,
         NodeOptions::new().enable_rosout(false),
     )?;
-    let mut publishers: BTreeMap<String, Publisher<WrenchStamped>> = BTreeMap::new();
+    let mut publishers: BTreeMap<String, WrenchPublisher> = BTreeMap::new();
     for topic in topics.keys() {
         publishers.insert(
             topic.clone(),
@@ -127,13 +127,12 @@ pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayRe
                 std::thread::sleep(due - now);
             }
             report.final_lag_ms = Instant::now().saturating_duration_since(due).as_secs_f64() * 1e3;
-            let w = decode_wrench_stamped(m.data).map_err(|e| {
+            let w = WrenchStamped::decode_cdr(m.data).map_err(|e| {
                 BagError::Message(format!("{} at {} ns: {e}", m.topic(), m.log_time))
             })?;
             // A replay must not lose what a slow reliable subscriber has not acknowledged yet: wait
             // for its window (the recorded timing slips meanwhile), give up only after 5 s.
-            let message = WrenchStamped::new(w.stamp_ns(), w.frame_id, &w.wrench);
-            if publish_patiently(publisher, message, Duration::from_secs(5), stop) {
+            if publish_patiently(publisher, w.into_owned(), Duration::from_secs(5), stop) {
                 report.published += 1;
             } else {
                 report.undelivered += 1;

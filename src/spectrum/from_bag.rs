@@ -4,11 +4,11 @@
 use std::collections::BTreeMap;
 
 use super::welch::{Spectra, Welch, MAX_NPERSEG};
-use crate::bag::cdr::decode_wrench_stamped;
-use crate::bag::schema::WRENCH_STAMPED;
 use crate::bag::{Bag, BagError, FileSummary, ReadMode, RUN_METADATA};
 use crate::config::{Component, Config, Signal as ExcitationSignal};
 use crate::linear::LinearModel;
+use crate::msg::schema::WRENCH_STAMPED;
+use crate::msg::WrenchStamped;
 
 /// One scalar signal in a bag: a component of the WrenchStamped messages on a topic, optionally only
 /// those with a given frame_id (the per-mount messages share `/mount/force`).
@@ -124,7 +124,7 @@ pub fn welch_from_bag(
                     m.channel.message_encoding
                 )));
             }
-            let msg = decode_wrench_stamped(m.data).map_err(|e| {
+            let msg = WrenchStamped::decode_cdr(m.data).map_err(|e| {
                 FftError::Signals(format!("{} at log time {} ns: {e}", m.topic(), m.log_time))
             })?;
             let stamp = msg.stamp_ns();
@@ -141,7 +141,7 @@ pub fn welch_from_bag(
                     )))
                 }
             };
-            if let Some(s) = input.filter(|s| s.matches(m.topic(), msg.frame_id)) {
+            if let Some(s) = input.filter(|s| s.matches(m.topic(), &msg.frame_id)) {
                 let u = value(s)?;
                 match pending_y.remove(&stamp) {
                     Some(y) => push(stamp, u, y),
@@ -150,7 +150,7 @@ pub fn welch_from_bag(
                     }
                 }
             }
-            if output.matches(m.topic(), msg.frame_id) {
+            if output.matches(m.topic(), &msg.frame_id) {
                 seen_output = true;
                 let y = value(output)?;
                 match input {
@@ -281,7 +281,7 @@ pub fn exact_response(
     )?
     .frf(input, sensor, frequencies_hz)?;
     let cell = match &sensor.location {
-        crate::sensor::Location::Mount(name) if topic == crate::bag::MOUNT_FORCE => config
+        crate::sensor::Location::Mount(name) if topic == crate::msg::topic::MOUNT_FORCE => config
             .mounts
             .iter()
             .position(|m| &m.name == name && m.sensor.is_some()),

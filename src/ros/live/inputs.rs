@@ -10,14 +10,14 @@ use futures::StreamExt;
 use ros2_client::Subscription;
 
 use super::Counters;
+use crate::msg::WrenchStamped;
 use crate::rig::schedule::{Command, Target};
-use crate::ros::messages::WrenchStamped;
 use crate::ros::node::next_within;
 
 /// A subscription, the input it feeds and the frame ids it accepts.
 pub(super) struct Source {
     pub target: Target,
-    pub subscription: Subscription<WrenchStamped>,
+    pub subscription: Subscription<WrenchStamped<'static>>,
     pub frames: Vec<String>,
 }
 
@@ -88,10 +88,10 @@ pub(super) fn forward(
             };
             let command = Command {
                 target: source.target,
-                stamp_ns: msg.header.stamp.to_ns(),
-                wrench: msg.to_array(),
+                stamp_ns: msg.stamp_ns(),
+                wrench: msg.wrench,
             };
-            match reject_reason(&command, &msg.header.frame_id, &source.frames, limit) {
+            match reject_reason(&command, &msg.frame_id, &source.frames, limit) {
                 None => {
                     counters.accepted.fetch_add(1, Ordering::Relaxed);
                     // Disconnected: the tick thread has ended the run; what comes after is not lost.
@@ -99,7 +99,7 @@ pub(super) fn forward(
                         counters.schedule_full.fetch_add(1, Ordering::Relaxed);
                     }
                 }
-                Some(reason) => reject(reason, &format!("frame `{}`", msg.header.frame_id)),
+                Some(reason) => reject(reason, &format!("frame `{}`", msg.frame_id)),
             }
         }
     });

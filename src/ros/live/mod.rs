@@ -171,7 +171,7 @@ fn subscribe(node: &mut Node, options: &LiveOptions<'_>) -> Result<Vec<Source>, 
     for (i, mount) in options.config.mounts.iter().enumerate() {
         let frames = vec![mount.name.clone(), BASE_FRAME.to_string(), String::new()];
         sources.push(subscribe(
-            &format!("/mount/{}/actuator", mount.name),
+            &crate::msg::topic::actuator(&mount.name),
             Target::Actuator(i),
             frames,
         )?);
@@ -214,11 +214,11 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     let last_stamp = rig
         .stamp_ns(0)
         .saturating_add(last_tick.saturating_mul(period_ns));
-    if last_stamp > crate::bag::cdr::MAX_STAMP_NS {
+    if crate::msg::Time::from_ns(last_stamp).is_err() {
         return Err(LiveError::Invalid(format!(
             "the run's stamps would reach {last_stamp} ns, beyond what builtin_interfaces/Time holds \
              ({} ns, January 2038): use simulation time",
-            crate::bag::cdr::MAX_STAMP_NS
+            crate::msg::Time::MAX.to_ns()
         )));
     }
 

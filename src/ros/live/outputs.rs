@@ -13,21 +13,23 @@ use ros2_client::{Node, Publisher, QosProfile};
 use super::stats::Histogram;
 use super::{Counters, LiveOptions};
 use crate::bag::recorder::RecorderThread;
-use crate::bag::{EXCITATION_APPLIED, MOUNT_FORCE, MOUNT_FORCE_IDEAL, TOTAL_FORCE};
 use crate::config::Config;
 use crate::engine::Sample;
 use crate::excitation::Wrench;
 use crate::model::{BASE_FRAME, DRIVE_UNIT_FRAME};
-use crate::ros::messages::{
+use crate::msg::topic::{self, EXCITATION_APPLIED, MOUNT_FORCE, MOUNT_FORCE_IDEAL, TOTAL_FORCE};
+use crate::msg::{
     Clock, DiagnosticArray, DiagnosticStatus, Header, KeyValue, Quaternion, TfMessage, Time,
     Transform, TransformStamped, Vector3, WrenchStamped,
 };
-use crate::ros::node::{dds, publisher, publisher_qos, wrench_publisher, LiveError};
+use crate::ros::node::{
+    dds, publisher, publisher_qos, wrench_publisher, LiveError, WrenchPublisher,
+};
 
 /// Per-mount wrenches on one topic (frame_id = mount name) or on one topic per mount.
 struct MountTopics {
     /// One publisher shared by every mount, or one per mount in mount order.
-    publishers: Vec<Publisher<WrenchStamped>>,
+    publishers: Vec<WrenchPublisher>,
 }
 
 impl MountTopics {
@@ -43,7 +45,7 @@ impl MountTopics {
             let leaf = topic.rsplit('/').next().unwrap_or("force");
             names
                 .iter()
-                .map(|n| wrench_publisher(node, ns, &format!("/mount/{n}/{leaf}")))
+                .map(|n| wrench_publisher(node, ns, &topic::per_mount(n, leaf)))
                 .collect::<Result<_, _>>()?
         } else {
             vec![wrench_publisher(node, ns, topic)?]
@@ -60,11 +62,9 @@ impl MountTopics {
                 per_mount => &per_mount[i],
             };
             // A full reliable window only makes this thread wait (bounded); the tick never does.
-            failed += u64::from(
-                publisher
-                    .publish(WrenchStamped::new(stamp, name, w))
-                    .is_err(),
-            );
+            let sent = WrenchStamped::new(stamp, name.clone(), *w)
+                .is_ok_and(|message| publisher.publish(message).is_ok());
+            failed += u64::from(!sent);
         }
         failed
     }
@@ -75,8 +75,8 @@ pub(super) struct Outputs {
     names: Vec<String>,
     forces: MountTopics,
     ideal: Option<MountTopics>,
-    total: Publisher<WrenchStamped>,
-    applied: Publisher<WrenchStamped>,
+    total: WrenchPublisher,
+    applied: WrenchPublisher,
     clock: Option<Publisher<Clock>>,
     diagnostics: Publisher<DiagnosticArray>,
 }
@@ -138,23 +138,29 @@ impl Outputs {
     }
 
     /// Publishes one tick; returns how many messages DDS did not take (a reliable subscriber's
-    /// window stayed full for the QoS's blocking time).
+    /// window stayed full for the QoS's blocking time), or could not be stamped (never: a run
+    /// whose stamps would pass [`Time::MAX`] is refused before it starts).
     fn publish(&self, stamp: u64, sample: &Sample) -> u64 {
         let mut failed = 0;
         if let Some(clock) = &self.clock {
-            let tick = Clock {
-                clock: Time::from_ns(stamp),
-            };
-            failed += u64::from(clock.publish(tick).is_err());
+            let sent = Time::from_ns(stamp).is_ok_and(|clock_time| {
+                let tick = Clock { clock: clock_time };
+                clock.publish(tick).is_ok()
+            });
+            failed += u64::from(!sent);
         }
         failed += self.forces.publish(stamp, &self.names, &sample.mounts);
         if let Some(ideal) = &self.ideal {
             failed += ideal.publish(stamp, &self.names, &sample.ideal);
         }
-        let total = WrenchStamped::new(stamp, BASE_FRAME, &sample.total);
-        failed += u64::from(self.total.publish(total).is_err());
-        let applied = WrenchStamped::new(stamp, DRIVE_UNIT_FRAME, &sample.applied);
-        failed += u64::from(self.applied.publish(applied).is_err());
+        for (publisher, frame, wrench) in [
+            (&self.total, BASE_FRAME, sample.total),
+            (&self.applied, DRIVE_UNIT_FRAME, sample.applied),
+        ] {
+            let sent = WrenchStamped::new(stamp, frame, wrench)
+                .is_ok_and(|message| publisher.publish(message).is_ok());
+            failed += u64::from(!sent);
+        }
         failed
     }
 }
@@ -172,9 +178,10 @@ pub(super) fn publish_static_frames(
         .durability(Durability::TransientLocal)
         .history(History::KeepLast { depth: 1 });
     let tf = publisher(node, "", "/tf_static", "tf2_msgs/msg/TFMessage", &qos)?;
+    let stamp = Time::from_ns(stamp_ns).map_err(|e| LiveError::Invalid(e.to_string()))?;
     let frame = |child: &str, at: [f64; 3]| TransformStamped {
         header: Header {
-            stamp: Time::from_ns(stamp_ns),
+            stamp,
             frame_id: BASE_FRAME.into(),
         },
         child_frame_id: child.into(),
@@ -322,9 +329,9 @@ pub(super) fn publish_samples(
                     format!("{:.0}", cx.loop_latency.percentile(0.99)),
                 ));
             }
-            let diagnostics = DiagnosticArray {
+            let diagnostics = Time::from_ns(stamp).map(|stamp| DiagnosticArray {
                 header: Header {
-                    stamp: Time::from_ns(stamp),
+                    stamp,
                     frame_id: String::new(),
                 },
                 status: vec![DiagnosticStatus {
@@ -338,8 +345,10 @@ pub(super) fn publish_samples(
                     hardware_id: "mountsim".into(),
                     values,
                 }],
-            };
-            let _ = cx.outputs.diagnostics.publish(diagnostics);
+            });
+            if let Ok(diagnostics) = diagnostics {
+                let _ = cx.outputs.diagnostics.publish(diagnostics);
+            }
             if status {
                 let peaks: Vec<String> = names
                     .iter()
