@@ -1,13 +1,9 @@
 //! The stepping thread must not allocate: after warm-up, an engine step plus the load cells, and a
-//! whole rig tick (actuators, scheduled commands, a controller in the loop), allocate nothing of
-//! ours. Counted with a global allocator that tallies this thread's
-//! allocations.
+//! whole rig tick (actuators, scheduled commands, a controller in the loop), allocate nothing, on
+//! either engine. Counted with a global allocator that tallies this thread's allocations.
 //!
-//! rapier 0.36 itself allocates in every step: `take_modified()` hands the modified-bodies list to
-//! the pipeline, so the next `bodies[h]` access (applying the bushing forces) grows a new one, and
-//! the staged island solver builds a `StageSync` per solve (not avoidable from outside); in
-//! builds with debug assertions the narrow phase's `debug_validate_body_qualify_info` adds one more.
-//! The rapier test pins those down, so that any allocation of ours shows.
+//! (rapier's pipeline allocated 2 to 3 times per substep; the rapier engine no longer runs it, see
+//! `engine::rapier`.)
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -90,12 +86,8 @@ fn the_linear_engine_and_load_cells_step_without_allocating() {
 }
 
 #[test]
-fn the_rapier_engine_allocates_only_what_rapier_itself_does() {
-    let per_substep = if cfg!(debug_assertions) { 3 } else { 2 };
-    assert_eq!(
-        allocations_in_steps(EngineKind::Rapier),
-        per_substep * u64::from(SUBSTEPS) * TICKS
-    );
+fn the_rapier_engine_and_load_cells_step_without_allocating() {
+    assert_eq!(allocations_in_steps(EngineKind::Rapier), 0);
 }
 
 /// Answers every sample with a command on each actuator: one for now, one stamped 10 ticks ahead.
@@ -167,10 +159,6 @@ fn the_rig_on_the_linear_engine_ticks_without_allocating() {
 }
 
 #[test]
-fn the_rig_on_rapier_allocates_only_what_rapier_itself_does() {
-    let per_substep = if cfg!(debug_assertions) { 3 } else { 2 };
-    assert_eq!(
-        allocations_in_rig_ticks(EngineKind::Rapier),
-        per_substep * u64::from(SUBSTEPS) * TICKS
-    );
+fn the_rig_on_rapier_ticks_without_allocating() {
+    assert_eq!(allocations_in_rig_ticks(EngineKind::Rapier), 0);
 }

@@ -1,17 +1,25 @@
 //! The drive unit and mount rings as rigid bodies in `rapier3d-f64`.
 //!
 //! Each bushing is our own zero-length 6-DOF linear spring-damper, computed from the relative pose and
-//! twist of the two bodies it joins and applied as forces and torques before every rapier step
-//! (`n` steps of h/n per tick, one solver iteration: rapier's symplectic Euler, which has no numerical
-//! damping). Rapier's joint motors are not used: their backward-Euler formulation damps the mount
-//! resonances by 4–10 dB (see the measured notes). Sleeping and CCD are off; f64 throughout, because
+//! twist of the two bodies it joins and applied as forces and torques before every substep (`n`
+//! substeps of h/n per tick). Rapier's joint motors are not used: their backward-Euler formulation
+//! damps the mount resonances by 4–10 dB (see the measured notes). f64 throughout, because
 //! micrometre vibration on metre-scale positions is lost in f32.
+//!
+//! This world has no colliders, contacts or joints, so rapier's pipeline (broad and narrow phase,
+//! islands, a constraint solver with nothing to solve, CCD) is not run: it was ~80 % of the cost and
+//! allocated in every step. Each substep does what that pipeline does to a free dynamic body, and
+//! only that ([`RapierEngine::integrate`]): rapier's symplectic Euler (no numerical damping) with
+//! its effective inverse mass and world inertia, its gyroscopic correction
+//! ([`RigidBody::angvel_with_gyroscopic_forces`]) and its linearised quaternion update, on the
+//! bodies of a rapier [`RigidBodySet`]. Finite rotations and gyroscopic terms stay: that is what
+//! this engine is for beside the linear one.
 
 use nalgebra::{DVector, Matrix3, Vector3};
-use rapier3d_f64::math::{Rotation, Vector};
+use rapier3d_f64::math::{Pose, Rotation, Vector};
 use rapier3d_f64::prelude::{
-    IntegrationParameters, LockedAxes, MassProperties, PhysicsWorld, RigidBodyBuilder,
-    RigidBodyHandle,
+    ColliderSet, LockedAxes, MassProperties, RigidBody, RigidBodyBuilder, RigidBodyHandle,
+    RigidBodySet,
 };
 
 use super::{Engine, EngineError, EngineKind, Sample};
@@ -157,9 +165,12 @@ fn effective_inertia(inertia: &Matrix3<f64>, locked: &[bool; 6]) -> Matrix3<f64>
     j
 }
 
-/// Rapier world for one configuration.
+/// Rapier bodies for one configuration.
 pub struct RapierEngine {
-    world: PhysicsWorld,
+    bodies_set: RigidBodySet,
+    gravity: Vector,
+    /// Substep length h/n, s.
+    dt: f64,
     handles: Vec<RigidBodyHandle>,
     names: Vec<String>,
     /// Rest centre of mass per body.
@@ -187,14 +198,7 @@ impl RapierEngine {
     ) -> Result<RapierEngine, EngineError> {
         let model = &linear.model;
         let period = 1.0 / rate_hz;
-        let mut world = PhysicsWorld::new();
-        world.gravity = vec(&model.gravity);
-        world.integration_parameters = IntegrationParameters {
-            dt: period / f64::from(substeps),
-            num_solver_iterations: 1,
-            max_ccd_substeps: 0,
-            ..IntegrationParameters::default()
-        };
+        let mut bodies_set = RigidBodySet::new();
 
         let statics = linear
             .static_equilibrium()
@@ -238,7 +242,11 @@ impl RapierEngine {
                 .locked_axes(LockedAxes::from_bits_truncate(mask))
                 .can_sleep(false)
                 .ccd_enabled(false);
-            handles.push(world.insert_body(builder));
+            let handle = bodies_set.insert(builder);
+            // What the pipeline would do on its first step: the local and world mass properties
+            // from the (here only additional) mass, which the integration reads.
+            bodies_set[handle].recompute_mass_properties_from_colliders(&ColliderSet::new());
+            handles.push(handle);
             rest.push(com);
         }
 
@@ -288,7 +296,9 @@ impl RapierEngine {
             .collect();
         let scratch = vec![ElementScratch::default(); elements.len()];
         let mut engine = RapierEngine {
-            world,
+            bodies_set,
+            gravity: vec(&model.gravity),
+            dt: period / f64::from(substeps),
             props,
             bodies: vec![BodyScratch::default(); model.bodies.len()],
             scratch,
@@ -322,7 +332,7 @@ impl RapierEngine {
         self.set_state(&DVector::zeros(2 * n));
         for _ in 0..4 {
             self.apply_forces(&[0.0; 6], None);
-            let gravity = self.world.gravity;
+            let gravity = self.gravity;
             let residual = DVector::from_iterator(
                 n,
                 self.coordinates.iter().map(|&(body, dof)| {
@@ -356,7 +366,7 @@ impl RapierEngine {
             if !locked.contains(&true) || !locked.contains(&false) {
                 continue;
             }
-            let rb = &mut self.world.bodies[h];
+            let rb = &mut self.bodies_set[h];
             let mut r = rotation_vector(*rb.rotation());
             let mut drifted = false;
             for (i, _) in locked.iter().enumerate().filter(|(_, &l)| l) {
@@ -376,10 +386,10 @@ impl RapierEngine {
     /// at 8 substeps). So the damping is evaluated at the velocity advanced half a step by the
     /// non-dissipative forces, which removes that first-order error at the cost of one more pass.
     fn apply_forces(&mut self, input: &Wrench, mut out: Option<&mut Sample>) {
-        let half = 0.5 * self.world.integration_parameters.dt;
-        let gravity = self.world.gravity;
+        let half = 0.5 * self.dt;
+        let gravity = self.gravity;
         for (state, &h) in self.bodies.iter_mut().zip(&self.handles) {
-            let rb = &self.world.bodies[h];
+            let rb = &self.bodies_set[h];
             state.position = rb.translation();
             state.rotation = *rb.rotation();
             state.velocity = rb.linvel();
@@ -450,11 +460,6 @@ impl RapierEngine {
                 out.mounts[i] = [f.x, f.y, f.z, t.x, t.y, t.z];
             }
         }
-        for &h in &self.handles {
-            let rb = &mut self.world.bodies[h];
-            rb.reset_forces(false);
-            rb.reset_torques(false);
-        }
         for s in self.bodies.iter_mut() {
             s.force = Vector::ZERO;
             s.torque = Vector::ZERO;
@@ -464,10 +469,48 @@ impl RapierEngine {
         for (e, scratch) in self.elements.iter().zip(&self.scratch) {
             accumulate(&mut self.bodies, e, scratch, scratch.force, scratch.torque);
         }
-        for (s, &h) in self.bodies.iter().zip(&self.handles) {
-            let rb = &mut self.world.bodies[h];
-            rb.add_force(s.force, false);
-            rb.add_torque(s.torque, false);
+    }
+
+    /// Advances every body one substep under the wrench [`apply_forces`](Self::apply_forces) left
+    /// in its scratch: what rapier's pipeline does to a free dynamic body, in its order. The
+    /// velocity takes the force and gravity through the effective inverse mass and world inverse
+    /// inertia (zero on locked axes), then rapier's gyroscopic correction at the current attitude;
+    /// the pose follows with the new velocity (symplectic Euler), the rotation by rapier's
+    /// linearised quaternion step, renormalised. A locked axis's velocity is held at zero (the
+    /// gyroscopic term can reach it), as the exact model holds the coordinate.
+    fn integrate(&mut self) {
+        let dt = self.dt;
+        for ((state, props), &h) in self.bodies.iter().zip(&self.props).zip(&self.handles) {
+            let rb: &mut RigidBody = &mut self.bodies_set[h];
+            let mass_props = rb.mass_properties();
+            let force = state.force + self.gravity / props.inv_mass;
+            let linvel = rb.linvel() + force * mass_props.effective_inv_mass * dt;
+            let angvel = rb.angvel() + mass_props.effective_world_inv_inertia * state.torque * dt;
+            rb.set_angvel(angvel, false);
+            let (mut linvel, mut angvel) = (linvel, rb.angvel_with_gyroscopic_forces(dt));
+            for i in 0..3 {
+                if props.locked[i] {
+                    linvel[i] = 0.0;
+                }
+                if props.locked[3 + i] {
+                    angvel[i] = 0.0;
+                }
+            }
+            let Pose {
+                translation,
+                rotation,
+            } = *rb.position();
+            let half_turn = angvel * (0.5 * dt);
+            let turned = Rotation::from_xyzw(half_turn.x, half_turn.y, half_turn.z, 1.0) * rotation;
+            rb.set_position(
+                Pose {
+                    translation: translation + linvel * dt,
+                    rotation: turned.normalize(),
+                },
+                false,
+            );
+            rb.set_linvel(linvel, false);
+            rb.set_angvel(angvel, false);
         }
     }
 
@@ -481,7 +524,7 @@ impl RapierEngine {
             .zip(&self.rest)
             .enumerate()
         {
-            let rb = &self.world.bodies[h];
+            let rb = &self.bodies_set[h];
             let finite = rb.translation().is_finite()
                 && rb.linvel().is_finite()
                 && rb.angvel().is_finite()
@@ -540,7 +583,7 @@ impl Engine for RapierEngine {
         out.applied = *input;
         for substep in 0..self.substeps {
             self.apply_forces(input, (substep == 0).then_some(&mut *out));
-            self.world.step();
+            self.integrate();
             self.hold_locked_rotations();
         }
         out.sum_mounts(&self.mount_positions);
@@ -552,7 +595,7 @@ impl Engine for RapierEngine {
         let n = self.coordinates.len();
         let mut x = DVector::zeros(2 * n);
         for (j, &(body, dof)) in self.coordinates.iter().enumerate() {
-            let rb = &self.world.bodies[self.handles[body]];
+            let rb = &self.bodies_set[self.handles[body]];
             let i = dof.index();
             let (pos, vel) = if i < 3 {
                 ((rb.translation() - self.rest[body])[i], rb.linvel()[i])
@@ -575,7 +618,7 @@ impl Engine for RapierEngine {
         }
         for (body, &h) in self.handles.iter().enumerate() {
             let (p, t) = (pose[body], twist[body]);
-            let rb = &mut self.world.bodies[h];
+            let rb = &mut self.bodies_set[h];
             rb.set_translation(self.rest[body] + Vector::new(p[0], p[1], p[2]), false);
             rb.set_rotation(
                 Rotation::from_scaled_axis(Vector::new(p[3], p[4], p[5])),
