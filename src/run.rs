@@ -49,6 +49,8 @@ pub struct RunReport {
     pub messages: u64,
     pub engine: EngineKind,
     pub substeps: Option<u32>,
+    /// What the engine said about how it stepped this model ([`crate::engine::Engine::caveat`]).
+    pub caveat: Option<String>,
     /// Each body's largest motion over the run.
     pub motion: Vec<BodyMotion>,
     /// With a controller in the loop: what became of its commands.
@@ -197,6 +199,7 @@ impl OfflineRun<'_> {
             .start_ns(OFFLINE_EPOCH_NS)
             .build()?;
         let substeps = rig.substeps();
+        let caveat = rig.engine_caveat();
         let mut recorder = match self.record {
             Some(dir) => {
                 let start = [("start_ns", OFFLINE_EPOCH_NS.to_string())];
@@ -256,6 +259,7 @@ impl OfflineRun<'_> {
             messages,
             engine: self.engine,
             substeps,
+            caveat,
             motion,
             commands: closed.map(|c| c.counts),
         })

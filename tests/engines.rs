@@ -379,3 +379,53 @@ fn the_bench_layouts_hold_and_the_mode_error_measure_tells_the_engines_apart() {
         "rapier at its substeps: {e:?}"
     );
 }
+
+/// The modal form the linear engine steps (O(n) per tick) against x ← A_d x + B_d u itself: the
+/// same mount forces and motion to round-off on every launch config, over a chirp and the ringing
+/// after it (where a mode left alone decays towards subnormal numbers).
+#[test]
+fn the_linear_engines_modal_form_is_the_dense_update_to_round_off() {
+    for name in ["a0", "a1", "b0", "b1", "c0", "c1"] {
+        let config = config(name);
+        let linear = LinearModel::new(&config);
+        let mut engine = LinearEngine::new(&linear, RATE).unwrap();
+        assert!(
+            engine.form().starts_with("modal"),
+            "{name}: {}",
+            engine.form()
+        );
+        let model = engine.discrete_model().clone();
+        let mut excitation = Excitation::new(&config.excitation, RATE);
+        let mut sample = Sample::new(engine.mounts());
+        let n2 = model.ad.nrows();
+        let mut x = nalgebra::DVector::zeros(n2);
+        let (mut worst, mut largest) = (0.0f64, 0.0f64);
+        for k in 0..12_000u64 {
+            // 2 s of the configured chirp, then the free ringing.
+            let u = if k < 8_000 {
+                excitation.sample(k)
+            } else {
+                [0.0; 6]
+            };
+            engine.step(&u, &mut sample).unwrap();
+            let y = &model.output * &x;
+            for (i, w) in sample.mounts.iter().enumerate() {
+                for c in 0..6 {
+                    worst = worst.max((w[c] - model.preload[i][c] - y[6 * i + c]).abs());
+                    largest = largest.max(y[6 * i + c].abs());
+                }
+            }
+            x = &model.ad * &x + &model.bd * nalgebra::DVector::from_column_slice(&u);
+        }
+        assert!(largest > 0.0, "{name}: nothing moved");
+        assert!(
+            worst <= 1e-11 * largest,
+            "{name}: modal and dense differ by {worst:.3e} N against {largest:.3e} N"
+        );
+        let state = engine.state();
+        assert!(
+            (&state - &x).amax() <= 1e-11 * x.amax().max(1e-30),
+            "{name}: the physical state differs"
+        );
+    }
+}

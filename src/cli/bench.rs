@@ -314,8 +314,11 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
         return realtime(args);
     }
     let pinned = pin_to_one_core(true);
+    // A linear run is over in milliseconds: ten times longer, so one stall of this shared machine
+    // does not decide the figure.
+    let linear_seconds = 10.0 * args.seconds;
     println!(
-        "engine speed: {} s simulated per run, best of {}, stepping {}",
+        "engine speed: {} s simulated per run ({linear_seconds} s for the linear engine), best of {}, stepping {}",
         args.seconds,
         args.repeat,
         if pinned {
@@ -337,11 +340,23 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
         "linear rec. wall/CPU"
     );
     let scratch = tempfile::tempdir()?;
+    let mut forms = Vec::new();
     for spec in &args.configs {
         let config = super::load(Some(spec))?;
+        let linear_engine = mountsim::engine::linear::LinearEngine::new(
+            &mountsim::linear::LinearModel::new(&config),
+            config.simulation.rate_hz,
+        )?;
+        forms.push(format!("{} {}", config.name, linear_engine.form()));
         let bag = scratch.path().join("bench");
         let rapier = best_time(&config, EngineKind::Rapier, args.seconds, None, args.repeat)?;
-        let linear = best_time(&config, EngineKind::Linear, args.seconds, None, args.repeat)?;
+        let linear = best_time(
+            &config,
+            EngineKind::Linear,
+            linear_seconds,
+            None,
+            args.repeat,
+        )?;
         // The recorder thread gets the other core, as in a real run.
         pin_to_one_core(false);
         let rapier_rec = best_time(
@@ -377,11 +392,18 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
             config.simulation.substeps,
             args.seconds / rapier.0,
             100.0 * rapier_modes,
-            args.seconds / linear.0,
+            linear_seconds / linear.0,
             100.0 * linear_modes,
-            rapier.0 / linear.0,
+            (rapier.0 / args.seconds) / (linear.0 / linear_seconds),
             cost(rapier_rec, rapier),
-            cost(linear_rec, linear),
+            // The plain linear run was longer: compare per simulated second.
+            cost(
+                linear_rec,
+                (
+                    linear.0 * args.seconds / linear_seconds,
+                    linear.1 * args.seconds / linear_seconds
+                )
+            ),
         );
     }
     println!(
@@ -389,6 +411,7 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
          finite differences, against the exact model; rec.: extra wall time / extra CPU time of \
          recording every tick as a bag, the writer on its own thread, relative to the same run without)"
     );
+    println!("linear engine's form per config: {}", forms.join("; "));
 
     let base = super::load(Some("b0"))?;
     println!(
@@ -407,15 +430,22 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
     for count in [2, 3, 4, 6, 8] {
         let config = mountsim::design::ring_layout(&base, count);
         let rapier = best_time(&config, EngineKind::Rapier, args.seconds, None, args.repeat)?;
-        let linear = best_time(&config, EngineKind::Linear, args.seconds, None, args.repeat)?;
+        let linear = best_time(
+            &config,
+            EngineKind::Linear,
+            linear_seconds,
+            None,
+            args.repeat,
+        )?;
         let ticks = args.seconds * config.simulation.rate_hz;
+        let linear_ticks = linear_seconds * config.simulation.rate_hz;
         println!(
             "{count:>7} {:>13.1} {:>13.3}% {:>13.0} {:>14.2} {:>16.3}",
             args.seconds / rapier.0,
             100.0 * mode_error(&config, EngineKind::Rapier)?,
-            args.seconds / linear.0,
+            linear_seconds / linear.0,
             1e6 * rapier.0 / ticks,
-            1e6 * linear.0 / ticks,
+            1e6 * linear.0 / linear_ticks,
         );
     }
 

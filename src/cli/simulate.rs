@@ -236,6 +236,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         if report.ending == Ending::Interrupted { " (interrupted)" } else { "" }
     );
     print_motion(&report.motion);
+    if let Some(caveat) = &report.caveat {
+        eprintln!("note: {caveat}");
+    }
     if let Some(dir) = &args.record {
         println!("recorded {} messages to {}", report.messages, dir.display());
     }

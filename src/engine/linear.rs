@@ -6,6 +6,7 @@
 
 use nalgebra::{Complex, DMatrix, DVector, Vector3};
 
+use super::modal::ModalForm;
 use super::{Engine, EngineError, EngineKind, Sample};
 use crate::config::Input;
 use crate::excitation::Wrench;
@@ -143,12 +144,23 @@ impl DiscreteModel {
     }
 }
 
+/// How the engine steps the discrete model.
+#[derive(Debug, Clone)]
+enum StateForm {
+    /// O(n) per tick: see [`ModalForm`].
+    Modal(Box<ModalForm>),
+    /// x ← A_d x + B_d u, because the modal form would not be accurate (the reason).
+    Dense(String),
+}
+
 /// Steps the discrete model; no allocation per tick.
 pub struct LinearEngine {
     model: DiscreteModel,
+    form: StateForm,
     x: DVector<f64>,
     next: DVector<f64>,
     u: DVector<f64>,
+    /// The outputs of a tick: the mounts' wrench deviations, then (modal form) the coordinates.
     y: DVector<f64>,
     tick: u64,
     /// (body, translation?) of each coordinate and its static displacement, for the motion.
@@ -174,12 +186,27 @@ impl LinearEngine {
             .map(|(c, q)| (c.body, c.dof.index() < 3, *q))
             .collect();
         let bodies = &linear.model.bodies;
+        // The coordinates ride along as outputs, for the motion.
+        let n = n2 / 2;
+        let mut rows = DMatrix::zeros(outputs + n, n2);
+        rows.view_mut((0, 0), (outputs, n2))
+            .copy_from(&model.output);
+        rows.view_mut((outputs, 0), (n, n)).fill_with_identity();
+        let form = match ModalForm::new(&model.ad, &model.bd, &rows) {
+            Ok(modal) => StateForm::Modal(Box::new(modal)),
+            Err(reason) => StateForm::Dense(reason),
+        };
+        let y_len = match &form {
+            StateForm::Modal(modal) => modal.output_len(),
+            StateForm::Dense(_) => outputs,
+        };
         Ok(LinearEngine {
             model,
+            form,
             x: DVector::zeros(n2),
             next: DVector::zeros(n2),
             u: DVector::zeros(6),
-            y: DVector::zeros(outputs),
+            y: DVector::zeros(y_len),
             tick: 0,
             coordinates,
             squares: vec![[0.0; 2]; bodies.len()],
@@ -189,6 +216,15 @@ impl LinearEngine {
 
     pub fn discrete_model(&self) -> &DiscreteModel {
         &self.model
+    }
+
+    /// How each tick is computed: `modal (condition …)`, or `dense` and why the modal form was not
+    /// accurate enough for this model.
+    pub fn form(&self) -> String {
+        match &self.form {
+            StateForm::Modal(modal) => format!("modal (condition {:.1e})", modal.condition),
+            StateForm::Dense(reason) => format!("dense: {reason}"),
+        }
     }
 }
 
@@ -205,8 +241,26 @@ impl Engine for LinearEngine {
         self.model.preload.len()
     }
 
+    fn caveat(&self) -> Option<String> {
+        match &self.form {
+            StateForm::Modal(_) => None,
+            StateForm::Dense(reason) => Some(format!(
+                "the linear engine steps the dense form (O(n²) per tick, exact as ever) because the \
+                 modal form would not be: {reason}"
+            )),
+        }
+    }
+
     fn step(&mut self, input: &Wrench, out: &mut Sample) -> Result<(), EngineError> {
-        self.y.gemv(1.0, &self.model.output, &self.x, 0.0);
+        // The outputs at the tick start, then the state one tick on.
+        let outputs = self.model.output.nrows();
+        let finite = match &mut self.form {
+            StateForm::Modal(modal) => modal.step(input, self.y.as_mut_slice()),
+            StateForm::Dense(_) => {
+                self.y.gemv(1.0, &self.model.output, &self.x, 0.0);
+                true
+            }
+        };
         for (i, w) in out.mounts.iter_mut().enumerate() {
             for (c, v) in w.iter_mut().enumerate() {
                 *v = self.model.preload[i][c] + self.y[6 * i + c];
@@ -217,20 +271,31 @@ impl Engine for LinearEngine {
         out.tick = self.tick;
 
         // Small-motion coordinates: a rotation's angle is its coordinates' norm.
+        let q = match &self.form {
+            StateForm::Modal(_) => &self.y.as_slice()[outputs..],
+            StateForm::Dense(_) => self.x.as_slice(),
+        };
         self.squares.iter_mut().for_each(|s| *s = [0.0; 2]);
-        for (&(body, translation, offset), q) in self.coordinates.iter().zip(self.x.iter()) {
+        for (&(body, translation, offset), q) in self.coordinates.iter().zip(q) {
             self.squares[body][usize::from(!translation)] += (offset + q) * (offset + q);
         }
-        for (body, [t, r]) in self.squares.iter().enumerate() {
-            self.motion.observe(body, t.sqrt(), r.sqrt());
+        for (body, &[t, r]) in self.squares.iter().enumerate() {
+            self.motion.observe_squared(body, t, r);
         }
 
-        self.u.copy_from_slice(input);
-        self.next.gemv(1.0, &self.model.ad, &self.x, 0.0);
-        self.next.gemv(1.0, &self.model.bd, &self.u, 1.0);
-        std::mem::swap(&mut self.x, &mut self.next);
+        let finite = match self.form {
+            StateForm::Modal(_) => finite,
+            StateForm::Dense(_) => {
+                self.u.copy_from_slice(input);
+                self.next.gemv(1.0, &self.model.ad, &self.x, 0.0);
+                self.next.gemv(1.0, &self.model.bd, &self.u, 1.0);
+                std::mem::swap(&mut self.x, &mut self.next);
+                super::modal::flush_tiny(self.x.as_mut_slice());
+                self.x.iter().all(|v| v.is_finite())
+            }
+        };
         self.tick += 1;
-        if self.x.iter().all(|v| v.is_finite()) {
+        if finite {
             Ok(())
         } else {
             Err(EngineError::NonFinite {
@@ -242,7 +307,10 @@ impl Engine for LinearEngine {
     }
 
     fn state(&self) -> DVector<f64> {
-        self.x.clone()
+        match &self.form {
+            StateForm::Modal(modal) => modal.physical_state(),
+            StateForm::Dense(_) => self.x.clone(),
+        }
     }
 
     fn motion(&self) -> &[super::BodyMotion] {
@@ -250,6 +318,9 @@ impl Engine for LinearEngine {
     }
 
     fn set_state(&mut self, state: &DVector<f64>) {
-        self.x.copy_from(state);
+        match &mut self.form {
+            StateForm::Modal(modal) => modal.set_physical_state(state),
+            StateForm::Dense(_) => self.x.copy_from(state),
+        }
     }
 }

@@ -12,13 +12,13 @@
 
 pub mod identify;
 pub mod linear;
+pub mod modal;
 pub mod rapier;
 
 use nalgebra::DVector;
 
 use crate::excitation::Wrench;
 use crate::linear::LinearModel;
-use crate::model::wrench_shift;
 
 /// What one tick produced. Allocated once, refilled every tick.
 #[derive(Debug, Clone, PartialEq)]
@@ -47,13 +47,18 @@ impl Sample {
         }
     }
 
-    /// Fills `total` from `mounts`, moving each moment to the base origin.
+    /// Fills `total` from `mounts`, moving each moment to the base origin (τ + p × f: what
+    /// [`crate::model::wrench_shift`] does, without building its matrix every tick).
     fn sum_mounts(&mut self, positions: &[nalgebra::Vector3<f64>]) {
-        let mut total = nalgebra::Vector6::zeros();
+        let mut total = [0.0; 6];
         for (w, p) in self.mounts.iter().zip(positions) {
-            total += wrench_shift(p) * nalgebra::Vector6::from_column_slice(w);
+            let moment = p.cross(&nalgebra::Vector3::new(w[0], w[1], w[2]));
+            for i in 0..3 {
+                total[i] += w[i];
+                total[3 + i] += w[3 + i] + moment[i];
+            }
         }
-        self.total.copy_from_slice(total.as_slice());
+        self.total = total;
     }
 }
 
@@ -131,6 +136,12 @@ pub trait Engine: Send {
         None
     }
 
+    /// What a user should know about how this engine steps this model, if anything (the linear
+    /// engine falling back to its dense form, and why).
+    fn caveat(&self) -> Option<String> {
+        None
+    }
+
     /// Advances one tick with `input` (drive-unit wrench) held over it and fills `out` for this tick.
     fn step(&mut self, input: &Wrench, out: &mut Sample) -> Result<(), EngineError>;
 
@@ -198,19 +209,34 @@ impl BodyMotion {
 #[derive(Debug, Clone)]
 pub(crate) struct MotionTracker {
     bodies: Vec<BodyMotion>,
+    /// The maxima squared, so that a tick that sets no new maximum takes no square root.
+    squared: Vec<[f64; 2]>,
 }
 
 impl MotionTracker {
     pub(crate) fn new(names: impl IntoIterator<Item = String>) -> MotionTracker {
-        MotionTracker {
-            bodies: names
-                .into_iter()
-                .map(|body| BodyMotion {
-                    body,
-                    translation_m: 0.0,
-                    rotation_rad: 0.0,
-                })
-                .collect(),
+        let bodies: Vec<BodyMotion> = names
+            .into_iter()
+            .map(|body| BodyMotion {
+                body,
+                translation_m: 0.0,
+                rotation_rad: 0.0,
+            })
+            .collect();
+        let squared = vec![[0.0; 2]; bodies.len()];
+        MotionTracker { bodies, squared }
+    }
+
+    /// Takes one body's squared translation and rotation magnitudes at a tick.
+    pub(crate) fn observe_squared(&mut self, body: usize, translation_m2: f64, rotation_rad2: f64) {
+        let [t2, r2] = &mut self.squared[body];
+        if translation_m2 > *t2 {
+            *t2 = translation_m2;
+            self.bodies[body].translation_m = translation_m2.sqrt();
+        }
+        if rotation_rad2 > *r2 {
+            *r2 = rotation_rad2;
+            self.bodies[body].rotation_rad = rotation_rad2.sqrt();
         }
     }
 

@@ -36,7 +36,7 @@ impl WrenchStamped<'_> {
         buf.extend_from_slice(&((frame_id.len() + 1) as u32).to_le_bytes());
         buf.extend_from_slice(frame_id.as_bytes());
         buf.push(0);
-        while (buf.len() - 4) % 8 != 0 {
+        while !(buf.len() - 4).is_multiple_of(8) {
             buf.push(0);
         }
         for v in &self.wrench {

@@ -227,6 +227,11 @@ impl Rig {
         self.engine.substeps()
     }
 
+    /// What a user should know about how the engine steps this model ([`Engine::caveat`]).
+    pub fn engine_caveat(&self) -> Option<String> {
+        self.engine.caveat()
+    }
+
     /// Each body's largest motion so far.
     pub fn motion(&self) -> &[BodyMotion] {
         self.engine.motion()
