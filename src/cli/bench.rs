@@ -292,6 +292,25 @@ fn best_time(
     Ok(best)
 }
 
+/// The best (wall, CPU) of runs without recording on both engines: `args.seconds` on rapier,
+/// `linear_seconds` on the linear engine.
+fn plain_times(
+    config: &Config,
+    args: &BenchArgs,
+    linear_seconds: f64,
+) -> anyhow::Result<((f64, f64), (f64, f64))> {
+    Ok((
+        best_time(config, EngineKind::Rapier, args.seconds, None, args.repeat)?,
+        best_time(
+            config,
+            EngineKind::Linear,
+            linear_seconds,
+            None,
+            args.repeat,
+        )?,
+    ))
+}
+
 /// The worst mount-mode error of `engine` on `config` (its configured substeps).
 fn mode_error(config: &Config, engine: EngineKind) -> anyhow::Result<f64> {
     let mut built = mountsim::engine::build(engine, config, Some(config.simulation.substeps))?;
@@ -349,14 +368,7 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
         )?;
         forms.push(format!("{} {}", config.name, linear_engine.form()));
         let bag = scratch.path().join("bench");
-        let rapier = best_time(&config, EngineKind::Rapier, args.seconds, None, args.repeat)?;
-        let linear = best_time(
-            &config,
-            EngineKind::Linear,
-            linear_seconds,
-            None,
-            args.repeat,
-        )?;
+        let (rapier, linear) = plain_times(&config, args, linear_seconds)?;
         // The recorder thread gets the other core, as in a real run.
         pin_to_one_core(false);
         let rapier_rec = best_time(
@@ -429,14 +441,7 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
     );
     for count in [2, 3, 4, 6, 8] {
         let config = mountsim::design::ring_layout(&base, count);
-        let rapier = best_time(&config, EngineKind::Rapier, args.seconds, None, args.repeat)?;
-        let linear = best_time(
-            &config,
-            EngineKind::Linear,
-            linear_seconds,
-            None,
-            args.repeat,
-        )?;
+        let (rapier, linear) = plain_times(&config, args, linear_seconds)?;
         let ticks = args.seconds * config.simulation.rate_hz;
         let linear_ticks = linear_seconds * config.simulation.rate_hz;
         println!(
