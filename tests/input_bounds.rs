@@ -365,3 +365,29 @@ fn arguments_are_diagnosed_by_their_real_cause() {
         );
     }
 }
+
+/// A stamp that builtin_interfaces/Time cannot hold is refused by the bag writer, naming the bag,
+/// and what was written before stays a valid bag.
+#[test]
+fn a_stamp_past_2038_is_refused_and_the_bag_stays_valid() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("late");
+    let mut writer = BagWriter::create(&bag, false).unwrap();
+    let total = writer.add_topic(TOTAL_FORCE).unwrap();
+    writer.write_wrench(total, 5, "base", &[1.0; 6]).unwrap();
+    let last = mountsim::msg::Time::MAX.to_ns();
+    writer.write_wrench(total, last, "base", &[1.0; 6]).unwrap();
+    let error = writer
+        .write_wrench(total, last + 1, "base", &[1.0; 6])
+        .unwrap_err();
+    let text = error.to_string();
+    assert!(
+        text.contains("late") && text.contains("builtin_interfaces/Time"),
+        "{text}"
+    );
+    assert!(
+        std::error::Error::source(&error).is_some(),
+        "the cause is kept"
+    );
+    assert_eq!(writer.finish().unwrap().message_count, 2);
+}

@@ -41,6 +41,13 @@ pub enum BagError {
     Closed(PathBuf),
     #[error("message: {0}")]
     Message(String),
+    /// A message that the bag's message type cannot hold (a stamp past 2038).
+    #[error("{path}: {source}")]
+    Unwritable {
+        path: PathBuf,
+        #[source]
+        source: crate::msg::CdrError,
+    },
     /// A visitor of [`Bag::for_each_message`] ended the pass early on purpose (a stop request);
     /// not a failure of the bag.
     #[error("stopped before the end of the bag")]

@@ -205,7 +205,10 @@ impl BagWriter {
         wrench: &Wrench,
     ) -> Result<(), BagError> {
         WrenchStamped::new(stamp_ns, frame_id, *wrench)
-            .map_err(|e| BagError::Message(e.to_string()))?
+            .map_err(|source| BagError::Unwritable {
+                path: self.path(),
+                source,
+            })?
             .encode_cdr(&mut self.payload);
         let channel = self.topics[topic.0].channel;
         let header = mcap::records::MessageHeader {
