@@ -429,3 +429,23 @@ fn the_linear_engines_modal_form_is_the_dense_update_to_round_off() {
         );
     }
 }
+
+/// Without the per-tick motion the linear engine computes the same mount forces, bit for bit,
+/// and reports no motion: the bench's measure of what the motion costs compares like with like.
+#[test]
+fn the_linear_engine_without_motion_computes_the_same_forces() {
+    let config = config("b0");
+    let linear = LinearModel::new(&config);
+    let mut with = LinearEngine::new(&linear, RATE).unwrap();
+    let mut without = LinearEngine::new(&linear, RATE).unwrap().without_motion();
+    let mut excitation = Excitation::new(&config.excitation, RATE);
+    let (mut a, mut b) = (Sample::new(3), Sample::new(3));
+    for k in 0..4000 {
+        let u = excitation.sample(k);
+        with.step(&u, &mut a).unwrap();
+        without.step(&u, &mut b).unwrap();
+        assert_eq!(a.mounts, b.mounts, "tick {k}");
+    }
+    assert!(with.motion().iter().all(|m| m.translation_m > 0.0));
+    assert!(without.motion().iter().all(|m| m.translation_m == 0.0));
+}

@@ -292,6 +292,37 @@ fn best_time(
     Ok(best)
 }
 
+/// The linear engine stepping alone on `config` for `seconds` (inputs computed beforehand), with
+/// and without the per-tick motion: real-time factors, best of `repeat`.
+fn linear_motion_cost(config: &Config, seconds: f64, repeat: u32) -> anyhow::Result<(f64, f64)> {
+    use mountsim::engine::linear::LinearEngine;
+    use mountsim::engine::{Engine, Sample};
+    let rate = config.simulation.rate_hz;
+    let mut excitation = mountsim::excitation::Excitation::new(&config.excitation, rate);
+    let inputs: Vec<_> = (0..(seconds * rate) as u64)
+        .map(|k| excitation.sample(k))
+        .collect();
+    let linear = mountsim::linear::LinearModel::new(config);
+    let mut best = [f64::INFINITY; 2];
+    for _ in 0..repeat.max(1) {
+        for (slot, tracked) in best.iter_mut().zip([true, false]) {
+            let engine = LinearEngine::new(&linear, rate)?;
+            let mut engine = if tracked {
+                engine
+            } else {
+                engine.without_motion()
+            };
+            let mut sample = Sample::new(engine.mounts());
+            let started = std::time::Instant::now();
+            for u in &inputs {
+                engine.step(u, &mut sample)?;
+            }
+            *slot = slot.min(started.elapsed().as_secs_f64());
+        }
+    }
+    Ok((seconds / best[0], seconds / best[1]))
+}
+
 /// The best (wall, CPU) of runs without recording on both engines: `args.seconds` on rapier,
 /// `linear_seconds` on the linear engine.
 fn plain_times(
@@ -424,6 +455,15 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
          recording every tick as a bag, the writer on its own thread, relative to the same run without)"
     );
     println!("linear engine's form per config: {}", forms.join("; "));
+    if let Some(spec) = args.configs.first() {
+        let config = super::load(Some(spec))?;
+        let (with, without) = linear_motion_cost(&config, linear_seconds, args.repeat)?;
+        println!(
+            "linear engine stepping alone on {} ({linear_seconds} s): {with:.0}× real time with the exact \
+             per-tick motion (its coordinates read every tick), {without:.0}× without it",
+            config.name
+        );
+    }
 
     let base = super::load(Some("b0"))?;
     println!(

@@ -153,6 +153,18 @@ enum StateForm {
     Dense(String),
 }
 
+/// The modal form of `model` with outputs `rows` (or the dense form and why), and the length of
+/// the output buffer it fills.
+fn state_form(model: &DiscreteModel, rows: &DMatrix<f64>) -> (StateForm, usize) {
+    match ModalForm::new(&model.ad, &model.bd, rows) {
+        Ok(modal) => {
+            let len = modal.output_len();
+            (StateForm::Modal(Box::new(modal)), len)
+        }
+        Err(reason) => (StateForm::Dense(reason), model.output.nrows()),
+    }
+}
+
 /// Steps the discrete model; no allocation per tick.
 pub struct LinearEngine {
     model: DiscreteModel,
@@ -167,6 +179,8 @@ pub struct LinearEngine {
     coordinates: Vec<(usize, bool, f64)>,
     /// Per body: Σ translation², Σ rotation² of the current tick.
     squares: Vec<[f64; 2]>,
+    /// Whether each tick reads the coordinates for the motion (see [`LinearEngine::without_motion`]).
+    tracks_motion: bool,
     motion: super::MotionTracker,
 }
 
@@ -192,14 +206,7 @@ impl LinearEngine {
         rows.view_mut((0, 0), (outputs, n2))
             .copy_from(&model.output);
         rows.view_mut((outputs, 0), (n, n)).fill_with_identity();
-        let form = match ModalForm::new(&model.ad, &model.bd, &rows) {
-            Ok(modal) => StateForm::Modal(Box::new(modal)),
-            Err(reason) => StateForm::Dense(reason),
-        };
-        let y_len = match &form {
-            StateForm::Modal(modal) => modal.output_len(),
-            StateForm::Dense(_) => outputs,
-        };
+        let (form, y_len) = state_form(&model, &rows);
         Ok(LinearEngine {
             model,
             form,
@@ -210,8 +217,19 @@ impl LinearEngine {
             tick: 0,
             coordinates,
             squares: vec![[0.0; 2]; bodies.len()],
+            tracks_motion: true,
             motion: super::MotionTracker::new(bodies.iter().map(|b| b.name.clone())),
         })
+    }
+
+    /// The same engine without the per-tick motion (its [`Engine::motion`] stays zero): the
+    /// mount outputs alone, for measuring what the exact motion costs (`mountsim bench`).
+    pub fn without_motion(mut self) -> LinearEngine {
+        let (form, y_len) = state_form(&self.model, &self.model.output);
+        self.form = form;
+        self.y = DVector::zeros(y_len);
+        self.tracks_motion = false;
+        self
     }
 
     pub fn discrete_model(&self) -> &DiscreteModel {
@@ -272,6 +290,7 @@ impl Engine for LinearEngine {
 
         // Small-motion coordinates: a rotation's angle is its coordinates' norm.
         let q = match &self.form {
+            _ if !self.tracks_motion => &[][..],
             StateForm::Modal(_) => &self.y.as_slice()[outputs..],
             StateForm::Dense(_) => self.x.as_slice(),
         };
