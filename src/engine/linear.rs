@@ -288,18 +288,19 @@ impl Engine for LinearEngine {
         out.applied = *input;
         out.tick = self.tick;
 
-        // Small-motion coordinates: a rotation's angle is its coordinates' norm.
-        let q = match &self.form {
-            _ if !self.tracks_motion => &[][..],
-            StateForm::Modal(_) => &self.y.as_slice()[outputs..],
-            StateForm::Dense(_) => self.x.as_slice(),
-        };
-        self.squares.iter_mut().for_each(|s| *s = [0.0; 2]);
-        for (&(body, translation, offset), q) in self.coordinates.iter().zip(q) {
-            self.squares[body][usize::from(!translation)] += (offset + q) * (offset + q);
-        }
-        for (body, &[t, r]) in self.squares.iter().enumerate() {
-            self.motion.observe_squared(body, t, r);
+        if self.tracks_motion {
+            // Small-motion coordinates: a rotation's angle is its coordinates' norm.
+            let q = match &self.form {
+                StateForm::Modal(_) => &self.y.as_slice()[outputs..],
+                StateForm::Dense(_) => self.x.as_slice(),
+            };
+            self.squares.iter_mut().for_each(|s| *s = [0.0; 2]);
+            for (&(body, translation, offset), q) in self.coordinates.iter().zip(q) {
+                self.squares[body][usize::from(!translation)] += (offset + q) * (offset + q);
+            }
+            for (body, &[t, r]) in self.squares.iter().enumerate() {
+                self.motion.observe_squared(body, t, r);
+            }
         }
 
         let finite = match self.form {

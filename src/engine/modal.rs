@@ -41,7 +41,6 @@ pub struct ModalForm {
     /// C_m over the real modal state, in blocks of [`BLOCK`] rows: block b's coefficients of
     /// state entry j at `(b * modes + j) * BLOCK`, rows padded with zeros.
     output: Vec<f64>,
-    outputs: usize,
     padded: usize,
     /// Modal state: pairs re, pairs im, reals.
     state: Vec<f64>,
@@ -197,7 +196,6 @@ impl ModalForm {
             real: lambdas[2 * p..].iter().map(|l| l.re).collect(),
             input,
             output,
-            outputs,
             padded,
             state: vec![0.0; modes],
             v,
@@ -317,11 +315,6 @@ impl ModalForm {
         for k in 0..self.reals {
             self.state[2 * p + k] = z[2 * p + k].re;
         }
-    }
-
-    /// How many outputs each step computes.
-    pub fn outputs(&self) -> usize {
-        self.outputs
     }
 }
 
