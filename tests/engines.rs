@@ -381,12 +381,16 @@ fn the_bench_layouts_hold_and_the_mode_error_measure_tells_the_engines_apart() {
 }
 
 /// The modal form the linear engine steps (O(n) per tick) against x ← A_d x + B_d u itself: the
-/// same mount forces and motion to round-off on every launch config, over a chirp and the ringing
-/// after it (where a mode left alone decays towards subnormal numbers).
+/// same mount forces and motion to round-off on every launch config and on b0's unit on rings of
+/// 2-8 identical mounts (repeated eigenvalues), over a chirp and the ringing after it (where a
+/// mode left alone decays towards subnormal numbers).
 #[test]
 fn the_linear_engines_modal_form_is_the_dense_update_to_round_off() {
-    for name in ["a0", "a1", "b0", "b1", "c0", "c1"] {
-        let config = config(name);
+    let launch = ["a0", "a1", "b0", "b1", "c0", "c1"].map(config);
+    let rings = [2, 4, 6, 8].map(|n| mountsim::design::ring_layout(&config("b0"), n));
+    for config in launch.iter().chain(&rings) {
+        let name = format!("{} ({} mounts)", config.name, config.mounts.len());
+        let config = config.clone();
         let linear = LinearModel::new(&config);
         let mut engine = LinearEngine::new(&linear, RATE).unwrap();
         assert!(
