@@ -240,13 +240,6 @@ impl MotionTracker {
         }
     }
 
-    /// Takes one body's translation and rotation magnitudes at a tick.
-    pub(crate) fn observe(&mut self, body: usize, translation_m: f64, rotation_rad: f64) {
-        let b = &mut self.bodies[body];
-        b.translation_m = b.translation_m.max(translation_m);
-        b.rotation_rad = b.rotation_rad.max(rotation_rad);
-    }
-
     pub(crate) fn motion(&self) -> &[BodyMotion] {
         &self.bodies
     }

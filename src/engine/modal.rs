@@ -7,10 +7,11 @@
 //! The outputs are whatever rows the caller asks for (the mounts' wrench deviations and the
 //! coordinates for the motion), folded into C_m = C V once.
 //!
-//! The eigenvectors come from the complex Schur form A_d = Q T Q* by back-substitution in T. When
-//! they are ill-conditioned (repeated or nearly repeated eigenvalues, a defective matrix) the modal
-//! form would lose accuracy: [`ModalForm::new`] then refuses with the reason, and the caller keeps
-//! the dense form.
+//! The eigenvectors come from the complex Schur form A_d = Q T Q* of the balanced matrix by
+//! back-substitution in T. Repeated eigenvalues of a symmetric layout are fine (rings of identical
+//! mounts have condition numbers below 1e3); when the eigenvectors are ill-conditioned (a defective
+//! or nearly defective matrix) the modal form would lose accuracy: [`ModalForm::new`] then refuses
+//! with the reason, and the caller keeps the dense form.
 
 use nalgebra::{Complex, DMatrix, DVector};
 

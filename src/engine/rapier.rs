@@ -7,8 +7,8 @@
 //! micrometre vibration on metre-scale positions is lost in f32.
 //!
 //! This world has no colliders, contacts or joints, so rapier's pipeline (broad and narrow phase,
-//! islands, a constraint solver with nothing to solve, CCD) is not run: it was ~80 % of the cost and
-//! allocated in every step. Each substep does what that pipeline does to a free dynamic body, and
+//! islands, a constraint solver with nothing to solve, CCD) is not run: it was about two thirds of
+//! the cost (b0 ran 2.9× faster without it) and allocated in every step. Each substep does what that pipeline does to a free dynamic body, and
 //! only that ([`RapierEngine::integrate`]): rapier's symplectic Euler (no numerical damping) with
 //! its effective inverse mass and world inertia, its gyroscopic correction
 //! ([`RigidBody::angvel_with_gyroscopic_forces`]) and its linearised quaternion update, on the
@@ -124,6 +124,20 @@ struct BodyProps {
     inv_mass: f64,
     inv_inertia: Mat3,
     locked: [bool; 6],
+}
+
+impl BodyProps {
+    /// Zeroes the locked components of a linear and an angular rate (velocity or acceleration).
+    fn hold_locked(&self, linear: &mut Vector, angular: &mut Vector) {
+        for i in 0..3 {
+            if self.locked[i] {
+                linear[i] = 0.0;
+            }
+            if self.locked[3 + i] {
+                angular[i] = 0.0;
+            }
+        }
+    }
 }
 
 /// Adds a bushing's wrench (on side a, at its points) to both sides' accumulators.
@@ -428,14 +442,7 @@ impl RapierEngine {
         for (state, props) in self.bodies.iter_mut().zip(&self.props) {
             let mut a = state.force * props.inv_mass + gravity;
             let mut alpha = mul(&props.inv_inertia, state.torque);
-            for i in 0..3 {
-                if props.locked[i] {
-                    a[i] = 0.0;
-                }
-                if props.locked[3 + i] {
-                    alpha[i] = 0.0;
-                }
-            }
+            props.hold_locked(&mut a, &mut alpha);
             state.velocity += a * half;
             state.angular_velocity += alpha * half;
         }
@@ -488,14 +495,7 @@ impl RapierEngine {
             let angvel = rb.angvel() + mass_props.effective_world_inv_inertia * state.torque * dt;
             rb.set_angvel(angvel, false);
             let (mut linvel, mut angvel) = (linvel, rb.angvel_with_gyroscopic_forces(dt));
-            for i in 0..3 {
-                if props.locked[i] {
-                    linvel[i] = 0.0;
-                }
-                if props.locked[3 + i] {
-                    angvel[i] = 0.0;
-                }
-            }
+            props.hold_locked(&mut linvel, &mut angvel);
             let Pose {
                 translation,
                 rotation,
@@ -536,9 +536,9 @@ impl RapierEngine {
                     time_s,
                 });
             }
-            let moved = (rb.translation() - *rest).length();
-            let turned = rotation_vector(*rb.rotation()).length();
-            self.motion.observe(i, moved, turned);
+            let moved2 = (rb.translation() - *rest).length_squared();
+            let turned2 = rotation_vector(*rb.rotation()).length_squared();
+            self.motion.observe_squared(i, moved2, turned2);
             let diverged = |displacement, unit| EngineError::Diverged {
                 body: name.clone(),
                 tick,
@@ -546,11 +546,11 @@ impl RapierEngine {
                 displacement,
                 unit,
             };
-            if moved > super::DIVERGED_TRANSLATION_M {
-                return Err(diverged(moved, "m"));
+            if moved2 > super::DIVERGED_TRANSLATION_M.powi(2) {
+                return Err(diverged(moved2.sqrt(), "m"));
             }
-            if turned > super::DIVERGED_ROTATION_RAD {
-                return Err(diverged(turned, "rad"));
+            if turned2 > super::DIVERGED_ROTATION_RAD.powi(2) {
+                return Err(diverged(turned2.sqrt(), "rad"));
             }
         }
         Ok(())
