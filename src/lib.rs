@@ -10,13 +10,14 @@
 //! both speak the ROS 2 messages and topics of [`msg`]) →
 //! [`spectrum`] and [`report`] (FFT, peaks, bands, CSV, plots,
 //! the paper reproduced). [`design`] retunes mounts and sweeps designs; [`measure`] watches a
-//! mountsim process from outside for the benchmarks.
+//! mountsim process from outside for the benchmarks; [`file`] opens the files a user names.
 
 pub mod bag;
 pub mod config;
 pub mod design;
 pub mod engine;
 pub mod excitation;
+pub mod file;
 pub mod linear;
 pub mod measure;
 pub mod model;

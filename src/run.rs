@@ -129,7 +129,7 @@ pub fn ticks_for(duration_s: f64, rate_hz: f64) -> Result<u64, RunError> {
     }
     if duration_s > MAX_DURATION_S {
         return Err(RunError::Invalid(format!(
-            "a duration of {duration_s} s is beyond the limit of {MAX_DURATION_S} s"
+            "a duration of {duration_s:e} s is beyond the limit of {MAX_DURATION_S} s"
         )));
     }
     let ticks = (duration_s * rate_hz).round() as u64;

@@ -46,6 +46,14 @@ fn refused(args: &[&str], words: &[&str]) {
     for word in words {
         assert!(stderr.contains(word), "{args:?}: `{word}` not in: {stderr}");
     }
+    // Each cause is said once: none repeats what an earlier line already said.
+    let mut said = String::new();
+    for line in stderr.lines() {
+        if let Some(cause) = line.trim_start().strip_prefix("caused by: ") {
+            assert!(!said.contains(cause), "{args:?}: said twice: {stderr}");
+        }
+        said += line;
+    }
 }
 
 fn b0_with(dir: &Path, name: &str, edit: impl Fn(String) -> String) -> String {
@@ -184,9 +192,7 @@ fn only_regular_files_of_bounded_size_and_depth_are_read() {
         &["/dev/zero", "not a regular file"],
     );
     let fifo = dir.path().join("fifo.yaml");
-    let c = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
-    // SAFETY: a NUL-terminated path we own.
-    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+    mkfifo(&fifo);
     refused(&["check", fifo.to_str().unwrap()], &["not a regular file"]);
     let deep = dir.path().join("deep.yaml");
     std::fs::write(&deep, "[".repeat(80_000) + &"]".repeat(80_000)).unwrap();
@@ -208,6 +214,82 @@ fn only_regular_files_of_bounded_size_and_depth_are_read() {
     refused(
         &["run", "--offline", "--excitation", "/dev/zero"],
         &["--excitation", "not a regular file"],
+    );
+}
+
+fn mkfifo(path: &Path) {
+    let c = std::ffi::CString::new(path.to_str().unwrap()).unwrap();
+    // SAFETY: a NUL-terminated path we own.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+}
+
+/// Opening a FIFO for reading waits for a writer: every bag reader must refuse one unopened,
+/// whether it is the bag, a file the bag lists, or its metadata.yaml. A YAML alias bomb in
+/// metadata.yaml (a billion strings from 300 bytes) is stopped by the parser's budget.
+#[test]
+fn a_bag_made_of_fifos_or_an_alias_bomb_is_refused_without_blocking() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("bag");
+    record("b0", "0.05", &bag);
+    let piped = dir.path().join("piped");
+    std::fs::create_dir(&piped).unwrap();
+    std::fs::copy(bag.join("metadata.yaml"), piped.join("metadata.yaml")).unwrap();
+    mkfifo(&piped.join("bag_0.mcap"));
+    let lone = dir.path().join("lone.mcap");
+    mkfifo(&lone);
+    let no_metadata = dir.path().join("no_metadata");
+    std::fs::create_dir(&no_metadata).unwrap();
+    std::fs::copy(bag.join("bag_0.mcap"), no_metadata.join("bag_0.mcap")).unwrap();
+    mkfifo(&no_metadata.join("metadata.yaml"));
+    let limit = Duration::from_secs(20);
+    let out = dir.path().join("recovered");
+    let out = out.to_str().unwrap();
+    for target in [&piped, &lone, &no_metadata] {
+        let target = target.to_str().unwrap();
+        for args in [
+            &["bag", "info", target][..],
+            &["fft", target, "--nperseg", "16"],
+            &["bag", "recover", target, "--out", out],
+            &["replay", target, "--domain-id", "231"],
+        ] {
+            let output = mountsim_within(args, limit);
+            let said =
+                String::from_utf8_lossy(&output.stderr) + String::from_utf8_lossy(&output.stdout);
+            assert!(said.contains("not a regular file"), "{args:?}: {said}");
+            if args[1] == "recover" && target.ends_with("no_metadata") {
+                // Recovery does not need metadata.yaml: it says so and finds the .mcap by name.
+                assert!(output.status.success(), "{args:?}: {said}");
+                assert!(said.contains("metadata.yaml not used"), "{said}");
+                assert!(said.contains("kept 1000 messages"), "{said}");
+            } else {
+                assert_eq!(output.status.code(), Some(2), "{args:?}: {said}");
+            }
+        }
+    }
+    let bomb = dir.path().join("bomb");
+    std::fs::create_dir(&bomb).unwrap();
+    std::fs::copy(bag.join("bag_0.mcap"), bomb.join("bag_0.mcap")).unwrap();
+    let mut yaml =
+        String::from("rosbag2_bagfile_information:\n  l0: &l0 [x, x, x, x, x, x, x, x, x, x]\n");
+    for level in 1..9 {
+        let p = level - 1;
+        yaml += &format!(
+            "  l{level}: &l{level} [{}]\n",
+            vec![format!("*l{p}"); 10].join(", ")
+        );
+    }
+    let metadata = std::fs::read_to_string(bag.join("metadata.yaml")).unwrap();
+    yaml += metadata
+        .strip_prefix("rosbag2_bagfile_information:\n")
+        .unwrap();
+    std::fs::write(bomb.join("metadata.yaml"), yaml).unwrap();
+    let bomb = bomb.to_str().unwrap();
+    let out = mountsim_within(&["bag", "info", bomb], limit);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("metadata.yaml") && stderr.contains("limits"),
+        "{stderr}"
     );
 }
 

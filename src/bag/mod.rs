@@ -35,7 +35,8 @@ pub enum BagError {
     Mcap { path: PathBuf, message: String },
     #[error("{path}: {message}")]
     Corrupt { path: PathBuf, message: String },
-    #[error("{path}: metadata.yaml: {message}")]
+    /// `path` is the metadata.yaml itself.
+    #[error("{path}: {message}")]
     Metadata { path: PathBuf, message: String },
     #[error("{0}: the recording is already closed")]
     Closed(PathBuf),

@@ -152,10 +152,7 @@ impl Bag {
             });
         }
         if !path.is_dir() {
-            return Err(BagError::io(
-                path,
-                std::io::Error::new(std::io::ErrorKind::NotFound, "no such bag"),
-            ));
+            return Err(BagError::io(path, crate::file::not_a_bag(path)));
         }
         let metadata = path.join("metadata.yaml");
         if metadata.exists() {
@@ -273,19 +270,12 @@ struct Source {
 
 impl Source {
     fn open(path: &Path) -> Result<Source, BagError> {
-        let file = File::open(path).map_err(|e| BagError::io(path, e))?;
-        let meta = file.metadata().map_err(|e| BagError::io(path, e))?;
-        if !meta.is_file() {
-            return Err(BagError::Corrupt {
-                path: path.to_path_buf(),
-                message: "not a regular file".into(),
-            });
-        }
+        let (file, len) = crate::file::open_regular(path).map_err(|e| BagError::io(path, e))?;
         Ok(Source {
             path: path.to_path_buf(),
             file: BufReader::with_capacity(1 << 16, file),
             pos: 0,
-            len: meta.len(),
+            len,
             data_crc: Some(crc32fast::Hasher::new()),
         })
     }
@@ -763,7 +753,7 @@ fn verify_summary_crc(
             footer.summary_start
         ));
     }
-    let mut file = File::open(&source.path).map_err(|e| e.to_string())?;
+    let (mut file, _) = crate::file::open_regular(&source.path).map_err(|e| e.to_string())?;
     file.seek(SeekFrom::Start(footer.summary_start))
         .map_err(|e| e.to_string())?;
     let mut crc = crc32fast::Hasher::new();
@@ -788,8 +778,7 @@ fn verify_summary_crc(
 
 /// The schemas and channels of a finished file's summary section (its CRC verified).
 fn summary_catalogue(path: &Path) -> Result<Catalogue, String> {
-    let mut file = File::open(path).map_err(|e| e.to_string())?;
-    let len = file.metadata().map_err(|e| e.to_string())?.len();
+    let (mut file, len) = crate::file::open_regular(path).map_err(|e| e.to_string())?;
     let footer_at = len
         .checked_sub(MAGIC.len() as u64 + RECORD_HEADER + FOOTER_BODY)
         .ok_or("too short for a footer")?;
@@ -840,7 +829,7 @@ fn resync(
     len: u64,
     catalogue: &Catalogue,
 ) -> Result<Option<u64>, BagError> {
-    let mut file = File::open(path).map_err(|e| BagError::io(path, e))?;
+    let (mut file, _) = crate::file::open_regular(path).map_err(|e| BagError::io(path, e))?;
     let mut window = vec![0u8; 1 << 20];
     let mut start = from;
     let mut scratch = Vec::new();

@@ -51,7 +51,14 @@ pub struct Recovered {
     /// Messages kept over all files.
     pub messages: u64,
     pub info: BagInfo,
+    /// Why the input folder's metadata.yaml was not used to find its files, when it was not
+    /// (missing, unreadable or not a rosbag2 one): they were then found by their `.mcap` names.
+    pub metadata_not_used: Option<String>,
 }
+
+/// The files to recover, each with why it cannot be read (if so), and why the folder's
+/// metadata.yaml was not used (if so).
+type Sources = (Vec<(PathBuf, Option<String>)>, Option<String>);
 
 /// Where [`recover`] writes when no output is named: `NAME-recovered` beside the input.
 pub fn default_output(input: &Path) -> PathBuf {
@@ -64,18 +71,22 @@ pub fn default_output(input: &Path) -> PathBuf {
 
 /// The input's MCAP files, in bag order: those metadata.yaml lists (when it can be read), then
 /// any other `.mcap` file in the folder (a file the crash left out of metadata.yaml).
-fn source_files(input: &Path) -> Result<Vec<(PathBuf, Option<String>)>, BagError> {
+fn source_files(input: &Path) -> Result<Sources, BagError> {
     if input.is_file() {
-        return Ok(vec![(input.to_path_buf(), None)]);
+        return Ok((vec![(input.to_path_buf(), None)], None));
     }
     if !input.is_dir() {
-        return Err(BagError::io(
-            input,
-            std::io::Error::new(std::io::ErrorKind::NotFound, "no such bag"),
-        ));
+        return Err(BagError::io(input, crate::file::not_a_bag(input)));
     }
     let mut files: Vec<(PathBuf, Option<String>)> = Vec::new();
-    if let Ok(info) = read_metadata_yaml(&input.join("metadata.yaml")) {
+    let metadata = input.join("metadata.yaml");
+    let listed = if fs::symlink_metadata(&metadata).is_ok() {
+        read_metadata_yaml(&metadata).map_err(|e| e.to_string())
+    } else {
+        Err("there is none".to_string())
+    };
+    let metadata_not_used = listed.as_ref().err().cloned();
+    if let Ok(info) = listed {
         for name in &info.relative_file_paths {
             let path = input.join(Path::new(name).file_name().unwrap_or_default());
             let not_read = match is_mcap(&path) {
@@ -96,20 +107,18 @@ fn source_files(input: &Path) -> Result<Vec<(PathBuf, Option<String>)>, BagError
     if files.is_empty() {
         return Err(BagError::NotABag(input.to_path_buf()));
     }
-    Ok(files)
+    Ok((files, metadata_not_used))
 }
 
-/// A regular file named `.mcap`, or one that starts with the MCAP magic.
+/// A regular file named `.mcap`, or one that starts with the MCAP magic; an error for anything
+/// but a regular file.
 fn is_mcap(path: &Path) -> std::io::Result<bool> {
-    let meta = fs::metadata(path)?;
-    if !meta.is_file() {
-        return Ok(false);
-    }
+    let (mut file, _) = crate::file::open_regular(path)?;
     if path.extension().is_some_and(|e| e == "mcap") {
         return Ok(true);
     }
     let mut magic = [0u8; 8];
-    let n = File::open(path)?.read(&mut magic)?;
+    let n = file.read(&mut magic)?;
     Ok(n == 8 && magic == mcap::MAGIC)
 }
 
@@ -275,7 +284,7 @@ pub fn recover(input: &Path, output: Option<&Path>) -> Result<Recovered, BagErro
             "already exists: recovery writes a new bag and never replaces anything".into(),
         ));
     }
-    let sources = source_files(input)?;
+    let (sources, metadata_not_used) = source_files(input)?;
     let input_abs = fs::canonicalize(input).map_err(|e| BagError::io(input, e))?;
     let parent = match output.parent() {
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
@@ -367,6 +376,7 @@ pub fn recover(input: &Path, output: Option<&Path>) -> Result<Recovered, BagErro
         files: reports,
         messages,
         info,
+        metadata_not_used,
     })
 }
 

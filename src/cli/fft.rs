@@ -12,6 +12,7 @@ use mountsim::msg::topic::{EXCITATION_APPLIED, MOUNT_FORCE, TOTAL_FORCE};
 use mountsim::report::plot::{Curve, Figure};
 use mountsim::sensor::{Location, Sensor};
 use mountsim::spectrum::from_bag::{exact_response, welch_from_bag, Signal};
+use mountsim::spectrum::welch::MAX_NPERSEG;
 use mountsim::spectrum::{antiresonances, peaks, to_db};
 
 /// Peaks in measured spectra must stand out by this much: estimates ripple where models do not.
@@ -56,6 +57,11 @@ pub struct FftArgs {
 }
 
 pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        (16..=MAX_NPERSEG).contains(&args.nperseg),
+        "--nperseg {}: samples per segment must be 16 to {MAX_NPERSEG}",
+        args.nperseg
+    );
     let bag = Bag::open(&args.bag)?;
     let total = args.mount == "total";
     let output = Signal {

@@ -439,6 +439,12 @@ pub fn bag(command: &BagCommand) -> anyhow::Result<()> {
         BagCommand::Info { bag, skip_damaged } => info(bag, read_mode(*skip_damaged)),
         BagCommand::Recover { bag, out } => {
             let r = recover(bag, out.as_deref())?;
+            if let Some(why) = &r.metadata_not_used {
+                println!(
+                    "{}: metadata.yaml not used ({why}): its files were found by their .mcap names",
+                    bag.display()
+                );
+            }
             for file in &r.files {
                 let source = file.source.display();
                 if let Some(why) = &file.not_read {

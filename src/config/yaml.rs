@@ -101,17 +101,9 @@ pub fn to_string<T: Serialize>(value: &T) -> Result<String, String> {
 
 /// Reads a text file of at most `limit` bytes; refuses anything but a regular file.
 pub fn read_text_file(path: &Path, limit: usize) -> Result<String, String> {
-    // Before opening: opening a FIFO blocks until someone writes to it.
-    let meta = std::fs::metadata(path).map_err(|e| e.to_string())?;
-    if !meta.is_file() {
-        return Err("not a regular file (a FIFO, device or directory is not read)".into());
-    }
-    let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
-    if meta.len() > limit as u64 {
-        return Err(format!(
-            "{} bytes, more than the {limit}-byte limit",
-            meta.len()
-        ));
+    let (file, len) = crate::file::open_regular(path).map_err(|e| e.to_string())?;
+    if len > limit as u64 {
+        return Err(format!("{len} bytes, more than the {limit}-byte limit"));
     }
     let mut text = String::new();
     file.take(limit as u64 + 1)

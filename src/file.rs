@@ -1,0 +1,61 @@
+//! Opening input files the user names: only regular files, and never a blocking open.
+
+use std::fs::{File, OpenOptions};
+use std::io;
+use std::os::unix::fs::OpenOptionsExt;
+use std::path::Path;
+
+/// Why a FIFO, device or directory is refused.
+pub const NOT_REGULAR: &str = "not a regular file (a FIFO, device or directory is not read)";
+
+/// Opens `path` for reading and returns it with its length in bytes, if it is a regular file.
+///
+/// The open is non-blocking: opening a FIFO would otherwise wait for a writer, and the check
+/// is made on the opened file, so nothing can swap the path in between. `O_NONBLOCK` has no
+/// effect on reads from a regular file.
+pub fn open_regular(path: &Path) -> io::Result<(File, u64)> {
+    let file = OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(path)?;
+    let meta = file.metadata()?;
+    if !meta.is_file() {
+        return Err(io::Error::new(io::ErrorKind::InvalidInput, NOT_REGULAR));
+    }
+    Ok((file, meta.len()))
+}
+
+/// Why a path that is neither a bag folder nor a file is not a bag: it is missing, or it is a
+/// FIFO or device.
+pub fn not_a_bag(path: &Path) -> io::Error {
+    match std::fs::metadata(path) {
+        Ok(_) => io::Error::new(io::ErrorKind::InvalidInput, NOT_REGULAR),
+        Err(e) if e.kind() == io::ErrorKind::NotFound => {
+            io::Error::new(io::ErrorKind::NotFound, "no such bag")
+        }
+        Err(e) => e,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_fifo_is_refused_without_blocking_and_a_file_is_opened() {
+        let dir = std::env::temp_dir().join(format!("mountsim-file-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let fifo = dir.join("pipe");
+        let c = std::ffi::CString::new(fifo.as_os_str().as_encoded_bytes()).unwrap();
+        // SAFETY: a valid NUL-terminated path.
+        assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
+        let e = open_regular(&fifo).unwrap_err();
+        assert_eq!(e.to_string(), NOT_REGULAR);
+        assert_eq!(open_regular(&dir).unwrap_err().to_string(), NOT_REGULAR);
+        assert!(open_regular(Path::new("/dev/zero")).is_err());
+        let plain = dir.join("plain");
+        std::fs::write(&plain, b"12345").unwrap();
+        assert_eq!(open_regular(&plain).unwrap().1, 5);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
