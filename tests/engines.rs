@@ -404,7 +404,18 @@ fn the_linear_engines_modal_form_is_the_dense_update_to_round_off() {
         let n2 = model.ad.nrows();
         let mut x = nalgebra::DVector::zeros(n2);
         let (mut worst, mut largest) = (0.0f64, 0.0f64);
+        let statics = linear.static_equilibrium().unwrap().displacement;
+        let mut moved = vec![[0.0f64; 2]; linear.model.bodies.len()];
         for k in 0..12_000u64 {
+            // The dense state's largest motion: each body's translation and rotation lengths.
+            let mut squares = vec![[0.0f64; 2]; moved.len()];
+            for (i, c) in linear.coordinates.iter().enumerate() {
+                let q = statics[i] + x[i];
+                squares[c.body][usize::from(c.dof.index() >= 3)] += q * q;
+            }
+            for (m, s) in moved.iter_mut().zip(&squares) {
+                *m = [m[0].max(s[0].sqrt()), m[1].max(s[1].sqrt())];
+            }
             // 2 s of the configured chirp, then the free ringing.
             let u = if k < 8_000 {
                 excitation.sample(k)
@@ -431,25 +442,85 @@ fn the_linear_engines_modal_form_is_the_dense_update_to_round_off() {
             (&state - &x).amax() <= 1e-11 * x.amax().max(1e-30),
             "{name}: the physical state differs"
         );
+        for (body, (m, dense)) in engine.motion().iter().zip(&moved).enumerate() {
+            for (got, want) in [(m.translation_m, dense[0]), (m.rotation_rad, dense[1])] {
+                assert!(
+                    (got - want).abs() <= 1e-11 * want.max(1e-30),
+                    "{name}: body {body}'s largest motion {got:e}, dense {want:e}"
+                );
+            }
+        }
     }
 }
 
-/// Without the per-tick motion the linear engine computes the same mount forces, bit for bit,
-/// and reports no motion: the bench's measure of what the motion costs compares like with like.
+/// The linear engine reads the coordinates for the largest motion only when a bound on the modal
+/// amplitudes does not rule out a new largest one: the same motion as reading them every tick,
+/// bit for bit, and the same mount forces with the motion off (the bench compares like with
+/// like). On every launch config and on b0's unit on a ring of 6, over a chirp and its ringing.
 #[test]
-fn the_linear_engine_without_motion_computes_the_same_forces() {
-    let config = config("b0");
-    let linear = LinearModel::new(&config);
-    let mut with = LinearEngine::new(&linear, RATE).unwrap();
-    let mut without = LinearEngine::new(&linear, RATE).unwrap().without_motion();
-    let mut excitation = Excitation::new(&config.excitation, RATE);
-    let (mut a, mut b) = (Sample::new(3), Sample::new(3));
-    for k in 0..4000 {
-        let u = excitation.sample(k);
-        with.step(&u, &mut a).unwrap();
-        without.step(&u, &mut b).unwrap();
-        assert_eq!(a.mounts, b.mounts, "tick {k}");
+fn the_linear_engines_bounded_motion_reads_are_reading_every_tick() {
+    let mut configs = ["a0", "a1", "b0", "b1", "c0", "c1"].map(config).to_vec();
+    configs.push(mountsim::design::ring_layout(&config("b0"), 6));
+    for config in &configs {
+        let linear = LinearModel::new(config);
+        let mut bounded = LinearEngine::new(&linear, RATE).unwrap();
+        let mut every = LinearEngine::new(&linear, RATE)
+            .unwrap()
+            .reading_motion_every_tick();
+        let mut without = LinearEngine::new(&linear, RATE).unwrap().without_motion();
+        let mut excitation = Excitation::new(&config.excitation, RATE);
+        let mounts = bounded.mounts();
+        let mut samples = [0; 3].map(|_| Sample::new(mounts));
+        let ticks = 12_000u64;
+        for k in 0..ticks {
+            let u = if k < 8_000 {
+                excitation.sample(k)
+            } else {
+                [0.0; 6]
+            };
+            for (engine, sample) in [&mut bounded, &mut every, &mut without]
+                .into_iter()
+                .zip(&mut samples)
+            {
+                engine.step(&u, sample).unwrap();
+            }
+            assert_eq!(
+                samples[0].mounts, samples[1].mounts,
+                "{}: tick {k}",
+                config.name
+            );
+            assert_eq!(
+                samples[0].mounts, samples[2].mounts,
+                "{}: tick {k}",
+                config.name
+            );
+        }
+        let name = &config.name;
+        assert_eq!(bounded.motion(), every.motion(), "{name}");
+        assert!(
+            every.motion().iter().all(|m| m.translation_m > 0.0),
+            "{name}"
+        );
+        assert!(
+            without.motion().iter().all(|m| m.translation_m == 0.0),
+            "{name}"
+        );
+        assert_eq!(every.motion_reads(), ticks, "{name}");
+        assert_eq!(without.motion_reads(), 0, "{name}");
+        // What makes the bound worth having: on the paper's models most ticks are ruled out.
+        // (b0's layouts ring in several rigid-body modes at once after their resonances, and a
+        // sum of amplitudes stays above the largest motion for the whole 3 s.)
+        let share = bounded.motion_reads() as f64 / ticks as f64;
+        println!(
+            "{name}: coordinates read on {:.1} % of ticks",
+            100.0 * share
+        );
+        if name.starts_with('a') {
+            assert!(
+                share < 0.5,
+                "{name}: read on {:.1} % of ticks",
+                100.0 * share
+            );
+        }
     }
-    assert!(with.motion().iter().all(|m| m.translation_m > 0.0));
-    assert!(without.motion().iter().all(|m| m.translation_m == 0.0));
 }

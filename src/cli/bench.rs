@@ -292,25 +292,39 @@ fn best_time(
     Ok(best)
 }
 
-/// The linear engine stepping alone on `config` for `seconds` (inputs computed beforehand), with
-/// and without the per-tick motion: real-time factors, best of `repeat`.
-fn linear_motion_cost(config: &Config, seconds: f64, repeat: u32) -> anyhow::Result<(f64, f64)> {
+/// What the linear engine's motion costs, stepping alone on `config` for `seconds` (inputs
+/// computed beforehand, the excitation repeated as a live node repeats it).
+struct MotionCost {
+    /// Real-time factors, best of the repeats: coordinates read every tick, read when a bound
+    /// does not rule out a new largest motion (the default), never read.
+    every_tick: f64,
+    bounded: f64,
+    without: f64,
+    /// Share of ticks whose coordinates the default read.
+    read_share: f64,
+}
+
+fn linear_motion_cost(config: &Config, seconds: f64, repeat: u32) -> anyhow::Result<MotionCost> {
     use mountsim::engine::linear::LinearEngine;
     use mountsim::engine::{Engine, Sample};
     let rate = config.simulation.rate_hz;
+    // The configured excitation repeated as a live node repeats it, so that a short sweep is
+    // not followed by a long silence, where the motion is cheap.
     let mut excitation = mountsim::excitation::Excitation::new(&config.excitation, rate);
+    let period = mountsim::rig::excitation_period(config, rate).unwrap_or(u64::MAX);
     let inputs: Vec<_> = (0..(seconds * rate) as u64)
-        .map(|k| excitation.sample(k))
+        .map(|k| excitation.sample(k % period))
         .collect();
     let linear = mountsim::linear::LinearModel::new(config);
-    let mut best = [f64::INFINITY; 2];
+    let mut best = [f64::INFINITY; 3];
+    let mut read_share = 0.0;
     for _ in 0..repeat.max(1) {
-        for (slot, tracked) in best.iter_mut().zip([true, false]) {
+        for (variant, slot) in best.iter_mut().enumerate() {
             let engine = LinearEngine::new(&linear, rate)?;
-            let mut engine = if tracked {
-                engine
-            } else {
-                engine.without_motion()
+            let mut engine = match variant {
+                0 => engine.reading_motion_every_tick(),
+                1 => engine,
+                _ => engine.without_motion(),
             };
             let mut sample = Sample::new(engine.mounts());
             let started = std::time::Instant::now();
@@ -318,9 +332,17 @@ fn linear_motion_cost(config: &Config, seconds: f64, repeat: u32) -> anyhow::Res
                 engine.step(u, &mut sample)?;
             }
             *slot = slot.min(started.elapsed().as_secs_f64());
+            if variant == 1 {
+                read_share = engine.motion_reads() as f64 / inputs.len().max(1) as f64;
+            }
         }
     }
-    Ok((seconds / best[0], seconds / best[1]))
+    Ok(MotionCost {
+        every_tick: seconds / best[0],
+        bounded: seconds / best[1],
+        without: seconds / best[2],
+        read_share,
+    })
 }
 
 /// The best (wall, CPU) of runs without recording on both engines: `args.seconds` on rapier,
@@ -457,11 +479,17 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
     println!("linear engine's form per config: {}", forms.join("; "));
     if let Some(spec) = args.configs.first() {
         let config = super::load(Some(spec))?;
-        let (with, without) = linear_motion_cost(&config, linear_seconds, args.repeat)?;
+        let cost = linear_motion_cost(&config, linear_seconds, args.repeat)?;
         println!(
-            "linear engine stepping alone on {} ({linear_seconds} s): {with:.0}× real time with the exact \
-             per-tick motion (its coordinates read every tick), {without:.0}× without it",
-            config.name
+            "linear engine stepping alone on {} ({linear_seconds} s, its excitation repeated as live): \
+             {:.0}× real time with the exact largest motion (coordinates read on {:.1} % of ticks, where a bound on the modal \
+             amplitudes did not rule out a new largest motion); {:.0}× reading them every tick \
+             (the same motion); {:.0}× without the motion",
+            config.name,
+            cost.bounded,
+            100.0 * cost.read_share,
+            cost.every_tick,
+            cost.without
         );
     }
 

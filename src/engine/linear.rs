@@ -6,7 +6,7 @@
 
 use nalgebra::{Complex, DMatrix, DVector, Vector3};
 
-use super::modal::ModalForm;
+use super::modal::{AmplitudeBound, ModalForm, OutputMap};
 use super::{Engine, EngineError, EngineKind, Sample};
 use crate::config::Input;
 use crate::excitation::Wrench;
@@ -148,22 +148,29 @@ impl DiscreteModel {
 #[derive(Debug, Clone)]
 enum StateForm {
     /// O(n) per tick: see [`ModalForm`].
-    Modal(Box<ModalForm>),
+    Modal(Box<Modal>),
     /// x ← A_d x + B_d u, because the modal form would not be accurate (the reason).
     Dense(String),
 }
 
-/// The modal form of `model` with outputs `rows` (or the dense form and why), and the length of
-/// the output buffer it fills.
-fn state_form(model: &DiscreteModel, rows: &DMatrix<f64>) -> (StateForm, usize) {
-    match ModalForm::new(&model.ad, &model.bd, rows) {
-        Ok(modal) => {
-            let len = modal.output_len();
-            (StateForm::Modal(Box::new(modal)), len)
-        }
-        Err(reason) => (StateForm::Dense(reason), model.output.nrows()),
-    }
+/// The modal form and what a tick reads of it.
+#[derive(Debug, Clone)]
+struct Modal {
+    form: ModalForm,
+    /// The mounts' wrench deviations, read every tick.
+    mounts: OutputMap,
+    /// The coordinates, read when a body may move further than it has yet.
+    coordinates: OutputMap,
+    /// Per body, its translation and then its rotation coordinates: bounds on their lengths.
+    bound: AmplitudeBound,
+    bounds: Vec<f64>,
+    /// The coordinates, when read.
+    q: Vec<f64>,
 }
+
+/// A bound is taken as proof that no new largest motion is reached only with this relative
+/// margin, far above the round-off of the bound and of the coordinates it stands for (1e-14).
+const BOUND_MARGIN: f64 = 1e-9;
 
 /// Steps the discrete model; no allocation per tick.
 pub struct LinearEngine {
@@ -172,16 +179,127 @@ pub struct LinearEngine {
     x: DVector<f64>,
     next: DVector<f64>,
     u: DVector<f64>,
-    /// The outputs of a tick: the mounts' wrench deviations, then (modal form) the coordinates.
+    /// The mounts' wrench deviations of a tick (padded in the modal form).
     y: DVector<f64>,
     tick: u64,
-    /// (body, translation?) of each coordinate and its static displacement, for the motion.
-    coordinates: Vec<(usize, bool, f64)>,
-    /// Per body: Σ translation², Σ rotation² of the current tick.
-    squares: Vec<[f64; 2]>,
-    /// Whether each tick reads the coordinates for the motion (see [`LinearEngine::without_motion`]).
-    tracks_motion: bool,
-    motion: super::MotionTracker,
+    motion: Motion,
+}
+
+/// The largest motion of each body, from the coordinates.
+struct Motion {
+    /// The coordinates in the order they are read: by body, translations then rotations.
+    order: Vec<usize>,
+    /// Their static displacements, in that order.
+    offsets: Vec<f64>,
+    /// Per body: where its translations start, its rotations start and end, in that order.
+    runs: Vec<[usize; 3]>,
+    /// Per body: the lengths of its static translation and rotation.
+    statics: Vec<[f64; 2]>,
+    /// The coordinates of a dense state, gathered in reading order.
+    gathered: Vec<f64>,
+    reads: MotionReads,
+    /// Ticks whose coordinates were read.
+    read: u64,
+    tracker: super::MotionTracker,
+}
+
+/// When the engine reads the coordinates for the largest motion.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum MotionReads {
+    /// When a bound on the modal amplitudes does not rule out a new largest motion: the same
+    /// largest motion as reading every tick, bit for bit.
+    WhenItMayGrow,
+    EveryTick,
+    Never,
+}
+
+impl Motion {
+    /// For `bodies` and each coordinate's (body, translation?) and static displacement.
+    fn new(bodies: &[crate::model::Body], coordinates: &[(usize, bool, f64)]) -> Motion {
+        let group = |i: usize| 2 * coordinates[i].0 + usize::from(!coordinates[i].1);
+        let mut order: Vec<usize> = (0..coordinates.len()).collect();
+        order.sort_by_key(|&i| (group(i), i));
+        let offsets: Vec<f64> = order.iter().map(|&i| coordinates[i].2).collect();
+        let start = |g: usize| order.iter().take_while(|&&i| group(i) < g).count();
+        let runs: Vec<[usize; 3]> = (0..bodies.len())
+            .map(|b| [start(2 * b), start(2 * b + 1), start(2 * b + 2)])
+            .collect();
+        let length = |range: std::ops::Range<usize>| {
+            offsets[range].iter().map(|q| q * q).sum::<f64>().sqrt()
+        };
+        let statics = runs
+            .iter()
+            .map(|&[t, r, end]| [length(t..r), length(r..end)])
+            .collect();
+        Motion {
+            gathered: vec![0.0; order.len()],
+            order,
+            offsets,
+            runs,
+            statics,
+            reads: MotionReads::WhenItMayGrow,
+            read: 0,
+            tracker: super::MotionTracker::new(bodies.iter().map(|b| b.name.clone())),
+        }
+    }
+
+    /// The rows of the coordinates' deviations in the state, in reading order, with each body's
+    /// translation and rotation groups (row indices).
+    fn rows(&self, states: usize) -> (DMatrix<f64>, Vec<Vec<usize>>) {
+        let rows = DMatrix::from_fn(self.order.len(), states, |r, j| {
+            f64::from(u8::from(self.order[r] == j))
+        });
+        let groups = self
+            .runs
+            .iter()
+            .flat_map(|&[t, r, end]| [(t..r).collect(), (r..end).collect()])
+            .collect();
+        (rows, groups)
+    }
+
+    /// Takes one tick's coordinates `q` (deviations from the static state, in reading order).
+    fn observe(&mut self, q: &[f64]) {
+        // Small-motion coordinates: a rotation's angle is its coordinates' norm.
+        let square = |range: std::ops::Range<usize>| {
+            q[range.clone()]
+                .iter()
+                .zip(&self.offsets[range])
+                .map(|(q, o)| (o + q) * (o + q))
+                .sum::<f64>()
+        };
+        for (body, &[t, r, end]) in self.runs.iter().enumerate() {
+            let (translation, rotation) = (square(t..r), square(r..end));
+            self.tracker.observe_squared(body, translation, rotation);
+        }
+        self.read += 1;
+    }
+
+    /// [`Motion::observe`] of a dense state's coordinates.
+    fn observe_state(&mut self, x: &[f64]) {
+        let mut gathered = std::mem::take(&mut self.gathered);
+        for (g, &i) in gathered.iter_mut().zip(&self.order) {
+            *g = x[i];
+        }
+        self.observe(&gathered);
+        self.gathered = gathered;
+    }
+
+    /// Whether a body may reach a new largest translation or rotation, given bounds on the
+    /// lengths of its deviations from the static state (per body: translation, rotation).
+    fn may_grow(&self, bounds: &[f64]) -> bool {
+        let (bounds, _) = bounds.as_chunks::<2>();
+        bounds
+            .iter()
+            .zip(&self.statics)
+            .enumerate()
+            .any(|(body, (b, s))| {
+                let largest = self.tracker.largest_squared(body);
+                (0..2).any(|k| {
+                    let most = b[k] + s[k];
+                    most * most * (1.0 + BOUND_MARGIN) > largest[k]
+                })
+            })
+    }
 }
 
 impl LinearEngine {
@@ -189,24 +307,35 @@ impl LinearEngine {
         let model =
             DiscreteModel::new(linear, rate_hz).map_err(|e| EngineError::Model(e.to_string()))?;
         let n2 = model.ad.nrows();
-        let outputs = model.output.nrows();
         let statics = linear
             .static_equilibrium()
             .map_err(|e| EngineError::Model(e.to_string()))?;
-        let coordinates = linear
+        let coordinates: Vec<(usize, bool, f64)> = linear
             .coordinates
             .iter()
             .zip(statics.displacement.iter())
             .map(|(c, q)| (c.body, c.dof.index() < 3, *q))
             .collect();
-        let bodies = &linear.model.bodies;
-        // The coordinates ride along as outputs, for the motion.
-        let n = n2 / 2;
-        let mut rows = DMatrix::zeros(outputs + n, n2);
-        rows.view_mut((0, 0), (outputs, n2))
-            .copy_from(&model.output);
-        rows.view_mut((outputs, 0), (n, n)).fill_with_identity();
-        let (form, y_len) = state_form(&model, &rows);
+        let motion = Motion::new(&linear.model.bodies, &coordinates);
+        let (form, y_len) = match ModalForm::new(&model.ad, &model.bd) {
+            Ok(form) => {
+                let (rows, groups) = motion.rows(n2);
+                let mounts = form.output_map(&model.output);
+                let coordinates = form.output_map(&rows);
+                let bound = form.amplitude_bound(&rows, &groups);
+                let y_len = mounts.len();
+                let modal = Modal {
+                    bounds: vec![0.0; bound.len()],
+                    bound,
+                    q: vec![0.0; coordinates.len()],
+                    form,
+                    mounts,
+                    coordinates,
+                };
+                (StateForm::Modal(Box::new(modal)), y_len)
+            }
+            Err(reason) => (StateForm::Dense(reason), model.output.nrows()),
+        };
         Ok(LinearEngine {
             model,
             form,
@@ -215,21 +344,28 @@ impl LinearEngine {
             u: DVector::zeros(6),
             y: DVector::zeros(y_len),
             tick: 0,
-            coordinates,
-            squares: vec![[0.0; 2]; bodies.len()],
-            tracks_motion: true,
-            motion: super::MotionTracker::new(bodies.iter().map(|b| b.name.clone())),
+            motion,
         })
     }
 
     /// The same engine without the per-tick motion (its [`Engine::motion`] stays zero): the
     /// mount outputs alone, for measuring what the exact motion costs (`mountsim bench`).
     pub fn without_motion(mut self) -> LinearEngine {
-        let (form, y_len) = state_form(&self.model, &self.model.output);
-        self.form = form;
-        self.y = DVector::zeros(y_len);
-        self.tracks_motion = false;
+        self.motion.reads = MotionReads::Never;
         self
+    }
+
+    /// The same engine reading the coordinates at every tick for the motion, where it otherwise
+    /// reads them only when a bound does not rule out a new largest motion: the same motion,
+    /// for tests and `mountsim bench`.
+    pub fn reading_motion_every_tick(mut self) -> LinearEngine {
+        self.motion.reads = MotionReads::EveryTick;
+        self
+    }
+
+    /// Ticks so far whose coordinates were read for the motion.
+    pub fn motion_reads(&self) -> u64 {
+        self.motion.read
     }
 
     pub fn discrete_model(&self) -> &DiscreteModel {
@@ -240,7 +376,7 @@ impl LinearEngine {
     /// accurate enough for this model.
     pub fn form(&self) -> String {
         match &self.form {
-            StateForm::Modal(modal) => format!("modal (condition {:.1e})", modal.condition),
+            StateForm::Modal(modal) => format!("modal (condition {:.1e})", modal.form.condition),
             StateForm::Dense(reason) => format!("dense: {reason}"),
         }
     }
@@ -271,14 +407,10 @@ impl Engine for LinearEngine {
 
     fn step(&mut self, input: &Wrench, out: &mut Sample) -> Result<(), EngineError> {
         // The outputs at the tick start, then the state one tick on.
-        let outputs = self.model.output.nrows();
-        let finite = match &mut self.form {
-            StateForm::Modal(modal) => modal.step(input, self.y.as_mut_slice()),
-            StateForm::Dense(_) => {
-                self.y.gemv(1.0, &self.model.output, &self.x, 0.0);
-                true
-            }
-        };
+        match &self.form {
+            StateForm::Modal(modal) => modal.form.read(&modal.mounts, self.y.as_mut_slice()),
+            StateForm::Dense(_) => self.y.gemv(1.0, &self.model.output, &self.x, 0.0),
+        }
         for (i, w) in out.mounts.iter_mut().enumerate() {
             for (c, v) in w.iter_mut().enumerate() {
                 *v = self.model.preload[i][c] + self.y[6 * i + c];
@@ -288,24 +420,27 @@ impl Engine for LinearEngine {
         out.applied = *input;
         out.tick = self.tick;
 
-        if self.tracks_motion {
-            // Small-motion coordinates: a rotation's angle is its coordinates' norm.
-            let q = match &self.form {
-                StateForm::Modal(_) => &self.y.as_slice()[outputs..],
-                StateForm::Dense(_) => self.x.as_slice(),
-            };
-            self.squares.iter_mut().for_each(|s| *s = [0.0; 2]);
-            for (&(body, translation, offset), q) in self.coordinates.iter().zip(q) {
-                self.squares[body][usize::from(!translation)] += (offset + q) * (offset + q);
+        let motion = &mut self.motion;
+        let finite = match &mut self.form {
+            StateForm::Modal(modal) => {
+                let read = match motion.reads {
+                    MotionReads::Never => false,
+                    MotionReads::EveryTick => true,
+                    MotionReads::WhenItMayGrow => {
+                        modal.form.bound(&mut modal.bound, &mut modal.bounds);
+                        motion.may_grow(&modal.bounds)
+                    }
+                };
+                if read {
+                    modal.form.read(&modal.coordinates, &mut modal.q);
+                    motion.observe(&modal.q);
+                }
+                modal.form.advance(input)
             }
-            for (body, &[t, r]) in self.squares.iter().enumerate() {
-                self.motion.observe_squared(body, t, r);
-            }
-        }
-
-        let finite = match self.form {
-            StateForm::Modal(_) => finite,
             StateForm::Dense(_) => {
+                if motion.reads != MotionReads::Never {
+                    motion.observe_state(self.x.as_slice());
+                }
                 self.u.copy_from_slice(input);
                 self.next.gemv(1.0, &self.model.ad, &self.x, 0.0);
                 self.next.gemv(1.0, &self.model.bd, &self.u, 1.0);
@@ -328,18 +463,18 @@ impl Engine for LinearEngine {
 
     fn state(&self) -> DVector<f64> {
         match &self.form {
-            StateForm::Modal(modal) => modal.physical_state(),
+            StateForm::Modal(modal) => modal.form.physical_state(),
             StateForm::Dense(_) => self.x.clone(),
         }
     }
 
     fn motion(&self) -> &[super::BodyMotion] {
-        self.motion.motion()
+        self.motion.tracker.motion()
     }
 
     fn set_state(&mut self, state: &DVector<f64>) {
         match &mut self.form {
-            StateForm::Modal(modal) => modal.set_physical_state(state),
+            StateForm::Modal(modal) => modal.form.set_physical_state(state),
             StateForm::Dense(_) => self.x.copy_from(state),
         }
     }

@@ -243,6 +243,11 @@ impl MotionTracker {
     pub(crate) fn motion(&self) -> &[BodyMotion] {
         &self.bodies
     }
+
+    /// A body's largest translation² and rotation² so far.
+    pub(crate) fn largest_squared(&self, body: usize) -> [f64; 2] {
+        self.squared[body]
+    }
 }
 
 /// Beyond these a run is declared diverged: mounts deflect by millimetres, not decimetres.

@@ -4,8 +4,9 @@
 //! eigenvalues, for any damping, not only proportional. With s the modal state stored as real
 //! numbers (pair real parts, pair imaginary parts, real modes), a tick is
 //! y = C_m s (the outputs read at the tick start) and then, mode by mode, z ← λ z + (V⁻¹ B_d u).
-//! The outputs are whatever rows the caller asks for (the mounts' wrench deviations and the
-//! coordinates for the motion), folded into C_m = C V once.
+//! The outputs are whatever rows the caller asks for, folded into C_m = C V once as an
+//! [`OutputMap`]; a caller may keep several (the mounts' wrench deviations, read every tick, and
+//! the coordinates, read only when an [`AmplitudeBound`] says they may matter).
 //!
 //! The eigenvectors come from the complex Schur form A_d = Q T Q* of the balanced matrix by
 //! back-substitution in T. Repeated eigenvalues of a symmetric layout are fine (rings of identical
@@ -22,6 +23,8 @@ const MAX_RECONSTRUCTION_ERROR: f64 = 1e-11;
 /// Outputs are computed in blocks of this many rows, each block's sums held in registers (two
 /// AVX-512 or four AVX2 registers) over all the modal state; the rows are padded to it.
 const BLOCK: usize = 16;
+/// The last block has this many rows when no more are left, so that 18 rows pad to 24, not 32.
+const TAIL: usize = 8;
 /// A modal amplitude below this is set to zero. A mode left alone decays geometrically into
 /// subnormal numbers, where every operation costs about a hundred times more (b0 ran 4× slower
 /// in the 10 s after its chirp ended); 1e-200 of anything is nothing physical.
@@ -39,10 +42,6 @@ pub struct ModalForm {
     real: Vec<f64>,
     /// V⁻¹ B_d, input component-major: `[c][k]` at `c * modes + k` (pairs re, pairs im, reals).
     input: Vec<f64>,
-    /// C_m over the real modal state, in blocks of [`BLOCK`] rows: block b's coefficients of
-    /// state entry j at `(b * modes + j) * BLOCK`, rows padded with zeros.
-    output: Vec<f64>,
-    padded: usize,
     /// Modal state: pairs re, pairs im, reals.
     state: Vec<f64>,
     /// V (2n × 2n, with the pairs' conjugate columns) and V⁻¹, for the physical state.
@@ -53,12 +52,8 @@ pub struct ModalForm {
 }
 
 impl ModalForm {
-    /// The modal form of x ← `ad` x + `bd` u with outputs `c` x, or why it would not be accurate.
-    pub fn new(
-        ad: &DMatrix<f64>,
-        bd: &DMatrix<f64>,
-        c: &DMatrix<f64>,
-    ) -> Result<ModalForm, String> {
+    /// The modal form of x ← `ad` x + `bd` u, or why it would not be accurate.
+    pub fn new(ad: &DMatrix<f64>, bd: &DMatrix<f64>) -> Result<ModalForm, String> {
         let n2 = ad.nrows();
         // Positions and velocities differ in scale by ω: decompose the balanced D⁻¹ A_d D.
         let d = balance(ad);
@@ -174,21 +169,6 @@ impl ModalForm {
                 row[2 * p + k] = b[(2 * p + k, col)].re;
             }
         }
-        let cm = c.map(|v| Complex::new(v, 0.0)) * &v;
-        let outputs = c.nrows();
-        let padded = outputs.div_ceil(BLOCK) * BLOCK;
-        let mut output = vec![0.0; padded * modes];
-        let at = |o: usize, j: usize| ((o / BLOCK) * modes + j) * BLOCK + o % BLOCK;
-        for o in 0..outputs {
-            for k in 0..p {
-                // y = 2 Re(c z) = 2 (c.re z.re − c.im z.im)
-                output[at(o, k)] = 2.0 * cm[(o, k)].re;
-                output[at(o, p + k)] = -2.0 * cm[(o, k)].im;
-            }
-            for k in 0..r {
-                output[at(o, 2 * p + k)] = cm[(o, 2 * p + k)].re;
-            }
-        }
         Ok(ModalForm {
             pairs: p,
             reals: r,
@@ -196,8 +176,6 @@ impl ModalForm {
             pair_im: lambdas[..p].iter().map(|l| l.im).collect(),
             real: lambdas[2 * p..].iter().map(|l| l.re).collect(),
             input,
-            output,
-            padded,
             state: vec![0.0; modes],
             v,
             w,
@@ -205,91 +183,60 @@ impl ModalForm {
         })
     }
 
-    /// Padded length of the output buffer [`step`](Self::step) fills.
-    pub fn output_len(&self) -> usize {
-        self.padded
+    /// The rows `c` of the physical state (c x), folded into the modal state once.
+    pub fn output_map(&self, c: &DMatrix<f64>) -> OutputMap {
+        let cm = self.modal_rows(c);
+        let p = self.pairs;
+        // y = 2 Re(c z) = 2 (c.re z.re − c.im z.im) for a pair; c z for a real mode.
+        OutputMap::new(&DMatrix::from_fn(c.nrows(), 2 * p + self.reals, |o, j| {
+            if j < p {
+                2.0 * cm[(o, j)].re
+            } else if j < 2 * p {
+                -2.0 * cm[(o, j - p)].im
+            } else {
+                cm[(o, j)].re
+            }
+        }))
     }
 
-    /// Reads the outputs of the current state into `y` (at least [`output_len`](Self::output_len)
-    /// long; the first `outputs` entries are the rows asked for), then advances the state by one
-    /// tick with input `u`. Returns whether the state is still finite. No allocation.
-    pub fn step(&mut self, u: &[f64], y: &mut [f64]) -> bool {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::is_x86_feature_detected!("avx512f") {
-                // SAFETY: the CPU has AVX-512F, checked just above.
-                return unsafe { self.step_avx512(u, y) };
-            }
-            if std::is_x86_feature_detected!("avx2") {
-                // SAFETY: the CPU has AVX2, checked just above.
-                return unsafe { self.step_avx2(u, y) };
-            }
+    /// Bounds on the length of groups of rows of `c` x (each group the row indices of one
+    /// vector, e.g. a body's three translations): see [`AmplitudeBound`].
+    pub fn amplitude_bound(&self, c: &DMatrix<f64>, groups: &[Vec<usize>]) -> AmplitudeBound {
+        let cm = self.modal_rows(c);
+        let (p, r) = (self.pairs, self.reals);
+        let weights = DMatrix::from_fn(groups.len(), p + r, |g, m| {
+            // A pair adds 2 Re(c z): at most 2 ‖c‖ |z|; a real mode adds c z.
+            let (k, factor) = if m < p { (m, 2.0) } else { (p + m, 1.0) };
+            let norm2: f64 = groups[g].iter().map(|&o| cm[(o, k)].norm_sqr()).sum();
+            factor * norm2.sqrt()
+        });
+        AmplitudeBound {
+            weights: OutputMap::new(&weights),
+            amplitudes: vec![0.0; p + r],
         }
-        self.step_portable(u, y)
     }
 
-    /// The same kernel compiled for 8-lane registers.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx512f")]
-    unsafe fn step_avx512(&mut self, u: &[f64], y: &mut [f64]) -> bool {
-        self.step_portable(u, y)
+    /// C V, for rows `c` of the physical state.
+    fn modal_rows(&self, c: &DMatrix<f64>) -> DMatrix<Complex<f64>> {
+        c.map(|v| Complex::new(v, 0.0)) * &self.v
     }
 
-    /// The same kernel compiled for 4-lane registers.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn step_avx2(&mut self, u: &[f64], y: &mut [f64]) -> bool {
-        self.step_portable(u, y)
+    /// Reads `map`'s rows of the current state into `y` (at least [`OutputMap::len`] long; the
+    /// first entries are the rows asked for). No allocation.
+    pub fn read(&self, map: &OutputMap, y: &mut [f64]) {
+        read_widest(&self.state, map, y)
     }
 
-    /// The kernel: plain multiplies and adds in a fixed order (no fused multiply-add), so every CPU
-    /// path gives the same bits.
-    #[inline(always)]
-    fn step_portable(&mut self, u: &[f64], y: &mut [f64]) -> bool {
-        let (p, modes) = (self.pairs, 2 * self.pairs + self.reals);
-        // Two sets of sums (even and odd state entries) halve the chains of dependent adds.
-        for (block, y) in self
-            .output
-            .chunks_exact(modes * BLOCK)
-            .zip(y[..self.padded].chunks_exact_mut(BLOCK))
-        {
-            let (mut even, mut odd) = ([0.0; BLOCK], [0.0; BLOCK]);
-            // Fixed-size chunks: no bounds checks, so the lanes become vector instructions.
-            let (columns, _) = block.as_chunks::<{ 2 * BLOCK }>();
-            let (states, _) = self.state.as_chunks::<2>();
-            for (c, s) in columns.iter().zip(states) {
-                for lane in 0..BLOCK {
-                    even[lane] += c[lane] * s[0];
-                    odd[lane] += c[BLOCK + lane] * s[1];
-                }
-            }
-            if modes % 2 == 1 {
-                let (c, s) = (&block[(modes - 1) * BLOCK..], self.state[modes - 1]);
-                for lane in 0..BLOCK {
-                    even[lane] += c[lane] * s;
-                }
-            }
-            for lane in 0..BLOCK {
-                y[lane] = even[lane] + odd[lane];
-            }
-        }
-        let (re, rest) = self.state.split_at_mut(p);
-        let (im, real) = rest.split_at_mut(p);
-        for k in 0..p {
-            let (a, b) = (re[k], im[k]);
-            re[k] = self.pair_re[k] * a - self.pair_im[k] * b;
-            im[k] = self.pair_im[k] * a + self.pair_re[k] * b;
-        }
-        for (z, l) in real.iter_mut().zip(&self.real) {
-            *z *= l;
-        }
-        for (row, &uc) in self.input.chunks_exact(modes).zip(u) {
-            for (z, &b) in self.state.iter_mut().zip(row) {
-                *z += b * uc;
-            }
-        }
-        flush_tiny(&mut self.state);
-        self.state.iter().all(|v| v.is_finite())
+    /// Fills `bounds` (at least [`AmplitudeBound::len`] long) with an upper bound on the length
+    /// of each group's vector in the current state: Σ over modes of ‖group's part of C v‖ |z|,
+    /// in round-off a relative 1e-14 or so off the true bound (callers add a margin).
+    pub fn bound(&self, bound: &mut AmplitudeBound, bounds: &mut [f64]) {
+        bound_widest(&self.state, self.pairs, bound, bounds)
+    }
+
+    /// Advances the state by one tick with input `u`; returns whether it is still finite.
+    pub fn advance(&mut self, u: &[f64]) -> bool {
+        advance_widest(self, u)
     }
 
     /// The physical state x = V z.
@@ -317,6 +264,221 @@ impl ModalForm {
             self.state[2 * p + k] = z[2 * p + k].re;
         }
     }
+}
+
+/// Rows of the physical state folded into the modal state (C_m = C V over the real modal state),
+/// laid out for [`ModalForm::read`]: blocks of [`BLOCK`] rows, the last one of [`TAIL`] rows
+/// when few are left, each block's coefficients of state entry j contiguous, rows padded with
+/// zeros.
+#[derive(Debug, Clone)]
+pub struct OutputMap {
+    coefficients: Vec<f64>,
+    modes: usize,
+    full: usize,
+    tail: usize,
+}
+
+impl OutputMap {
+    /// Lays out the rows of `rows` (over the real modal state) for [`ModalForm::read`].
+    fn new(rows: &DMatrix<f64>) -> OutputMap {
+        let (count, modes) = rows.shape();
+        let full = count / BLOCK;
+        let tail = match count % BLOCK {
+            0 => 0,
+            left if left <= TAIL => TAIL,
+            _ => BLOCK,
+        };
+        let padded = full * BLOCK + tail;
+        let mut coefficients = vec![0.0; padded * modes];
+        for o in 0..count {
+            // A block's coefficients of one state entry are contiguous: its width of them.
+            let first = o / BLOCK * BLOCK;
+            let width = BLOCK.min(padded - first);
+            for j in 0..modes {
+                coefficients[first * modes + j * width + o - first] = rows[(o, j)];
+            }
+        }
+        OutputMap {
+            coefficients,
+            modes,
+            full,
+            tail,
+        }
+    }
+
+    /// Length of the buffer [`ModalForm::read`] fills: the rows, padded.
+    pub fn len(&self) -> usize {
+        self.full * BLOCK + self.tail
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// Per-mode weights ‖group's part of C v‖ for bounding groups of outputs without reading them,
+/// and room for the modes' amplitudes |z|.
+#[derive(Debug, Clone)]
+pub struct AmplitudeBound {
+    /// One row per group, over the amplitudes (pairs, then real modes).
+    weights: OutputMap,
+    amplitudes: Vec<f64>,
+}
+
+impl AmplitudeBound {
+    /// Length of the buffer [`ModalForm::bound`] fills: the groups, padded.
+    pub fn len(&self) -> usize {
+        self.weights.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.weights.is_empty()
+    }
+}
+
+/// Defines a function that runs a kernel (an `#[inline(always)]` function of the same
+/// arguments) compiled for the widest vector unit this CPU has. Every kernel uses plain
+/// multiplies and adds in a fixed order (no fused multiply-add), so every path gives the same
+/// bits. (A closure handed to one generic wrapper is not inlined into it, and stays scalar.)
+macro_rules! widest {
+    ($(#[$doc:meta])* fn $name:ident($($arg:ident: $ty:ty),*) $(-> $ret:ty)? = $kernel:ident) => {
+        $(#[$doc])*
+        fn $name($($arg: $ty),*) $(-> $ret)? {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f")]
+                unsafe fn avx512($($arg: $ty),*) $(-> $ret)? {
+                    $kernel($($arg),*)
+                }
+                #[target_feature(enable = "avx2")]
+                unsafe fn avx2($($arg: $ty),*) $(-> $ret)? {
+                    $kernel($($arg),*)
+                }
+                if std::is_x86_feature_detected!("avx512f") {
+                    // SAFETY: the CPU has AVX-512F, checked just above.
+                    return unsafe { avx512($($arg),*) };
+                }
+                if std::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU has AVX2, checked just above.
+                    return unsafe { avx2($($arg),*) };
+                }
+            }
+            $kernel($($arg),*)
+        }
+    };
+}
+
+widest! {
+    /// y = C_m s, block by block.
+    fn read_widest(state: &[f64], map: &OutputMap, y: &mut [f64]) = read_portable
+}
+widest! {
+    /// bounds = W |z|.
+    fn bound_widest(state: &[f64], pairs: usize, bound: &mut AmplitudeBound, bounds: &mut [f64]) = bound_portable
+}
+widest! {
+    /// One tick of the modal state.
+    fn advance_widest(form: &mut ModalForm, u: &[f64]) -> bool = advance_portable
+}
+
+/// The state update z ← λ z + (V⁻¹ B_d u).
+#[inline(always)]
+fn advance_portable(form: &mut ModalForm, u: &[f64]) -> bool {
+    let (p, modes) = (form.pairs, 2 * form.pairs + form.reals);
+    let (re, rest) = form.state.split_at_mut(p);
+    let (im, real) = rest.split_at_mut(p);
+    for (((a, b), lr), li) in re.iter_mut().zip(im).zip(&form.pair_re).zip(&form.pair_im) {
+        (*a, *b) = (lr * *a - li * *b, li * *a + lr * *b);
+    }
+    for (z, l) in real.iter_mut().zip(&form.real) {
+        *z *= l;
+    }
+    // Then the inputs, a register's width of state at a time, each entry summed in the same
+    // order as one at a time would: loaded once, added to once per input, flushed, stored once.
+    const LANES: usize = 8;
+    let mut finite = true;
+    let (chunks, rest) = form.state.as_chunks_mut::<LANES>();
+    for (i, z) in chunks.iter_mut().enumerate() {
+        let mut sum = *z;
+        for (row, &uc) in form.input.chunks_exact(modes).zip(u) {
+            let b: &[f64; LANES] = row[i * LANES..][..LANES].try_into().unwrap();
+            for lane in 0..LANES {
+                sum[lane] += b[lane] * uc;
+            }
+        }
+        flush_tiny(&mut sum);
+        finite &= sum.iter().fold(true, |finite, v| finite & v.is_finite());
+        *z = sum;
+    }
+    let done = modes - rest.len();
+    for (k, z) in rest.iter_mut().enumerate() {
+        for (row, &uc) in form.input.chunks_exact(modes).zip(u) {
+            *z += row[done + k] * uc;
+        }
+        flush_tiny(std::slice::from_mut(z));
+        finite &= z.is_finite();
+    }
+    finite
+}
+
+/// y = C_m s, block by block.
+#[inline(always)]
+fn read_portable(state: &[f64], map: &OutputMap, y: &mut [f64]) {
+    let modes = map.modes;
+    let (blocks, tail) = map.coefficients.split_at(map.full * BLOCK * modes);
+    let (ys, y_tail) = y[..map.len()].split_at_mut(map.full * BLOCK);
+    for (block, y) in blocks
+        .chunks_exact(modes * BLOCK)
+        .zip(ys.chunks_exact_mut(BLOCK))
+    {
+        read_block::<BLOCK>(state, block, y.try_into().unwrap());
+    }
+    match map.tail {
+        0 => {}
+        TAIL => read_block::<TAIL>(state, tail, y_tail.try_into().unwrap()),
+        _ => read_block::<BLOCK>(state, tail, y_tail.try_into().unwrap()),
+    }
+}
+
+/// One block of `B` rows, its sums held in registers over the whole modal state.
+#[inline(always)]
+fn read_block<const B: usize>(state: &[f64], block: &[f64], y: &mut [f64; B]) {
+    let modes = state.len();
+    // Two sets of sums (even and odd state entries) halve the chains of dependent adds.
+    let (mut even, mut odd) = ([0.0; B], [0.0; B]);
+    // Fixed-size chunks: no bounds checks, so the lanes become vector instructions.
+    let (pairs, _) = block.as_chunks::<B>();
+    let (states, _) = state.as_chunks::<2>();
+    for (c, s) in pairs.chunks_exact(2).zip(states) {
+        for lane in 0..B {
+            even[lane] += c[0][lane] * s[0];
+            odd[lane] += c[1][lane] * s[1];
+        }
+    }
+    if modes % 2 == 1 {
+        let (c, s) = (&pairs[modes - 1], state[modes - 1]);
+        for lane in 0..B {
+            even[lane] += c[lane] * s;
+        }
+    }
+    for lane in 0..B {
+        y[lane] = even[lane] + odd[lane];
+    }
+}
+
+/// bounds = W |z|.
+#[inline(always)]
+fn bound_portable(state: &[f64], pairs: usize, bound: &mut AmplitudeBound, bounds: &mut [f64]) {
+    let (re, rest) = state.split_at(pairs);
+    let (im, reals) = rest.split_at(pairs);
+    let (pair_amplitudes, real_amplitudes) = bound.amplitudes.split_at_mut(pairs);
+    for ((a, &x), &y) in pair_amplitudes.iter_mut().zip(re).zip(im) {
+        *a = (x * x + y * y).sqrt();
+    }
+    for (a, &x) in real_amplitudes.iter_mut().zip(reals) {
+        *a = x.abs();
+    }
+    read_portable(&bound.amplitudes, &bound.weights, bounds);
 }
 
 /// Powers of two d with D⁻¹ A D balanced (each coordinate's row and column of similar size,
@@ -380,8 +542,7 @@ mod tests {
     fn a_defective_matrix_is_refused_with_the_reason() {
         let a = dense(&[&[0.9, 1.0], &[0.0, 0.9]]);
         let b = dense(&[&[0.0], &[1.0]]);
-        let c = dense(&[&[1.0, 0.0]]);
-        let reason = ModalForm::new(&a, &b, &c).unwrap_err();
+        let reason = ModalForm::new(&a, &b).unwrap_err();
         assert!(
             reason.contains("ill-conditioned") || reason.contains("dependent"),
             "{reason}"
@@ -400,13 +561,20 @@ mod tests {
         ]);
         let b = dense(&[&[1.0, 0.0], &[0.0, 0.5], &[0.2, 1.0]]);
         let c = dense(&[&[1.0, 2.0, 3.0], &[0.0, 1.0, -1.0]]);
-        let mut modal = ModalForm::new(&a, &b, &c).unwrap();
+        let mut modal = ModalForm::new(&a, &b).unwrap();
         assert_eq!((modal.pairs, modal.reals), (1, 1));
+        let map = modal.output_map(&c);
+        let groups = [vec![0], vec![0, 1]];
+        let mut bound = modal.amplitude_bound(&c, &groups);
         let mut x = DVector::zeros(3);
-        let mut y = vec![0.0; modal.output_len()];
+        let mut y = vec![0.0; map.len()];
+        let mut bounds = vec![0.0; bound.len()];
+        let mut tightest = [f64::INFINITY; 2];
         for k in 0..500 {
             let u = [(k as f64 * 0.3).sin(), (k as f64 * 0.07).cos()];
-            assert!(modal.step(&u, &mut y));
+            modal.read(&map, &mut y);
+            modal.bound(&mut bound, &mut bounds);
+            assert!(modal.advance(&u));
             let exact = &c * &x;
             for o in 0..2 {
                 assert!(
@@ -414,12 +582,64 @@ mod tests {
                     "tick {k}"
                 );
             }
+            for (g, rows) in groups.iter().enumerate() {
+                let length = rows
+                    .iter()
+                    .map(|&o| exact[o] * exact[o])
+                    .sum::<f64>()
+                    .sqrt();
+                assert!(length <= bounds[g] * (1.0 + 1e-12), "tick {k}, group {g}");
+                if length > 1e-3 {
+                    tightest[g] = tightest[g].min(bounds[g] / length);
+                }
+            }
             x = &a * &x + &b * DVector::from_column_slice(&u);
         }
+        // A bound, and not a loose one for a state of two modes.
+        assert!(
+            tightest.iter().all(|&t| (1.0..3.0).contains(&t)),
+            "{tightest:?}"
+        );
         assert!((modal.physical_state() - &x).amax() < 1e-12 * x.amax());
         let set = DVector::from_vec(vec![1.0, -2.0, 0.5]);
         modal.set_physical_state(&set);
         assert!((modal.physical_state() - &set).amax() < 1e-13);
+    }
+
+    /// Row counts around the block sizes: each pads to whole blocks and reads every row.
+    #[test]
+    fn every_row_count_is_read() {
+        let n = 6;
+        let a = DMatrix::from_fn(n, n, |i, j| {
+            if i == j {
+                0.5 + 0.05 * i as f64
+            } else {
+                0.01 * (i + 2 * j) as f64 / n as f64
+            }
+        });
+        let b = DMatrix::from_fn(n, 1, |i, _| 1.0 + i as f64);
+        let mut modal = ModalForm::new(&a, &b).unwrap();
+        assert!(modal.advance(&[1.0]));
+        let x = modal.physical_state();
+        for rows in [1, 7, 8, 9, 16, 17, 18, 24, 25, 31, 32, 33, 42] {
+            let c = DMatrix::from_fn(rows, n, |i, j| ((i * 7 + j * 3) % 11) as f64 - 5.0);
+            let map = modal.output_map(&c);
+            assert_eq!(map.len() % TAIL, 0, "{rows} rows");
+            assert!(
+                map.len() >= rows && map.len() < rows + BLOCK,
+                "{rows} rows: {}",
+                map.len()
+            );
+            let mut y = vec![f64::NAN; map.len()];
+            modal.read(&map, &mut y);
+            let exact = &c * &x;
+            for o in 0..rows {
+                assert!(
+                    (y[o] - exact[o]).abs() < 1e-12 * exact.amax(),
+                    "{rows} rows, row {o}"
+                );
+            }
+        }
     }
 
     #[test]

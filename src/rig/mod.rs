@@ -321,8 +321,9 @@ impl Rig {
     }
 }
 
-/// Ticks after which a sweeping configured excitation repeats: its sweep plus a second of rest.
-fn excitation_period(config: &Config, rate: f64) -> Option<u64> {
+/// Ticks after which a sweeping configured excitation repeats (in a live node, or a rig built with
+/// [`RigBuilder::repeat_excitation`]): its sweep plus a second of rest.
+pub fn excitation_period(config: &Config, rate: f64) -> Option<u64> {
     config
         .excitation
         .iter()
