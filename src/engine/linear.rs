@@ -172,6 +172,9 @@ struct Modal {
 /// margin, far above the round-off of the bound and of the coordinates it stands for (1e-14).
 const BOUND_MARGIN: f64 = 1e-9;
 
+/// Most ticks read unchecked after a failed bound (see `Motion::must_read`).
+const MAX_UNCHECKED: u32 = 64;
+
 /// Steps the discrete model; no allocation per tick.
 pub struct LinearEngine {
     model: DiscreteModel,
@@ -200,6 +203,9 @@ struct Motion {
     reads: MotionReads,
     /// Ticks whose coordinates were read.
     read: u64,
+    /// Ticks still to read without checking the bound, and how many the last failed check gave.
+    unchecked: u32,
+    backoff: u32,
     tracker: super::MotionTracker,
 }
 
@@ -239,6 +245,8 @@ impl Motion {
             statics,
             reads: MotionReads::WhenItMayGrow,
             read: 0,
+            unchecked: 0,
+            backoff: 0,
             tracker: super::MotionTracker::new(bodies.iter().map(|b| b.name.clone())),
         }
     }
@@ -282,6 +290,27 @@ impl Motion {
         }
         self.observe(&gathered);
         self.gathered = gathered;
+    }
+
+    /// Whether this tick's coordinates must be read: when `bound` (which fills the bounds) does not
+    /// rule out a new largest motion. A bound that fails once tends to fail on the ticks after it
+    /// (a response still growing), where computing it is wasted: after each failure the next
+    /// ticks are read unchecked, twice as many as after the failure before (up to
+    /// [`MAX_UNCHECKED`]), none after a success. Reading is always exact; only the cost changes.
+    fn must_read(&mut self, bound: impl FnOnce(&mut [f64]), bounds: &mut [f64]) -> bool {
+        if self.unchecked > 0 {
+            self.unchecked -= 1;
+            return true;
+        }
+        bound(bounds);
+        if self.may_grow(bounds) {
+            self.backoff = (2 * self.backoff).clamp(1, MAX_UNCHECKED);
+            self.unchecked = self.backoff;
+            true
+        } else {
+            self.backoff = 0;
+            false
+        }
     }
 
     /// Whether a body may reach a new largest translation or rotation, given bounds on the
@@ -426,10 +455,12 @@ impl Engine for LinearEngine {
                 let read = match motion.reads {
                     MotionReads::Never => false,
                     MotionReads::EveryTick => true,
-                    MotionReads::WhenItMayGrow => {
-                        modal.form.bound(&mut modal.bound, &mut modal.bounds);
-                        motion.may_grow(&modal.bounds)
-                    }
+                    MotionReads::WhenItMayGrow => motion.must_read(
+                        |bounds| {
+                            modal.form.bound(&mut modal.bound, bounds);
+                        },
+                        &mut modal.bounds,
+                    ),
                 };
                 if read {
                     modal.form.read(&modal.coordinates, &mut modal.q);
