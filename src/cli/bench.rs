@@ -477,14 +477,22 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
          recording every tick as a bag, the writer on its own thread, relative to the same run without)"
     );
     println!("linear engine's form per config: {}", forms.join("; "));
-    if let Some(spec) = args.configs.first() {
+    println!(
+        "\nlinear engine stepping alone ({linear_seconds} s, the excitation repeated as live, best of {}): \
+         the exact largest motion with the coordinates read only where a bound on the modal \
+         amplitudes does not rule out a new largest motion (the default), read every tick (the \
+         same motion), and without the motion:",
+        args.repeat
+    );
+    println!(
+        "{:<8} {:>14} {:>10} {:>16} {:>16}",
+        "config", "default (×RT)", "read on", "every tick (×RT)", "no motion (×RT)"
+    );
+    for spec in &args.configs {
         let config = super::load(Some(spec))?;
         let cost = linear_motion_cost(&config, linear_seconds, args.repeat)?;
         println!(
-            "linear engine stepping alone on {} ({linear_seconds} s, its excitation repeated as live): \
-             {:.0}× real time with the exact largest motion (coordinates read on {:.1} % of ticks, where a bound on the modal \
-             amplitudes did not rule out a new largest motion); {:.0}× reading them every tick \
-             (the same motion); {:.0}× without the motion",
+            "{:<8} {:>14.0} {:>9.1}% {:>16.0} {:>16.0}",
             config.name,
             cost.bounded,
             100.0 * cost.read_share,
