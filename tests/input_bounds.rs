@@ -446,6 +446,38 @@ fn arguments_are_diagnosed_by_their_real_cause() {
             &["--rt-priority", "1..=99"],
         );
     }
+    // Durations and rates of every command are bounded before anything starts: a replay at
+    // 1e-300 × speed panicked converting its first gap to a Duration, a loop-back controller of
+    // 1e308 s likewise, and the bench ran whatever it was given. All are refused before DDS.
+    for rate in ["1e-300", "0", "-1", "NaN", "1e9"] {
+        refused(
+            &["replay", "bags/b0_chirp_3s", "--rate", rate],
+            &["playback rate", "0.001 to 1000"],
+        );
+    }
+    refused(
+        &["loopback", "--duration", "1e308"],
+        &["--duration", "got 1e308"],
+    );
+    refused(
+        &["floor", "--seconds", "1e308"],
+        &["--seconds", "got 1e308"],
+    );
+    for seconds in ["-1", "1e308", "NaN"] {
+        refused(
+            &["bench", "--seconds", seconds],
+            &["--seconds", "(0, 3600]"],
+        );
+    }
+    refused(
+        &["bench", "--realtime", "--realtime-seconds", "1e9"],
+        &["--realtime-seconds"],
+    );
+    refused(&["bench", "--repeat", "0"], &["--repeat", "1..=1000"]);
+    refused(
+        &["run", "--offline", "--duration", "1e308"],
+        &["a duration of 1e308 s", "limit"],
+    );
 }
 
 /// A stamp that builtin_interfaces/Time cannot hold is refused by the bag writer, naming the bag,

@@ -14,6 +14,7 @@ use mountsim::measure::{peak_rss, timer_floor, watch, PrivateNetwork, Watched};
 use mountsim::run::OfflineRun;
 
 #[derive(Debug, clap::Args)]
+#[command(allow_negative_numbers = true)]
 pub struct BenchArgs {
     /// Launch configs to time (files or built-in names).
     #[arg(long, value_delimiter = ',', default_value = "a0,a1,b0,c1")]
@@ -22,7 +23,7 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 5.0)]
     seconds: f64,
     /// Repetitions per figure (the best is reported).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..=1000))]
     repeat: u32,
     /// Skip the 10-minute memory runs.
     #[arg(long)]
@@ -381,7 +382,21 @@ fn child_peak_rss(args: &[&str]) -> anyhow::Result<f64> {
     Ok(mib)
 }
 
+/// The longest run any bench figure takes, s.
+const MAX_BENCH_SECONDS: f64 = 3600.0;
+
 pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
+    for (name, value) in [
+        ("--seconds", args.seconds),
+        ("--realtime-seconds", args.realtime_seconds),
+        ("--loop-seconds", args.loop_seconds),
+        ("--lockstep-seconds", args.lockstep_seconds),
+    ] {
+        anyhow::ensure!(
+            value.is_finite() && value > 0.0 && value <= MAX_BENCH_SECONDS,
+            "{name} must be a number of seconds in (0, {MAX_BENCH_SECONDS}], got {value:e}"
+        );
+    }
     if args.realtime {
         return realtime(args);
     }

@@ -58,6 +58,7 @@ enum Command {
     /// A loop-back controller: answers each force sample of one mount with a zero actuator command
     /// carrying the sample's stamp, so the node measures its closed-loop latency (in /diagnostics
     /// and its final report).
+    #[command(allow_negative_numbers = true)]
     Loopback {
         #[arg(long, default_value = "mount_1")]
         mount: String,
@@ -77,6 +78,7 @@ enum Command {
     /// How late this machine wakes a thread that only sleeps to absolute deadlines, on every CPU
     /// at once: the floor under any live run's lateness. Run it beside a node to tell the node's
     /// stalls from the machine's.
+    #[command(allow_negative_numbers = true)]
     Floor {
         /// Seconds to measure (at most 600).
         #[arg(long, default_value_t = 10.0)]
@@ -135,6 +137,7 @@ pub struct FrfArgs {
 }
 
 #[derive(Debug, clap::Args)]
+#[command(allow_negative_numbers = true)]
 pub struct DesignArgs {
     /// Stiffness of one element, kept unchanged, N/m.
     #[arg(long)]
@@ -180,9 +183,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             domain_id,
             namespace,
         }) => {
+            let most = mountsim::run::MAX_DURATION_S;
             anyhow::ensure!(
-                duration.is_finite() && duration > 0.0,
-                "--duration must be a positive number of seconds"
+                duration.is_finite() && duration > 0.0 && duration <= most,
+                "--duration must be a number of seconds in (0, {most}], got {duration:e}"
             );
             let stop = simulate::stop_on_signals()?;
             let sent = mountsim::ros::echo::echo(
@@ -221,7 +225,7 @@ fn floor(seconds: f64, period_us: u32, rt_priority: Option<i32>, json: bool) -> 
     use mountsim::measure::{timer_floor_per_cpu, FLOOR_MAX_SECONDS};
     anyhow::ensure!(
         seconds.is_finite() && seconds > 0.0 && seconds <= FLOOR_MAX_SECONDS,
-        "--seconds must be a number of seconds in (0, {FLOOR_MAX_SECONDS}], got {seconds}"
+        "--seconds must be a number of seconds in (0, {FLOOR_MAX_SECONDS}], got {seconds:e}"
     );
     let period = std::time::Duration::from_micros(u64::from(period_us));
     let cpus = timer_floor_per_cpu(seconds, period, rt_priority);

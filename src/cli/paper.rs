@@ -6,6 +6,7 @@ use mountsim::engine::EngineKind;
 use mountsim::report::paper::{reproduce, PaperOptions, MODELS};
 
 #[derive(Debug, clap::Args)]
+#[command(allow_negative_numbers = true)]
 pub struct PaperArgs {
     /// Where the bags, figures, CSVs and summary go.
     #[arg(long, default_value = "paper")]

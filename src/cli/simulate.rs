@@ -587,6 +587,7 @@ fn info(path: &std::path::Path, mode: ReadMode) -> anyhow::Result<()> {
 }
 
 #[derive(Debug, clap::Args)]
+#[command(allow_negative_numbers = true)]
 pub struct ReplayArgs {
     /// A bag directory or .mcap file (any rosbag2 MCAP bag with WrenchStamped topics).
     bag: PathBuf,

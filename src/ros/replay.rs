@@ -35,6 +35,12 @@ pub struct ReplayOptions<'a> {
     pub wait_for_subscribers: usize,
 }
 
+/// The playback rates accepted.
+pub const MIN_RATE: f64 = 1e-3;
+pub const MAX_RATE: f64 = 1e3;
+/// The longest sleep between looks at the stop flag.
+const STOP_POLL: Duration = Duration::from_millis(50);
+
 /// How long discovery gets before the first message when no subscriber count is awaited.
 pub const DISCOVERY_GRACE: Duration = Duration::from_millis(1500);
 /// The longest wait for `wait_for_subscribers`.
@@ -53,9 +59,9 @@ pub struct ReplayReport {
 
 /// Replays until the bag ends (or, looping, until `stop`).
 pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayReport, LiveError> {
-    if !(options.rate.is_finite() && options.rate > 0.0) {
+    if !(MIN_RATE..=MAX_RATE).contains(&options.rate) {
         return Err(LiveError::Invalid(format!(
-            "the playback rate must be a positive number, got {}",
+            "the playback rate must be from {MIN_RATE} to {MAX_RATE} (1 plays as recorded), got {:e}",
             options.rate
         )));
     }
@@ -118,14 +124,24 @@ pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayRe
                 return Ok(());
             };
             let t0 = *first.get_or_insert(m.log_time);
-            let due = start
-                + Duration::from_secs_f64(
-                    m.log_time.saturating_sub(t0) as f64 * 1e-9 / options.rate,
-                );
-            let now = Instant::now();
-            if now < due {
-                std::thread::sleep(due - now);
+            let offset = m.log_time.saturating_sub(t0) as f64 * 1e-9 / options.rate;
+            // A bag may pause for hours (a recording left paused): wait in slices, so that
+            // Ctrl-C ends a replay at once whatever the gap.
+            let due = Duration::try_from_secs_f64(offset)
+                .ok()
+                .and_then(|d| start.checked_add(d));
+            loop {
+                if stop.load(Ordering::Relaxed) {
+                    return Err(BagError::Stopped);
+                }
+                let now = Instant::now();
+                let left = due.map_or(STOP_POLL, |due| due.saturating_duration_since(now));
+                if left.is_zero() {
+                    break;
+                }
+                std::thread::sleep(left.min(STOP_POLL));
             }
+            let due = due.unwrap_or_else(Instant::now);
             report.final_lag_ms = Instant::now().saturating_duration_since(due).as_secs_f64() * 1e3;
             let w = WrenchStamped::decode_cdr(m.data).map_err(|e| {
                 BagError::Message(format!("{} at {} ns: {e}", m.topic(), m.log_time))

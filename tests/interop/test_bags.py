@@ -183,10 +183,10 @@ def test_mountsim_reads_back_what_the_readers_read(bags):
 TONE_HZ = 437.0
 
 
-def write_foreign_bag(path: Path, seconds: float = 2.0) -> list:
+def write_foreign_bag(path: Path, seconds: float = 2.0, gap_s: float = 0.0) -> list:
     """A bag written by rosbags' rosbag2 writer (MCAP storage, metadata version 9, as Jazzy's
-    `ros2 bag record` writes), on a topic and frame of its own: a 4 kHz load cell with a tone.
-    Returns the (stamp, frame, force z) it wrote."""
+    `ros2 bag record` writes), on a topic and frame of its own: a 4 kHz load cell with a tone,
+    paused for `gap_s` halfway. Returns the (stamp, frame, force z) it wrote."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     store = get_typestore(Stores.ROS2_JAZZY)
@@ -197,8 +197,9 @@ def write_foreign_bag(path: Path, seconds: float = 2.0) -> list:
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         connection = writer.add_connection("/rig/load_cell", W.__msgtype__, typestore=store)
         start = 1_765_000_000_000_000_000
-        for k in range(int(seconds * 4000)):
-            t = start + k * 250_000
+        count = int(seconds * 4000)
+        for k in range(count):
+            t = start + k * 250_000 + (int(gap_s * 1e9) if k >= count // 2 else 0)
             fz = 5.0 * math.sin(2 * math.pi * TONE_HZ * k / 4000.0)
             msg = W(H(T(t // 10**9, t % 10**9), "cell_a"), Wr(V(0.0, 0.0, fz), V(0.0, 0.0, 0.0)))
             writer.write(connection, t, store.serialize_cdr(msg, W.__msgtype__))

@@ -765,6 +765,35 @@ def test_replay_of_a_bag_another_writer_recorded(tmp_path):
     assert_same(got, sorted(written), "")
 
 
+def test_a_replay_paused_by_a_day_long_gap_ends_at_once_on_ctrl_c(tmp_path):
+    """A bag that pauses for a day halfway (a recording left paused): the replay plays the first
+    half, waits for the second, and ends promptly on SIGINT. It used to wait in one sleep that
+    no signal could cut short."""
+    from test_bags import write_foreign_bag
+
+    domain = 33
+    bag = tmp_path / "paused"
+    written = write_foreign_bag(bag, seconds=0.5, gap_s=86_400.0)
+    participant = DomainParticipant(domain)
+    reader = DataReader(participant, Topic(participant, "rt/rig/load_cell", WrenchStamped_),
+                        qos=Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepAll))
+    player = subprocess.Popen([mountsim(), "replay", str(bag), "--domain-id", str(domain),
+                               "--wait-for-subscribers", "1"],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    received = collect(reader, 1.5)
+    assert player.poll() is None, "the replay ended before the gap"
+    asked = time.monotonic()
+    player.send_signal(signal.SIGINT)
+    out, err = player.communicate(timeout=30)
+    took = time.monotonic() - asked
+    # What it waits for on the way out: its writers' last acknowledgements (2 s), not the gap.
+    assert took < 5.0, f"{took:.1f} s to stop: {out} {err}"
+    received.extend(drain(reader, 1.0))
+    first_half = sorted(written[: len(written) // 2])
+    got = sorted((stamp(m), m.header.frame_id, m.wrench.force.z) for m in received)
+    assert_same(got, first_half, out + err)
+
+
 def test_a_full_disk_stops_the_recording_not_the_node(tmp_path):
     """The recording goes to a 1 MiB tmpfs, full after about a second: the node reports the
     recording's failure and keeps publishing every tick; what reached the disk is recoverable.
