@@ -1,6 +1,7 @@
 //! `mountsim paper` on shortened runs: every simulated number of the summary agrees with the exact
 //! model within stated tolerances, and the exact numbers with the paper.
 
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn quantity<'a>(summary: &'a serde_json::Value, key: &str) -> &'a serde_json::Value {
@@ -129,4 +130,67 @@ fn paper_summary_from_shortened_runs() {
     for model in ["a0", "a1", "b0", "b1", "b2", "c0", "c1"] {
         assert!(out.join("bags").join(model).join("metadata.yaml").exists());
     }
+    output_folder_is_checked_before_anything_is_written(&out);
+}
+
+/// Every file under `dir` with its bytes.
+fn snapshot(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut files = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for entry in std::fs::read_dir(&d).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                stack.push(path);
+            } else {
+                files.push((path.clone(), std::fs::read(&path).unwrap()));
+            }
+        }
+    }
+    files.sort();
+    files
+}
+
+/// `paper --out` writes into a missing or empty folder, or over an earlier run with `--force`;
+/// a folder holding anything else is refused before any run, even with `--force`, and left as it
+/// was (a summary.md of someone else's used to be written over).
+fn output_folder_is_checked_before_anything_is_written(earlier: &Path) {
+    let paper = |out: &Path, force: bool| {
+        let mut args = vec![
+            "paper",
+            "--out",
+            out.to_str().unwrap(),
+            "--chirp-seconds",
+            "1",
+        ];
+        if force {
+            args.push("--force");
+        }
+        Command::new(env!("CARGO_BIN_EXE_mountsim"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let refused = |out: &Path, force: bool, words: &[&str]| {
+        let before = snapshot(out);
+        let result = paper(out, force);
+        let stderr = String::from_utf8_lossy(&result.stderr);
+        assert_eq!(result.status.code(), Some(2), "{stderr}");
+        for word in words {
+            assert!(stderr.contains(word), "`{word}` not in {stderr}");
+        }
+        assert!(snapshot(out) == before, "{}: modified", out.display());
+    };
+    refused(earlier, false, &["earlier run", "--force"]);
+    std::fs::write(earlier.join("notes.txt"), "mine").unwrap();
+    refused(earlier, true, &["`notes.txt`", "does not write"]);
+    std::fs::remove_file(earlier.join("notes.txt")).unwrap();
+
+    let theirs = earlier.parent().unwrap().join("theirs");
+    std::fs::create_dir(&theirs).unwrap();
+    std::fs::write(theirs.join("summary.md"), "# My thesis\n").unwrap();
+    refused(&theirs, true, &["summary.md", "did not write"]);
+    std::fs::remove_file(theirs.join("summary.md")).unwrap();
+    std::fs::write(theirs.join("summary.json"), "{\"grade\": 1}").unwrap();
+    refused(&theirs, true, &["summary.json", "did not write"]);
 }

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use mountsim::engine::EngineKind;
-use mountsim::report::paper::{reproduce, PaperOptions, MODELS};
+use mountsim::report::paper::{reproduce, PaperError, PaperOptions, MODELS};
 
 #[derive(Debug, clap::Args)]
 #[command(allow_negative_numbers = true)]
@@ -19,7 +19,7 @@ pub struct PaperArgs {
     /// Samples per Welch segment.
     #[arg(long, default_value_t = 8192)]
     nperseg: usize,
-    /// Replace the bags of an earlier run in --out.
+    /// Replace an earlier run in --out (a folder holding anything else is never written to).
     #[arg(long)]
     force: bool,
 }
@@ -50,7 +50,12 @@ pub fn paper(args: &PaperArgs) -> anyhow::Result<()> {
         bar.set_message(format!("{model} done"));
     });
     bar.finish_and_clear();
-    let summary = summary?;
+    let summary = summary.map_err(|e| match &e {
+        PaperError::Output { why, .. } if why.contains("not asked for") => {
+            anyhow::anyhow!("{e} (--force replaces it)")
+        }
+        _ => e.into(),
+    })?;
     print!("{}", summary.to_markdown());
     println!("written to {}", args.out.display());
     Ok(())

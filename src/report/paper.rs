@@ -61,6 +61,10 @@ pub enum PaperError {
     },
     #[error(transparent)]
     Plot(#[from] super::plot::PlotError),
+    /// The output folder holds something this command did not write, or an earlier run that was
+    /// not asked to be replaced: nothing was written.
+    #[error("{path}: {why}; nothing was written")]
+    Output { path: PathBuf, why: String },
 }
 
 fn model_error(model: &str, e: impl std::fmt::Display) -> PaperError {
@@ -246,6 +250,7 @@ pub fn reproduce(
         let path = path.to_path_buf();
         move |source| PaperError::Io { path, source }
     };
+    check_output(out, options.overwrite)?;
     std::fs::create_dir_all(out.join("bags")).map_err(io(out))?;
     let stop = AtomicBool::new(false);
     let fine = frequency_grid(1.0, 1000.0, 0.05).expect("a fixed, valid grid");
@@ -583,6 +588,90 @@ pub fn reproduce(
     Ok(summary)
 }
 
+/// The first line of summary.md: how an earlier run's summary is told from someone else's.
+const SUMMARY_HEADING: &str = "# The paper's numbers, reproduced from simulated runs";
+
+/// Whether `out`'s summary.md and summary.json, where present, are ones [`reproduce`] wrote.
+fn summaries_are_ours(out: &Path) -> bool {
+    let read = |name: &str| crate::config::read_text_file(&out.join(name), 1 << 22);
+    let markdown = !out.join("summary.md").exists()
+        || read("summary.md").is_ok_and(|t| t.lines().next() == Some(SUMMARY_HEADING));
+    let json = !out.join("summary.json").exists()
+        || read("summary.json").is_ok_and(|t| {
+            serde_json::from_str::<serde_json::Value>(&t).is_ok_and(|v| {
+                ["engine", "chirp_s", "nperseg", "quantities", "figures"]
+                    .iter()
+                    .all(|k| v.get(k).is_some())
+            })
+        });
+    markdown && json
+}
+
+/// What [`reproduce`] writes in its output folder.
+fn written_here(name: &str) -> bool {
+    matches!(name, "bags" | "summary.md" | "summary.json")
+        || FIGURES.iter().any(|f| {
+            ["png", "svg", "csv"]
+                .iter()
+                .any(|ext| name == format!("{}.{ext}", f.file))
+        })
+}
+
+/// `out` may be missing, empty, or hold only an earlier run's files (replaced when `overwrite`):
+/// a file of someone else's that happens to be called summary.md is never written over.
+fn check_output(out: &Path, overwrite: bool) -> Result<(), PaperError> {
+    let refuse = |why: String| PaperError::Output {
+        path: out.to_path_buf(),
+        why,
+    };
+    let entries = match std::fs::read_dir(out) {
+        Ok(entries) => entries,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+        Err(source) => {
+            return Err(PaperError::Io {
+                path: out.to_path_buf(),
+                source,
+            })
+        }
+    };
+    let mut names = Vec::new();
+    for entry in entries {
+        let entry = entry.map_err(|source| PaperError::Io {
+            path: out.to_path_buf(),
+            source,
+        })?;
+        names.push(entry.file_name().to_string_lossy().into_owned());
+    }
+    names.sort();
+    let foreign: Vec<&String> = names.iter().filter(|n| !written_here(n)).collect();
+    if !foreign.is_empty() {
+        let shown: Vec<String> = foreign.iter().take(5).map(|n| format!("`{n}`")).collect();
+        return Err(refuse(format!(
+            "holds {} that this command does not write ({}{}); give it an empty or a new folder",
+            if foreign.len() == 1 {
+                "a file"
+            } else {
+                "files"
+            },
+            shown.join(", "),
+            if foreign.len() > 5 { ", …" } else { "" }
+        )));
+    }
+    if !summaries_are_ours(out) {
+        return Err(refuse(
+            "holds a summary.md or summary.json that this command did not write; give it an \
+             empty or a new folder"
+                .into(),
+        ));
+    }
+    if !names.is_empty() && !overwrite {
+        return Err(refuse(
+            "holds an earlier run, and replacing it was not asked for".into(),
+        ));
+    }
+    Ok(())
+}
+
 fn cell(values: &[f64], unit: &str) -> String {
     // + 0.0 turns a −0.0 (an empty band's width) into 0.0.
     let values: Vec<f64> = values.iter().map(|v| v + 0.0).collect();
@@ -603,10 +692,7 @@ fn cell(values: &[f64], unit: &str) -> String {
 impl PaperSummary {
     pub fn to_markdown(&self) -> String {
         let mut md = String::new();
-        let _ = writeln!(
-            md,
-            "# The paper's numbers, reproduced from simulated runs\n"
-        );
+        let _ = writeln!(md, "{SUMMARY_HEADING}\n");
         let _ = writeln!(
             md,
             "Each model driven by a {} s 1–1000 Hz chirp through the **{}** engine at 4 kHz, recorded as a bag, \
