@@ -3,7 +3,7 @@
 use std::fs::{File, OpenOptions};
 use std::io;
 use std::os::unix::fs::OpenOptionsExt;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Why a FIFO, device or directory is refused.
 pub const NOT_REGULAR: &str = "not a regular file (a FIFO, device or directory is not read)";
@@ -35,6 +35,27 @@ pub fn not_a_bag(path: &Path) -> io::Error {
         }
         Err(e) => e,
     }
+}
+
+/// Refuses to write `output` when it is one of `inputs`: the same file, by device and inode,
+/// whatever the paths say. A slip of the keyboard must not turn a recording into a CSV.
+pub fn check_not_an_input(output: &Path, inputs: &[PathBuf]) -> Result<(), String> {
+    use std::os::unix::fs::MetadataExt;
+    let Ok(target) = std::fs::metadata(output) else {
+        return Ok(()); // a new file cannot be an input
+    };
+    for input in inputs {
+        if let Ok(m) = std::fs::metadata(input) {
+            if (m.dev(), m.ino()) == (target.dev(), target.ino()) {
+                return Err(format!(
+                    "{}: is {}, an input of this command: choose another file to write",
+                    output.display(),
+                    input.display()
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -480,6 +480,70 @@ fn arguments_are_diagnosed_by_their_real_cause() {
     );
 }
 
+/// An output option naming one of the command's own inputs is refused, whatever the path says
+/// (`fft BAG --csv BAG/BAG_0.mcap` used to write the CSV over the recording).
+#[test]
+fn no_output_is_written_over_an_input() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("bag");
+    record("b0", "0.5", &bag);
+    let config = dir.path().join("mine.yaml");
+    std::fs::copy("launch_configs/b0.yaml", &config).unwrap();
+    let link = dir.path().join("link.csv");
+    std::os::unix::fs::symlink(bag.join("bag_0.mcap"), &link).unwrap();
+    let before = |p: &Path| std::fs::read(p).unwrap();
+    let (mcap, yaml, metadata) = (
+        before(&bag.join("bag_0.mcap")),
+        before(&config),
+        before(&bag.join("metadata.yaml")),
+    );
+    let (b, c) = (bag.to_str().unwrap(), config.to_str().unwrap());
+    let inside = format!("{b}/../bag/bag_0.mcap");
+    let metadata_path = format!("{b}/metadata.yaml");
+    for (args, input) in [
+        (
+            vec!["fft", b, "--nperseg", "1024", "--csv", &inside],
+            "bag_0.mcap",
+        ),
+        (
+            vec![
+                "fft",
+                b,
+                "--nperseg",
+                "1024",
+                "--csv",
+                link.to_str().unwrap(),
+            ],
+            "bag_0.mcap",
+        ),
+        (
+            vec!["fft", b, "--nperseg", "1024", "--plot", &metadata_path],
+            "metadata.yaml",
+        ),
+        (vec!["frf", c, "--csv", c], "mine.yaml"),
+        (vec!["frf", "b0", "--compare", c, "--plot", c], "mine.yaml"),
+        (
+            vec![
+                "sweep",
+                c,
+                "--vary",
+                "mounts.mount_1.mass=0.5,1",
+                "--csv",
+                c,
+            ],
+            "mine.yaml",
+        ),
+    ] {
+        refused(&args, &["an input of this command", input]);
+    }
+    assert!(
+        before(&bag.join("bag_0.mcap")) == mcap,
+        "the recording was written over"
+    );
+    assert!(before(&bag.join("metadata.yaml")) == metadata);
+    assert!(before(&config) == yaml);
+}
+
 /// A stamp that builtin_interfaces/Time cannot hold is refused by the bag writer, naming the bag,
 /// and what was written before stays a valid bag.
 #[test]

@@ -1,5 +1,7 @@
 //! The frequency-domain commands: check, modes, frf, design-mount.
 
+use std::path::PathBuf;
+
 use anyhow::Context;
 use serde_json::json;
 
@@ -104,6 +106,10 @@ fn extrema_json(frf: &Frf) -> serde_json::Value {
 }
 
 pub fn frf(args: &FrfArgs) -> anyhow::Result<()> {
+    let inputs = [&args.config, &args.compare]
+        .map(|spec| spec.iter().map(PathBuf::from).collect::<Vec<_>>())
+        .concat();
+    super::check_outputs(&[&args.csv, &args.plot], &inputs)?;
     let config = super::load(args.config.as_deref())?;
     let grid = frequency_grid(args.from, args.to, args.step)
         .map_err(|e| anyhow::anyhow!("--from/--to/--step: {e}"))?;

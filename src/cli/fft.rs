@@ -63,6 +63,9 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
         args.nperseg
     );
     let bag = Bag::open(&args.bag)?;
+    let mut inputs = bag.files.clone();
+    inputs.push(args.bag.join("metadata.yaml"));
+    super::check_outputs(&[&args.csv, &args.plot], &inputs)?;
     let total = args.mount == "total";
     let output = Signal {
         topic: args

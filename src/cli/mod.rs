@@ -158,6 +158,17 @@ pub struct DesignArgs {
     json: bool,
 }
 
+/// Refuses any of `outputs` that is one of `inputs` (see [`mountsim::file::check_not_an_input`]).
+fn check_outputs(
+    outputs: &[&Option<std::path::PathBuf>],
+    inputs: &[std::path::PathBuf],
+) -> anyhow::Result<()> {
+    for output in outputs.iter().copied().flatten() {
+        mountsim::file::check_not_an_input(output, inputs).map_err(anyhow::Error::msg)?;
+    }
+    Ok(())
+}
+
 fn load(spec: Option<&str>) -> anyhow::Result<Config> {
     Ok(LinearModel::resolve_config(spec.unwrap_or(DEFAULT_MODEL))?)
 }

@@ -78,6 +78,7 @@ fn metric_value(d: &Design, metric: Metric) -> f64 {
 }
 
 pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
+    super::check_outputs(&[&args.csv], &[args.config.clone().into()])?;
     let baseline = super::load(Some(&args.config))?;
     let input = match args.input.clone() {
         Some(c) => c,
