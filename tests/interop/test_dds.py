@@ -741,20 +741,25 @@ def test_the_example_controller_removes_a_tonal_force():
     assert removed > 20.0, (controller.stdout, out)
 
 
-def test_replay_of_a_bag_another_writer_recorded(tmp_path):
-    """`mountsim replay` of a rosbag2 MCAP bag written by rosbags (metadata version 9, as Jazzy's
-    `ros2 bag record`), on a topic of its own: Cyclone receives every message with its stamp."""
+def replay_foreign_bag(bag: Path, domain: int, **bag_options):
+    """A bag written by rosbags (see test_bags.write_foreign_bag) and a replay of it, started once
+    a keep-all reliable Cyclone reader of its topic exists: (what was written, reader, player)."""
     from test_bags import write_foreign_bag
 
-    domain = 27
-    bag = tmp_path / "foreign"
-    written = write_foreign_bag(bag, seconds=1.0)
+    written = write_foreign_bag(bag, **bag_options)
     participant = DomainParticipant(domain)
     reader = DataReader(participant, Topic(participant, "rt/rig/load_cell", WrenchStamped_),
                         qos=Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepAll))
     player = subprocess.Popen([mountsim(), "replay", str(bag), "--domain-id", str(domain),
                                "--wait-for-subscribers", "1"],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return written, reader, player
+
+
+def test_replay_of_a_bag_another_writer_recorded(tmp_path):
+    """`mountsim replay` of a rosbag2 MCAP bag written by rosbags (metadata version 9, as Jazzy's
+    `ros2 bag record`), on a topic of its own: Cyclone receives every message with its stamp."""
+    written, reader, player = replay_foreign_bag(tmp_path / "foreign", 27, seconds=1.0)
     received = collect(reader, 2.0)
     finish(player)
     deadline = time.monotonic() + 5
@@ -769,17 +774,7 @@ def test_a_replay_paused_by_a_day_long_gap_ends_at_once_on_ctrl_c(tmp_path):
     """A bag that pauses for a day halfway (a recording left paused): the replay plays the first
     half, waits for the second, and ends promptly on SIGINT. It used to wait in one sleep that
     no signal could cut short."""
-    from test_bags import write_foreign_bag
-
-    domain = 33
-    bag = tmp_path / "paused"
-    written = write_foreign_bag(bag, seconds=0.5, gap_s=86_400.0)
-    participant = DomainParticipant(domain)
-    reader = DataReader(participant, Topic(participant, "rt/rig/load_cell", WrenchStamped_),
-                        qos=Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepAll))
-    player = subprocess.Popen([mountsim(), "replay", str(bag), "--domain-id", str(domain),
-                               "--wait-for-subscribers", "1"],
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    written, reader, player = replay_foreign_bag(tmp_path / "paused", 33, seconds=0.5, gap_s=86_400.0)
     received = collect(reader, 1.5)
     assert player.poll() is None, "the replay ended before the gap"
     asked = time.monotonic()
