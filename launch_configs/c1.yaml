@@ -47,6 +47,6 @@ excitation:
   - component: torque.x
     signal: {type: chirp, f0_hz: 1.0, f1_hz: 1000.0, duration_s: 10.0, amplitude: 10.0}
 simulation:
-  # The retuned 923 Hz mount mode needs 10 rapier steps per tick for 0.1 % frequency accuracy
+  # The retuned 923 Hz mount mode needs 10 rapier substeps per tick for 0.1 % frequency accuracy
   # (symplectic Euler's dispersion (ωh/n)²/24 is 0.137 % at 8).
   substeps: 10

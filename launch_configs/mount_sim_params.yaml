@@ -4,7 +4,7 @@ mount_sim:
     domain_id: 0          # ROS_DOMAIN_ID of the DDS domain
     namespace: ""         # prefix for the node's topics, e.g. "/rig1"
     engine: rapier        # rapier | linear
-    substeps: 8           # rapier steps per 250 µs tick, or "auto"
+    substeps: 8           # rapier substeps per 250 µs tick, or "auto"
     rt_priority: 0        # SCHED_FIFO priority of the tick thread; 0 = normal scheduling
     excitation_topics: ["/excitation/torque"]   # WrenchStamped inputs at the drive unit, summed
     stale_timeout: 0.5    # s: an input not refreshed for this long is released to zero
