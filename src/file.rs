@@ -1,4 +1,5 @@
-//! Opening input files the user names: only regular files, and never a blocking open.
+//! The files a user names: inputs opened only when regular and never with a blocking open, and
+//! no output that is one of the inputs.
 
 use std::fs::{File, OpenOptions};
 use std::io;
