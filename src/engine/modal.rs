@@ -267,7 +267,7 @@ impl ModalForm {
 }
 
 /// Rows of the physical state folded into the modal state (C_m = C V over the real modal state),
-/// laid out for [`ModalForm::read`]: blocks of [`BLOCK`] rows, the last one of [`TAIL`] rows
+/// laid out for [`ModalForm::read`]: blocks of 16 rows (`BLOCK`), the last one of 8 (`TAIL`)
 /// when few are left, each block's coefficients of state entry j contiguous, rows padded with
 /// zeros.
 #[derive(Debug, Clone)]
