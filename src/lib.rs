@@ -10,7 +10,7 @@
 //! both speak the ROS 2 messages and topics of [`msg`]) →
 //! [`spectrum`] and [`report`] (FFT, peaks, bands, CSV, plots,
 //! the paper reproduced). [`design`] retunes mounts and sweeps designs; [`measure`] watches a
-//! mountsim process from outside for the benchmarks; [`file`] guards the files a user names.
+//! mountsim process from outside for the benchmarks; [`file`](mod@file) guards the files a user names.
 
 pub mod bag;
 pub mod config;
