@@ -349,11 +349,12 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
         return Ok(());
     }
     println!(
-        "{}: {} ticks in {:.3} s ({:.1} Hz); lateness p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; \
+        "{}: {} ticks (the last stamped {} ns) in {:.3} s ({:.1} Hz); lateness p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; \
          {} overruns, {} dropped; {} messages published, {} undelivered, handed to DDS p99 {:.0} µs, max {:.0} µs \
          after their tick; inputs {} accepted, {} rejected, {} dropped{}{}{}",
         config.name,
         r.ticks,
+        r.last_stamp_ns,
         r.wall_s,
         r.ticks as f64 / r.wall_s.max(1e-9),
         r.lateness_p50_us,
@@ -385,7 +386,11 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
         } else {
             String::new()
         },
-        if r.rt_enabled { "; SCHED_FIFO" } else { "" }
+        match (r.rt_enabled, r.publishing_rt) {
+            (true, true) => "; SCHED_FIFO, publishing one priority below",
+            (true, false) => "; SCHED_FIFO (publishing at the ordinary policy: not permitted)",
+            _ => "",
+        }
     );
     if args.lockstep {
         println!(

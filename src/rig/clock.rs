@@ -79,20 +79,33 @@ impl Clock for WallClock {
 /// memory locked, so no page fault waits for the disk. Returns whether both of those were
 /// permitted (false without `rt_priority`).
 pub fn prepare_for_deadlines(rt_priority: Option<i32>) -> bool {
-    // SAFETY: prctl with PR_SET_TIMERSLACK and a value, sched_setscheduler on the calling thread
-    // with an initialised argument, mlockall: plain syscalls; failure only means "not permitted".
+    // SAFETY: prctl with PR_SET_TIMERSLACK and a value, mlockall: plain syscalls; failure only
+    // means "not permitted".
     unsafe {
         libc::prctl(libc::PR_SET_TIMERSLACK, 1u64);
         rt_priority.is_some_and(|priority| {
-            let param = libc::sched_param {
-                sched_priority: priority,
-            };
-            let fifo = libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0;
+            let fifo = set_realtime(Some(priority));
             // Tried even when SCHED_FIFO was refused: locked memory helps an ordinary thread too.
             let locked = libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) == 0;
             fifo && locked
         })
     }
+}
+
+/// Moves the calling thread to SCHED_FIFO at `priority`, or with `None` back to the ordinary
+/// policy. Threads it starts meanwhile inherit the policy (glibc's default for `pthread_create`),
+/// which is how the threads a library starts for itself, such as DDS's event loops, can be made
+/// real-time without its help. Returns whether the change was permitted.
+pub fn set_realtime(priority: Option<i32>) -> bool {
+    let (policy, priority) = match priority {
+        Some(p) => (libc::SCHED_FIFO, p),
+        None => (libc::SCHED_OTHER, 0),
+    };
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: sched_setscheduler on the calling thread with an initialised argument.
+    unsafe { libc::sched_setscheduler(0, policy, &param) == 0 }
 }
 
 /// Every tick is due at once and never late: as fast as the work goes, deterministic.

@@ -3,7 +3,12 @@ kill: the Cyclone twin of fastdds/probe.cpp's `sub` mode, with the same options 
 line (per frame: the count, and the samples missing between its first and last stamp).
 
     python cyclone_probe.py sub --topic rt/mount/force [--type WrenchStamped_|Wrench_]
-        [--best-effort] [--depth N | --keep-all] [--seconds S] [--skip S0] [--slow-us N] [--period-ns P] [--domain D]
+        [--best-effort] [--depth N | --keep-all] [--seconds S | --until-quiet Q] [--ready-file F]
+        [--skip S0] [--slow-us N] [--period-ns P] [--domain D]
+
+`--until-quiet Q` reads until no sample has arrived for Q seconds (a reader that drains the whole
+stream, however far behind a busy machine left it); `--ready-file F` is created when the first
+sample arrives, so a test can wait for the reader to be matched and reading.
 """
 
 import argparse
@@ -29,6 +34,8 @@ def main() -> int:
     parser.add_argument("--keep-all", action="store_true")
     parser.add_argument("--depth", type=int, default=10)
     parser.add_argument("--seconds", type=float, default=5.0)
+    parser.add_argument("--until-quiet", type=float, default=0.0)
+    parser.add_argument("--ready-file", default=None)
     parser.add_argument("--slow-us", type=int, default=0)
     parser.add_argument("--skip", type=float, default=0.0)
     parser.add_argument("--period-ns", type=int, default=250_000)
@@ -50,11 +57,16 @@ def main() -> int:
     while time.monotonic() < end:
         batch = [s for s in reader.take(N=1 if o.slow_us else 10_000) if isinstance(s, kind)]
         if not batch:
+            if started and o.until_quiet and time.monotonic() - last_at > o.until_quiet:
+                break
             time.sleep(0.0005)
             continue
         now = time.monotonic()
         if not started:
-            started, first_at, end = True, now, now + o.seconds
+            # Draining has no fixed end; 10 minutes bounds a stream that never goes quiet.
+            started, first_at, end = True, now, now + (600.0 if o.until_quiet else o.seconds)
+            if o.ready_file:
+                open(o.ready_file, "w").close()
         else:
             max_gap = max(max_gap, now - last_at)
         last_at = now

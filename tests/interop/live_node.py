@@ -5,6 +5,7 @@ import os
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -36,12 +37,15 @@ def mountsim() -> str:
 
 
 def start_node(domain: int, *args: str) -> subprocess.Popen:
-    return subprocess.Popen(
+    """`mountsim run ARGS` on `domain`; `.started` is when it was started (time.monotonic())."""
+    node = subprocess.Popen(
         [mountsim(), "run", *args, "--domain-id", str(domain)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
+    node.started = time.monotonic()
+    return node
 
 
 # The machine's floor is measured above every thread of the node (its tick runs at 50 in the
@@ -81,14 +85,20 @@ def finish(node: subprocess.Popen, timeout: float = 60) -> str:
 
 
 def figures(out: str) -> dict:
-    """The node's closing summary as numbers: dropped, undelivered, the largest delay from a tick
-    to its messages handed to DDS (µs), the tick's largest wake-up lateness (µs)."""
-    def number(pattern: str) -> float:
+    """The node's closing summary as numbers: ticks, the last tick's stamp (ns), dropped,
+    undelivered, the largest delay from a tick to its messages handed to DDS (µs), the tick's
+    largest wake-up lateness (µs)."""
+    def text(pattern: str) -> str:
         found = re.search(pattern, out)
         assert found, f"`{pattern}` not in the node's summary: {out}"
-        return float(found.group(1))
+        return found.group(1)
+
+    def number(pattern: str) -> float:
+        return float(text(pattern))
 
     return {
+        "ticks": int(text(r"(\d+) ticks \(")),
+        "last_stamp_ns": int(text(r"the last stamped (\d+) ns")),
         "dropped": number(r"(\d+) dropped;"),
         "undelivered": number(r"(\d+) undelivered"),
         "publish_max_us": number(r"handed to DDS p99 \d+ µs, max (\d+) µs"),
@@ -113,7 +123,7 @@ def probe(implementation: str, domain: int, *args: str) -> subprocess.Popen:
                             stderr=subprocess.PIPE, text=True, cwd=HERE)
 
 
-def result(p: subprocess.Popen) -> dict:
-    out, err = p.communicate(timeout=60)
+def result(p: subprocess.Popen, timeout: float = 300) -> dict:
+    out, err = p.communicate(timeout=timeout)
     assert p.returncode == 0, f"probe failed ({p.returncode}): {err}"
     return json.loads(out.strip().splitlines()[-1])

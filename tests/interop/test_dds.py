@@ -173,14 +173,15 @@ def test_the_humble_build_announces_humble_gids():
     assert "mount_sim" not in discovered_nodes(26, HumbleParticipantEntitiesInfo_, mountsim())
 
 
-def publish_for(writer, seconds: float, rate: float, value) -> None:
-    """Publishes value(t) → (frame_id, wrench) at `rate` against absolute deadlines."""
+def publish_for(writer, seconds: float, rate: float, value) -> int:
+    """Publishes value(t) → (frame_id, wrench) at `rate` against absolute deadlines; returns how
+    many it wrote (fewer than `rate` × `seconds` where this machine cannot keep up)."""
     start = time.monotonic()
     k = 0
     while True:
         now = time.monotonic() - start
         if now > seconds:
-            return
+            return k
         due = k / rate
         if now < due:
             time.sleep(due - now)
@@ -214,10 +215,12 @@ def test_a_cyclone_chirp_drives_the_simulation_and_the_bag_shows_the_resonance(t
         phase = 2 * math.pi * (f0 * t + (f1 - f0) * t * t / (2 * duration))
         return "drive_unit", (0.0, 0.0, 0.0, 10.0 * math.sin(phase), 0.0, 0.0)
 
-    publish_for(writer, duration, 2000.0, chirp)
+    sent = publish_for(writer, duration, 2000.0, chirp)
     out = finish(node)
     accepted = int(out.split("inputs ")[1].split(" accepted")[0])
-    assert accepted > 0.8 * 2000 * duration, out
+    # Best effort both ways (the writer and the node's input): what a busy machine's sockets drop
+    # is not the node's. Counted against what was sent, not against the rate asked for.
+    assert accepted > 0.8 * sent, (sent, out)
     # The published chirp is what the node applied, and the fft of the recording finds B0's mount
     # resonance in total F_z.
     fft = subprocess.run(
@@ -543,7 +546,9 @@ def test_diagnostics_and_tf_static():
     diag = DataReader(participant, Topic(participant, "rt/diagnostics", DiagnosticArray_),
                       qos=Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepAll))
     latched = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.TransientLocal, Policy.History.KeepLast(1))
-    node = start_node(domain, "b0", "--duration", "5")
+    # Real-time, as a user who reads its tick rate would run it: an ordinary publisher on a busy
+    # machine counts the ticks of one second in another.
+    node = start_node(domain, "b0", "--duration", "5", "--rt-priority", "50")
     time.sleep(4.5)
     # A late joiner still gets /tf_static: it is latched.
     tf = DataReader(participant, Topic(participant, "rt/tf_static", TFMessage_), qos=latched)
@@ -593,7 +598,8 @@ def collect_all(readers: dict, seconds: float, first_timeout: float = 20.0) -> d
 def test_per_mount_topics_and_sim_time_on_clock():
     domain = 20
     participant = DomainParticipant(domain)
-    qos = Qos(Policy.Reliability.BestEffort, Policy.History.KeepAll)
+    # Reliable: a gap at a best-effort reader on a busy machine is its socket's, not the node's.
+    qos = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepAll)
     mounts = ["mount_1", "mount_2", "mount_3"]
     readers = {m: DataReader(participant, Topic(participant, f"rt/mount/{m}/force", WrenchStamped_), qos=qos) for m in mounts}
     readers["shared"] = DataReader(participant, Topic(participant, "rt/mount/force", WrenchStamped_), qos=qos)
@@ -804,8 +810,10 @@ def test_a_full_disk_stops_the_recording_not_the_node(tmp_path):
         assert refused.returncode != 0 and "MB free" in refused.stderr, refused.stderr
         assert not (small / "bag").exists()
         participant = DomainParticipant(domain)
+        # Reliable: a best-effort reader on a busy machine loses what its socket cannot hold, and
+        # the gap would not be the node's.
         reader = DataReader(participant, Topic(participant, "rt/mount/total_force", WrenchStamped_),
-                            qos=Qos(Policy.Reliability.BestEffort, Policy.History.KeepAll))
+                            qos=Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepAll))
         node = start_node(domain, "b0", "--record", str(small / "bag"))
         started = time.monotonic()
         received = collect(reader, 4.0)
@@ -814,7 +822,7 @@ def test_a_full_disk_stops_the_recording_not_the_node(tmp_path):
         out, err = node.communicate(timeout=60)
         assert node.returncode != 0, "a failed recording is an error"
         assert "recording stopped" in err and "No space left" in err, err
-        ticks = int(out.split(" ticks in ")[0].split()[-1])
+        ticks = figures(out)["ticks"]
         assert ticks > 20_000 and "0 dropped" in out, out
         stamps = sorted(stamp(m) for m in received)
         assert {b - a for a, b in zip(stamps, stamps[1:])} == {PERIOD_NS}, "publishing went on without a gap"

@@ -10,6 +10,14 @@ goodbye, one that reads slowly, a link losing 10 % of its packets) runs beside t
 keep-all reliable readers, one of each implementation, which must lose nothing while the node
 drops nothing, refuses nothing and hands every tick to DDS within 50 ms of its wake-up beyond
 what the machine itself stalled a bare real-time thread meanwhile (`mountsim floor` beside it).
+
+What is asserted is what the node promises, never how fast this machine is: a healthy reader
+reads until the stream has gone quiet (`--until-quiet`), however far behind a busy machine left
+it, and must then hold every sample from its first to the node's last tick; it must have been
+reading before the disruption began. The node runs as a real-time user runs it (SCHED_FIFO, CI is
+root): its tick, and one priority below it every thread that carries a sample to DDS. How many
+samples a keep-last reader's own history drops is its QoS's business on a busy machine: printed,
+not asserted.
 """
 
 import contextlib
@@ -37,12 +45,21 @@ def received(r: dict) -> int:
     return sum(f["count"] for f in r["frames"].values())
 
 
-def assert_healthy(name: str, r: dict, seconds: float) -> None:
-    assert set(r["frames"]) == {"mount_1", "mount_2", "mount_3"}, f"{name}: {r}"
-    assert lost(r) == 0, f"{name} lost samples: {r}"
-    assert all(f["out_of_order"] == 0 for f in r["frames"].values()), f"{name}: {r}"
+MOUNTS = {"mount_1", "mount_2", "mount_3"}
+PERIOD_NS = 1_000_000_000 // TICKS_PER_S
+
+
+def assert_received_everything(name: str, r: dict, node: dict, reading_by_ns: int) -> None:
+    """`r` (a drained reader) holds every sample of every mount from one it had by
+    `reading_by_ns` (wall clock) to the node's last tick, each once, in order."""
+    assert set(r["frames"]) == MOUNTS, f"{name}: {r}"
     for frame, f in r["frames"].items():
-        assert f["count"] >= 0.98 * seconds * TICKS_PER_S, f"{name} {frame}: {f['count']} in {seconds} s"
+        assert f["missing"] == 0 and f["out_of_order"] == 0, f"{name} {frame} lost samples: {r}"
+        assert f["last_ns"] == node["last_stamp_ns"], (
+            f"{name} {frame}: its last sample is stamped {f['last_ns']}, the node's last tick "
+            f"{node['last_stamp_ns']} ({(node['last_stamp_ns'] - f['last_ns']) // PERIOD_NS} ticks later): {r}")
+        assert f["count"] == (f["last_ns"] - f["first_ns"]) // PERIOD_NS + 1, f"{name} {frame}: {r}"
+        assert f["first_ns"] <= reading_by_ns, f"{name} {frame} was not reading before the disruption: {r}"
 
 
 # The node's own share of a stall #10 allows: 50 ms.
@@ -50,8 +67,10 @@ STALL_US = 50_000
 
 
 def start_timed_node(domain: int, seconds: int, *args: str) -> tuple:
-    """The node, with the machine's floor measured beside it for as long."""
-    return start_node(domain, "b0", "--duration", str(seconds), *args), start_floor(seconds)
+    """The node at real-time priority 50 (its publishing at 49), with the machine's floor
+    measured beside it for as long."""
+    return (start_node(domain, "b0", "--duration", str(seconds), "--rt-priority", "50", *args),
+            start_floor(seconds))
 
 
 def assert_node_kept_its_schedule(out: str, floor) -> dict:
@@ -61,18 +80,38 @@ def assert_node_kept_its_schedule(out: str, floor) -> dict:
     sleeper on these VMs: 6-17 ms most runs, 120 ms once) is not the node's doing."""
     n = figures(out)
     n["floor_max_us"] = floor_max_us(floor)
+    assert "SCHED_FIFO, publishing one priority below" in out, f"the node did not run real-time: {out}"
     assert n["dropped"] == 0 and n["undelivered"] == 0, out
     stall = n["publish_max_us"] - n["lateness_max_us"]
     assert stall < STALL_US + n["floor_max_us"], f"a publishing stall of {stall / 1e3:.1f} ms: {n} {out}"
     return n
 
 
-HEALTHY_S = 8.0
+# A healthy reader has drained the stream once nothing has arrived for this long.
+QUIET_S = "3"
 
 
-def healthy_readers(domain: int) -> list:
-    return [(impl, probe(impl, domain, "sub", "--keep-all", "--seconds", str(HEALTHY_S)))
+def healthy_readers(domain: int, tmp_path) -> list:
+    """One keep-all reliable reader of each implementation, reading until the stream goes quiet."""
+    return [(impl, probe(impl, domain, "sub", "--keep-all", "--until-quiet", QUIET_S,
+                         "--ready-file", str(tmp_path / f"{impl}.reading")))
             for impl in ("fastdds", "cyclone")]
+
+
+def wait_until_reading(readers: list, tmp_path, timeout_s: float = 120.0) -> int:
+    """Waits until every reader has its first sample; returns the wall clock then (ns)."""
+    deadline = time.monotonic() + timeout_s
+    for impl, p in readers:
+        while not (tmp_path / f"{impl}.reading").exists():
+            assert p.poll() is None, f"the {impl} reader ended before its first sample: {p.communicate()}"
+            assert time.monotonic() < deadline, f"the {impl} reader had no sample after {timeout_s} s"
+            time.sleep(0.02)
+    return time.time_ns()
+
+
+def window_span_ns(r: dict) -> int:
+    """The shortest span of stamps a reader received for any mount."""
+    return min(f["last_ns"] - f["first_ns"] for f in r["frames"].values())
 
 
 def test_fastdds_readers_with_the_qos_ros2_topic_echo_chooses_match_and_read_the_stream():
@@ -99,10 +138,11 @@ def test_fastdds_readers_with_the_qos_ros2_topic_echo_chooses_match_and_read_the
         # ten runs: a probe held the node's default data port, so its ACKNACKs never reached the
         # node (fixed; test_repair_reaches_the_node_when_its_default_port_was_taken). The probe's
         # own DDS events and the node's log say what happened if it comes back.
-        assert set(r["frames"]) == {"mount_1", "mount_2", "mount_3"}, f"{name}: {r}; node log: {node.stderr_text[-3000:]}"
+        assert set(r["frames"]) == MOUNTS, f"{name}: {r}; node log: {node.stderr_text[-3000:]}"
         assert all(f["out_of_order"] == 0 for f in r["frames"].values()), f"{name}: {r}"
-        share = 0.15 if name.startswith("reliable") else 0.25
-        assert lost(r) < share * (lost(r) + received(r)), f"{name}: {r}"
+        # Read to the end of its 5 s window (counted from 1 s in): a stream that stalled for good
+        # fails this; what share its own history dropped on the way is the machine's.
+        assert window_span_ns(r) > 4.0e9, f"{name}: {r}"
     assert_node_kept_its_schedule(out, floor)
 
 
@@ -140,15 +180,16 @@ DISRUPTIONS = ["late", "mistyped", "killed", "slow"]
 
 @pytest.mark.parametrize("implementation", ["fastdds", "cyclone"])
 @pytest.mark.parametrize("disruption", DISRUPTIONS)
-def test_one_reader_never_costs_the_others_a_sample(implementation, disruption):
+def test_one_reader_never_costs_the_others_a_sample(implementation, disruption, tmp_path):
     """A reliable reader of `implementation` that joins a running node, speaks another type
     (`ros2 topic echo /mount/force geometry_msgs/msg/Wrench`), is SIGKILLed, or takes 500
     samples a second of 12 000."""
     domain = 53 + 2 * DISRUPTIONS.index(disruption) + (implementation == "cyclone")
     node, floor = start_timed_node(domain, 11)
     time.sleep(0.5)
-    healthy = healthy_readers(domain)
-    time.sleep(2.5)
+    healthy = healthy_readers(domain, tmp_path)
+    reading_by = wait_until_reading(healthy, tmp_path)
+    time.sleep(1.0)
     if disruption == "late":
         other = probe(implementation, domain, "sub", "--depth", "10", "--seconds", "3")
     elif disruption == "mistyped":
@@ -159,16 +200,37 @@ def test_one_reader_never_costs_the_others_a_sample(implementation, disruption):
         other.send_signal(signal.SIGKILL)
     else:
         other = probe(implementation, domain, "sub", "--keep-all", "--slow-us", "2000", "--seconds", "4")
-    results = [(impl, result(p)) for impl, p in healthy]
     other_out, _ = other.communicate(timeout=60)
     out = finish(node)
+    results = [(impl, result(p)) for impl, p in healthy]
     n = assert_node_kept_its_schedule(out, floor)
     print(f"{implementation} {disruption}: node {n}; healthy {[(i, lost(r), r['max_arrival_gap_ms']) for i, r in results]}; "
           f"disruptor {other_out.strip()[:300]}")
     for impl, r in results:
-        assert_healthy(f"healthy {impl} reader", r, HEALTHY_S - 0.5)
+        assert_received_everything(f"healthy {impl} reader", r, n, reading_by)
     if disruption == "mistyped":
         assert json.loads(other_out)["received"] == 0
+
+
+def test_a_reliable_keep_last_1000_reader_joining_late_is_told_only_of_what_it_is_owed():
+    """What an rclcpp subscriber with depth 1000 (or `ros2 topic echo --qos-depth 1000
+    --qos-reliability reliable`) creates, joining the running node 2 s late: it must never be told
+    that a sample it is owed was lost. Every HEARTBEAT used to announce the writer's whole
+    history, 16 384 samples from before the reader matched: Fast DDS counted them as missing and
+    rejected each new sample until a GAP answered its NACK (they would not fit its history), then
+    gave the rejected ones up: 138-191 samples lost per join on an idle machine, up to 16 % of the
+    stream in #19. (Samples its own keep-last history replaces while this machine keeps it from
+    reading are its QoS's business, printed: it is the DDS's own SAMPLE_LOST that must be 0.)"""
+    domain = 63
+    node, floor = start_timed_node(domain, 9)
+    time.sleep(2.0)
+    r = result(probe("fastdds", domain, "sub", "--depth", "1000", "--seconds", "5"))
+    out = finish(node)
+    assert_node_kept_its_schedule(out, floor)
+    print(f"late keep-last 1000: {lost(r)} missing of {lost(r) + received(r)}, DDS lost {r['dds_lost']}, "
+          f"rejected (and repaired) {r['dds_rejected']}")
+    assert set(r["frames"]) == MOUNTS, r
+    assert r["dds_lost"] == 0, f"the writer gave up samples the reader was owed: {r}"
 
 
 @contextlib.contextmanager
@@ -188,7 +250,7 @@ def dropping_udp(one_in: int):
         subprocess.run([nft, "delete", "table", "inet", table], check=False)
 
 
-def test_repair_reaches_the_node_when_its_default_port_was_taken():
+def test_repair_reaches_the_node_when_its_default_port_was_taken(tmp_path):
     """Another participant on the host holds the user-traffic port the RTPS formula gives the
     node's participant id (a startup race CI hit once in ~10 runs: a Fast DDS reader that started
     with the node took it). The node then listens on another port; its writers must announce that
@@ -206,54 +268,69 @@ def test_repair_reaches_the_node_when_its_default_port_was_taken():
     try:
         node, floor = start_timed_node(domain, 7)
         time.sleep(0.5)
-        reader = probe("cyclone", domain, "sub", "--keep-all", "--seconds", "4")
-        time.sleep(1.0)
+        reader = probe("cyclone", domain, "sub", "--keep-all", "--until-quiet", QUIET_S,
+                       "--ready-file", str(tmp_path / "cyclone.reading"))
+        reading_by = wait_until_reading([("cyclone", reader)], tmp_path)
+        # Lossy until the node's last second: every loss must be repaired, which no ACKNACK sent
+        # to the taken port would get; the tail goes out whole, as the node does not linger.
         with dropping_udp(one_in=100):
-            r = result(reader)
+            time.sleep(max(0.0, node.started + 7 - 1.0 - time.monotonic()))
         out = finish(node)
+        r = result(reader)
     finally:
         for s in squatters:
             s.close()
-    assert_node_kept_its_schedule(out, floor)
-    assert_healthy("keep-all Cyclone reader beside a taken port", r, 3.5)
+    n = assert_node_kept_its_schedule(out, floor)
+    assert_received_everything("keep-all Cyclone reader beside a taken port", r, n, reading_by)
 
 
-def test_on_a_lossy_link_reliable_readers_lose_nothing_and_the_tick_keeps_time():
-    """10 % of UDP packets dropped in the namespace (nftables; this kernel has no netem) from 2.5 s
-    on. The node keeps its tick and sends everything (unpatched, it stalled 4.9 s and dropped
-    11 513 ticks here). Readers that can hold what waits for repair (keep-all, or keep-last
-    10 000), Fast DDS and Cyclone DDS alike, are repaired to a lossless stream; a keep-last 10
-    reader loses what its own history cannot hold meanwhile, and best effort loses what the link
-    loses.
+def test_on_a_lossy_link_reliable_readers_lose_nothing_and_the_tick_keeps_time(tmp_path):
+    """10 % of UDP packets dropped in the namespace (nftables; this kernel has no netem) from the
+    moment every healthy reader is reading until 3 s before the node's end. The node keeps its
+    tick and sends everything (unpatched, it stalled 4.9 s and dropped 11 513 ticks here). Readers
+    that can hold what waits for repair (keep-all, or keep-last 10 000), Fast DDS and Cyclone DDS
+    alike, are repaired to a lossless stream; a keep-last 10 reader loses what its own history
+    cannot hold meanwhile, and best effort loses what the link loses (both printed). The last 3 s
+    are lossless so that the repair still owed when the drops stop is done before the node ends:
+    it does not linger for acknowledgements. The keep-last 10 000 reader is held to a lossless
+    stream, not to the last tick: its Fast DDS default resource limit (5 000 samples) makes it
+    reject what arrives while repair is owed, so it catches up slower than the keep-all readers
+    and may still be catching up when the node ends (how far, printed).
 
     The Cyclone keep-all reader lost 25-38 % here before the writer's repair was changed
     (vendor/rustdds/UPSTREAM.md): it keeps at most 128 samples out of order and then asks for
     everything again, 128 per ACKNACK, and 8 KiB repair rounds answered that slower than the
     stream's 12 000 samples/s."""
     domain = 61
-    # Five reliable readers catching up on repair load both cores: the tick runs as a real-time
-    # user would run it (SCHED_FIFO, CI is root), so that its lateness measures DDS, not them.
-    node, floor = start_timed_node(domain, 11, "--rt-priority", "50")
+    seconds = 11
+    node, floor = start_timed_node(domain, seconds)
     time.sleep(0.5)
-    healthy = healthy_readers(domain)
-    echo = probe("fastdds", domain, "sub", "--depth", "10", "--seconds", str(HEALTHY_S))
-    sensor = probe("fastdds", domain, "sub", "--best-effort", "--depth", "5", "--seconds", str(HEALTHY_S))
-    deep = probe("fastdds", domain, "sub", "--depth", "10000", "--seconds", str(HEALTHY_S))
-    time.sleep(2.0)
+    healthy = healthy_readers(domain, tmp_path)
+    deep = ("fastdds-deep", probe("fastdds", domain, "sub", "--depth", "10000", "--until-quiet", QUIET_S,
+                                  "--ready-file", str(tmp_path / "fastdds-deep.reading")))
+    reading_by = wait_until_reading([*healthy, deep], tmp_path)
+    echo = probe("fastdds", domain, "sub", "--depth", "10", "--seconds", "5")
+    sensor = probe("fastdds", domain, "sub", "--best-effort", "--depth", "5", "--seconds", "5")
     with dropping_udp(one_in=10):
-        results = [(impl, result(p)) for impl, p in healthy]
-        others = {"reliable depth 10": result(echo), "best effort depth 5": result(sensor),
-                  "reliable depth 10000": result(deep)}
+        time.sleep(max(0.0, node.started + seconds - 3.0 - time.monotonic()))
     out = finish(node)
+    results = [(impl, result(p)) for impl, p in healthy]
+    deep_result = result(deep[1])
+    others = {"reliable depth 10": result(echo), "best effort depth 5": result(sensor),
+              "reliable depth 10000": deep_result}
     n = assert_node_kept_its_schedule(out, floor)
     print(f"lossy link: node {n}; healthy {[(i, lost(r), r['max_arrival_gap_ms']) for i, r in results]}; "
           + "; ".join(f"{k}: {lost(r)} of {lost(r) + received(r)} lost"
                       for k, r in others.items()))
-    fastdds, cyclone = (r for _, r in results)
-    assert_healthy("keep-all Fast DDS reader", fastdds, HEALTHY_S - 0.5)
-    # Its in-order delivery waits up to ~1.2 s for repair, so its window ends further behind.
-    assert_healthy("keep-all Cyclone reader", cyclone, HEALTHY_S - 1.5)
-    assert_healthy("reliable depth 10000", others["reliable depth 10000"], HEALTHY_S - 0.5)
+    print("reliable depth 10000 ended "
+          f"{min(n['last_stamp_ns'] - f['last_ns'] for f in deep_result['frames'].values()) / 1e6:.0f} ms "
+          "before the node's last tick")
+    for impl, r in results:
+        assert_received_everything(f"keep-all {impl} reader", r, n, reading_by)
+    assert set(deep_result["frames"]) == MOUNTS, deep_result
+    for frame, f in deep_result["frames"].items():
+        assert f["missing"] == 0 and f["out_of_order"] == 0, f"reliable depth 10000 {frame}: {deep_result}"
+        assert f["first_ns"] <= reading_by, f"reliable depth 10000 {frame}: {deep_result}"
     # CI measured 52-73 ms here on a SCHED_FIFO tick, while a bare real-time sleeper beside it on
     # this machine sees 6-120 ms: the bound is the machine's stall plus #10's 50 ms.
     assert n["lateness_max_us"] < STALL_US + n["floor_max_us"], f"the tick woke late: {n} {out}"

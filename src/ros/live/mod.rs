@@ -25,7 +25,7 @@ use crate::bag::recorder::{Recorder, RecorderThread};
 use crate::config::Config;
 use crate::engine::{EngineKind, Sample};
 use crate::model::{BASE_FRAME, DRIVE_UNIT_FRAME};
-use crate::rig::clock::{prepare_for_deadlines, Clock, VirtualClock, WallClock};
+use crate::rig::clock::{prepare_for_deadlines, set_realtime, Clock, VirtualClock, WallClock};
 use crate::rig::schedule::{Command, Target};
 use crate::rig::Rig;
 pub use crate::ros::node::LiveError;
@@ -54,7 +54,8 @@ pub struct LiveOptions<'a> {
     pub input_limit: f64,
     /// Inputs stamped up to this far ahead of the current tick wait for their tick, s.
     pub schedule_horizon_s: f64,
-    /// SCHED_FIFO priority for the tick thread (and locked memory), when permitted.
+    /// SCHED_FIFO priority for the tick thread (and locked memory), when permitted; the threads
+    /// that carry its samples to DDS run one below it.
     pub rt_priority: Option<i32>,
     /// Run the configured excitation as well as the input topics (repeating it).
     pub builtin_excitation: bool,
@@ -130,6 +131,10 @@ pub struct LiveReport {
     pub lockstep_late: u64,
     pub lockstep_replaced: u64,
     pub rt_enabled: bool,
+    /// Whether the threads that carry samples to DDS ran at SCHED_FIFO one below the tick.
+    pub publishing_rt: bool,
+    /// The last tick's stamp, ns (0 without a tick): a reader that drained the stream has it.
+    pub last_stamp_ns: u64,
     /// Each body's largest motion from its unloaded pose.
     pub motion: Vec<crate::engine::BodyMotion>,
 }
@@ -222,6 +227,14 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
         )));
     }
 
+    // The threads that carry a tick to DDS run real-time just below the tick when it does: DDS's
+    // own event loops (started with the node, they inherit this thread's policy), the spinner,
+    // the inputs and the publisher. Left ordinary, they fall behind the stream on a machine
+    // shared with other work while the tick keeps time: one CPU taken by a busy loop delayed
+    // samples 1.2 s on their way to DDS.
+    let publishing_priority = options.rt_priority.map(|p| (p - 1).max(1));
+    let dds_realtime = publishing_priority.is_some_and(|p| set_realtime(Some(p)));
+
     // DDS.
     let controls = Arc::new(RuntimeControls::new(options.builtin_excitation));
     let node_options = parameters::declare(
@@ -230,19 +243,28 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
         rig.substeps(),
         &controls,
     );
-    let mut node =
-        crate::ros::node::create_node(options.domain_id, &options.node_name, node_options)?;
-    let outputs = Outputs::create(&mut node, options)?;
-    let tf_stamp = if options.sim_time { 0 } else { wall_clock_ns() };
-    let _tf = publish_static_frames(&mut node, config, tf_stamp)?;
-    let sources = subscribe(&mut node, options)?;
-    let spinner = node.spinner().map_err(dds)?;
-    std::thread::Builder::new()
-        .name("ros-spinner".into())
-        .spawn(move || {
-            let _ = smol::block_on(spinner.spin());
-        })
-        .map_err(|e| LiveError::Invalid(e.to_string()))?;
+    let dds_setup = || -> Result<_, LiveError> {
+        let mut node =
+            crate::ros::node::create_node(options.domain_id, &options.node_name, node_options)?;
+        let outputs = Outputs::create(&mut node, options)?;
+        let tf_stamp = if options.sim_time { 0 } else { wall_clock_ns() };
+        let tf = publish_static_frames(&mut node, config, tf_stamp)?;
+        let sources = subscribe(&mut node, options)?;
+        let spinner = node.spinner().map_err(dds)?;
+        std::thread::Builder::new()
+            .name("ros-spinner".into())
+            .spawn(move || {
+                let _ = smol::block_on(spinner.spin());
+            })
+            .map_err(|e| LiveError::Invalid(e.to_string()))?;
+        Ok((node, outputs, tf, sources))
+    };
+    let dds_setup = dds_setup();
+    if dds_realtime {
+        // This thread only waits from here on; what it starts now sets its own policy.
+        set_realtime(None);
+    }
+    let (node, outputs, _tf, sources) = dds_setup?;
     if let Some(gate) = &lockstep {
         // Tick 0 goes out once: every controller must be listening and publishing by then.
         let missing = || -> Vec<String> {
@@ -279,6 +301,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
         std::thread::Builder::new()
             .name("inputs".into())
             .spawn(move || {
+                set_realtime(publishing_priority);
                 inputs::forward(&sources, &to_tick, limit, &counters, &stop);
                 // Handed back, not dropped: the publisher may still be sending its last samples
                 // through this node's writers, and a write on a dropped participant never returns.
@@ -327,7 +350,10 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
         };
         std::thread::Builder::new()
             .name("publisher".into())
-            .spawn(move || publish_samples(cx, samples, to_free))
+            .spawn(move || {
+                let realtime = set_realtime(publishing_priority);
+                (realtime, publish_samples(cx, samples, to_free))
+            })
             .map_err(|e| LiveError::Invalid(e.to_string()))?
     };
 
@@ -370,6 +396,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
             let wall_period = Duration::from_nanos(wall_period_ns.round() as u64);
             let ticks = run_ticks(&mut rig, clock.as_mut(), wall_period, total_ticks, &shared)?;
             let _ = tick_motion.set(rig.motion().to_vec());
+            let last_stamp_ns = ticks.ticks.checked_sub(1).map_or(0, |t| rig.stamp_ns(t));
             Ok(LiveReport {
                 ticks: ticks.ticks,
                 wall_s: started.elapsed().as_secs_f64(),
@@ -384,6 +411,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
                 overruns: ticks.overruns,
                 dropped: ticks.dropped,
                 rt_enabled,
+                last_stamp_ns,
                 motion: rig.motion().to_vec(),
                 ..LiveReport::default()
             })
@@ -394,7 +422,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
         .join()
         .map_err(|_| LiveError::Invalid("the tick thread panicked".into()))?;
     stop.store(true, Ordering::Relaxed);
-    let (recording_error, recorded) = publisher_thread
+    let (publisher_realtime, (recording_error, recorded)) = publisher_thread
         .join()
         .map_err(|_| LiveError::Invalid("the publisher thread panicked".into()))?;
     // Only now, with every sample sent, may DDS shut down.
@@ -404,6 +432,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
         silent @ TickError::Silent { .. } => LiveError::ControllerSilent(silent.to_string()),
     })?;
     let load = |c: &AtomicU64| c.load(Ordering::Relaxed);
+    report.publishing_rt = dds_realtime && publisher_realtime;
     report.published = load(&counters.published);
     report.undelivered = load(&counters.undelivered);
     report.inputs_accepted = load(&counters.accepted);

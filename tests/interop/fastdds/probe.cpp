@@ -3,11 +3,13 @@
 // fastddsgen from ros_types.idl.
 //
 //   probe sub --topic rt/mount/force [--type WrenchStamped_|Wrench_] [--best-effort]
-//             [--depth N | --keep-all] [--seconds S] [--skip S0] [--slow-us N] [--period-ns P]
-//             [--domain D]
-//       Reads for S seconds after the first sample; prints one JSON line: per frame the count
-//       and the samples missing between its first and last stamp (stamps step by P ns), counted
-//       from S0 seconds after the first sample.
+//             [--depth N | --keep-all] [--seconds S | --until-quiet Q] [--ready-file F]
+//             [--skip S0] [--slow-us N] [--period-ns P] [--domain D]
+//       Reads for S seconds after the first sample, or with --until-quiet until no sample has
+//       arrived for Q seconds (the whole stream, however far behind the reader fell); creates F
+//       when the first sample arrives; prints one JSON line: per frame the count and the samples
+//       missing between its first and last stamp (stamps step by P ns), counted from S0 seconds
+//       after the first sample.
 //   probe pub --topic rt/excitation/torque [--frame drive_unit] [--rate HZ] [--seconds S]
 //             [--component 0..5] [--value V] [--best-effort] [--transient-local] [--domain D]
 //       Publishes S·HZ WrenchStamped samples stamped now, V on one component; prints how many.
@@ -46,13 +48,13 @@ namespace {
 
 struct Options {
     std::string mode, topic = "rt/mount/force", type = "WrenchStamped_", frame = "drive_unit";
-    std::string node = "mount_sim";
+    std::string node = "mount_sim", ready_file;
     std::vector<std::string> words;  // param: the operation and its arguments
     bool reliable = true, keep_all = false, transient_local = false;
     int depth = 10, domain = 0, component = 5;
     double seconds = 5.0, rate = 1000.0, value = 1.0;
     long slow_us = 0, period_ns = 250000;
-    double skip = 0.0;
+    double skip = 0.0, until_quiet = 0.0;
 };
 
 Options parse(int argc, char** argv) {
@@ -85,6 +87,8 @@ Options parse(int argc, char** argv) {
         else if (a == "--value") o.value = std::stod(next());
         else if (a == "--slow-us") o.slow_us = std::stol(next());
         else if (a == "--skip") o.skip = std::stod(next());
+        else if (a == "--until-quiet") o.until_quiet = std::stod(next());
+        else if (a == "--ready-file") o.ready_file = next();
         else if (a == "--period-ns") o.period_ns = std::stol(next());
         else if (a == "--node") o.node = next();
         else if (o.mode == "param" && a.rfind("--", 0) != 0) o.words.push_back(a);
@@ -103,6 +107,8 @@ double now_s() {
 
 struct Frame {
     long long count = 0, missing = 0, first = -1, last = -1, out_of_order = 0;
+    std::string gaps;  // the first gaps: "ms after the first sample:samples missing"
+    int gaps_listed = 0;
 };
 
 // What the reader's own DDS says happened to it (matches, QoS refusals, samples lost or
@@ -179,7 +185,10 @@ int subscribe(const Options& o, DomainParticipant* participant) {
     gm::Wrench_ bare;
     SampleInfo info;
     while (now_s() < end) {
-        if (!reader->wait_for_unread_message(Duration_t(0, 20000000))) continue;
+        if (!reader->wait_for_unread_message(Duration_t(0, 20000000))) {
+            if (started && o.until_quiet > 0 && now_s() - last_at > o.until_quiet) break;
+            continue;
+        }
         void* data = o.type == "Wrench_" ? static_cast<void*>(&bare) : static_cast<void*>(&stamped);
         while (reader->take_next_sample(data, &info) == ReturnCode_t::RETCODE_OK) {
             if (!info.valid_data) continue;
@@ -187,7 +196,9 @@ int subscribe(const Options& o, DomainParticipant* participant) {
             if (!started) {
                 started = true;
                 first_at = t;
-                end = t + o.seconds;
+                // Draining has no fixed end; 10 minutes bounds a stream that never goes quiet.
+                end = t + (o.until_quiet > 0 ? 600.0 : o.seconds);
+                if (!o.ready_file.empty()) std::fclose(std::fopen(o.ready_file.c_str(), "w"));
             } else if (t - last_at > max_arrival_gap) {
                 max_arrival_gap = t - last_at;
             }
@@ -200,7 +211,14 @@ int subscribe(const Options& o, DomainParticipant* participant) {
                 if (f.count > 0) {
                     long long step = ns - f.last;
                     if (step <= 0) ++f.out_of_order;
-                    else f.missing += (step + o.period_ns / 2) / o.period_ns - 1;
+                    else {
+                        long long gap = (step + o.period_ns / 2) / o.period_ns - 1;
+                        f.missing += gap;
+                        if (gap > 0 && f.gaps_listed++ < 8) {
+                            f.gaps += (f.gaps.empty() ? "" : " ") + std::to_string((f.last - f.first) / 1000000) + "ms:" +
+                                      std::to_string(gap);
+                        }
+                    }
                 } else {
                     f.first = ns;
                 }
@@ -216,12 +234,17 @@ int subscribe(const Options& o, DomainParticipant* participant) {
     bool comma = false;
     for (const auto& [name, f] : frames) {
         std::printf("%s\"%s\": {\"count\": %lld, \"missing\": %lld, \"out_of_order\": %lld, \"first_ns\": %lld, "
-                    "\"last_ns\": %lld}",
-                    comma ? ", " : "", name.c_str(), f.count, f.missing, f.out_of_order, f.first, f.last);
+                    "\"last_ns\": %lld, \"gaps\": \"%s\"}",
+                    comma ? ", " : "", name.c_str(), f.count, f.missing, f.out_of_order, f.first, f.last, f.gaps.c_str());
         comma = true;
     }
     reader->set_listener(nullptr);
-    std::printf("}, \"events\": %s}\n", events.json().c_str());
+    SampleLostStatus lost_status;
+    SampleRejectedStatus rejected_status;
+    reader->get_sample_lost_status(lost_status);
+    reader->get_sample_rejected_status(rejected_status);
+    std::printf("}, \"dds_lost\": %d, \"dds_rejected\": %u, \"events\": %s}\n", lost_status.total_count,
+                rejected_status.total_count, events.json().c_str());
     std::fflush(stdout);
     return 0;
 }
