@@ -341,6 +341,9 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
         let exists = matches!(&e, mountsim::ros::live::LiveError::Bag(BagError::Exists(_)));
         force_hint(e.into(), exists)
     })?;
+    if !r.acknowledged {
+        eprintln!("note: {UNACKNOWLEDGED}");
+    }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&r)?);
         if let Some(e) = r.recording_error {
@@ -416,6 +419,11 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
     }
     Ok(())
 }
+
+/// What a node says when it ended before every reliable subscriber acknowledged its last samples.
+const UNACKNOWLEDGED: &str =
+    "not every reliable subscriber acknowledged the last samples within 2 s of the end (one \
+     that died without a goodbye never does; one still waiting for repair lost the end of the stream)";
 
 #[derive(Debug, clap::Subcommand)]
 pub enum BagCommand {
@@ -631,6 +639,9 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
         wait_for_subscribers: args.wait_for_subscribers,
     };
     let r = mountsim::ros::replay::replay(&options, &stop)?;
+    if !r.acknowledged {
+        eprintln!("note: {UNACKNOWLEDGED}");
+    }
     println!(
         "replayed {} messages from {} ({} pass{}), last message {:.1} ms behind the recorded timing",
         r.published,

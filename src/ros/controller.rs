@@ -48,7 +48,7 @@ pub fn run_live(
     mut keep_going: impl FnMut(u64) -> bool,
     stop: &AtomicBool,
 ) -> Result<LiveControllerReport, LiveError> {
-    let mut node = create_node(
+    let (mut node, _) = create_node(
         options.domain_id,
         &options.node_name,
         NodeOptions::new().enable_rosout(false),

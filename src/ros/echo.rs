@@ -26,7 +26,7 @@ pub fn echo(
     duration: Duration,
     stop: &AtomicBool,
 ) -> Result<u64, LiveError> {
-    let mut node = create_node(
+    let (mut node, _) = create_node(
         domain_id,
         "mountsim_echo",
         NodeOptions::new().enable_rosout(false),

@@ -61,12 +61,31 @@ pub fn dds(e: impl std::error::Error + Send + Sync + 'static) -> LiveError {
     LiveError::Dds(Box::new(e))
 }
 
-/// A node on its own DDS participant in `domain_id`.
-pub fn create_node(domain_id: u16, name: &str, options: NodeOptions) -> Result<Node, LiveError> {
+/// The DDS participant behind a node: what [`linger`] waits on.
+pub type Participant = ros2_client::dds::rustdds::DomainParticipant;
+
+/// A node on its own DDS participant in `domain_id`, and that participant.
+pub fn create_node(
+    domain_id: u16,
+    name: &str,
+    options: NodeOptions,
+) -> Result<(Node, Participant), LiveError> {
     let context = Context::with_options(ContextOptions::new().domain_id(domain_id)).map_err(dds)?;
-    context
+    let node = context
         .new_node(NodeName::new("/", name).map_err(dds)?, options)
-        .map_err(dds)
+        .map_err(dds)?;
+    Ok((node, context.domain_participant()))
+}
+
+/// The longest a node that ends waits for its reliable subscribers' acknowledgements.
+pub const LINGER: Duration = Duration::from_secs(2);
+
+/// Waits, at most [`LINGER`], until every reliable subscriber has acknowledged what the
+/// participant's writers wrote; returns whether all did. Deleting a writer drops what is still
+/// unacknowledged: a subscriber waiting for repair (on a lossy link, or behind on a busy
+/// machine) would lose the end of the stream. One that died without a goodbye never answers.
+pub fn linger(participant: &Participant) -> bool {
+    participant.wait_for_acknowledgments(LINGER)
 }
 
 /// A ROS 2 type name as bags write it (`geometry_msgs/msg/WrenchStamped`), as DDS needs it.

@@ -55,6 +55,9 @@ pub struct ReplayReport {
     pub passes: u32,
     /// How late the last message of the last pass left against the recorded timing.
     pub final_lag_ms: f64,
+    /// Whether every reliable subscriber acknowledged the last samples before the node ended
+    /// (it waits up to [`crate::ros::node::LINGER`]).
+    pub acknowledged: bool,
 }
 
 /// Replays until the bag ends (or, looping, until `stop`).
@@ -82,7 +85,7 @@ pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayRe
             options.bag.display()
         )));
     }
-    let mut node = create_node(
+    let (mut node, participant) = create_node(
         options.domain_id,
         &options.node_name,
         NodeOptions::new().enable_rosout(false),
@@ -164,9 +167,7 @@ pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayRe
             break;
         }
     }
-    // Let the reliable writers deliver (and have acknowledged) their last samples before the node goes
-    // away: deleting a writer drops what is still unacknowledged.
-    std::thread::sleep(Duration::from_secs(2));
+    report.acknowledged = crate::ros::node::linger(&participant);
     drop(node);
     Ok(report)
 }

@@ -291,11 +291,8 @@ def test_on_a_lossy_link_reliable_readers_lose_nothing_and_the_tick_keeps_time(t
     that can hold what waits for repair (keep-all, or keep-last 10 000), Fast DDS and Cyclone DDS
     alike, are repaired to a lossless stream; a keep-last 10 reader loses what its own history
     cannot hold meanwhile, and best effort loses what the link loses (both printed). The last 3 s
-    are lossless so that the repair still owed when the drops stop is done before the node ends:
-    it does not linger for acknowledgements. The keep-last 10 000 reader is held to a lossless
-    stream, not to the last tick: its Fast DDS default resource limit (5 000 samples) makes it
-    reject what arrives while repair is owed, so it catches up slower than the keep-all readers
-    and may still be catching up when the node ends (how far, printed).
+    are lossless, so that the repair still owed when the drops stop is done before the node ends;
+    the node then waits up to 2 s for the last acknowledgements.
 
     The Cyclone keep-all reader lost 25-38 % here before the writer's repair was changed
     (vendor/rustdds/UPSTREAM.md): it keeps at most 128 samples out of order and then asks for
@@ -308,9 +305,10 @@ def test_on_a_lossy_link_reliable_readers_lose_nothing_and_the_tick_keeps_time(t
     healthy = healthy_readers(domain, tmp_path)
     deep = ("fastdds-deep", probe("fastdds", domain, "sub", "--depth", "10000", "--until-quiet", QUIET_S,
                                   "--ready-file", str(tmp_path / "fastdds-deep.reading")))
-    reading_by = wait_until_reading([*healthy, deep], tmp_path)
     echo = probe("fastdds", domain, "sub", "--depth", "10", "--seconds", "5")
     sensor = probe("fastdds", domain, "sub", "--best-effort", "--depth", "5", "--seconds", "5")
+    reading_by = wait_until_reading([*healthy, deep], tmp_path)
+    time.sleep(1.0)
     with dropping_udp(one_in=10):
         time.sleep(max(0.0, node.started + seconds - 3.0 - time.monotonic()))
     out = finish(node)
@@ -322,15 +320,9 @@ def test_on_a_lossy_link_reliable_readers_lose_nothing_and_the_tick_keeps_time(t
     print(f"lossy link: node {n}; healthy {[(i, lost(r), r['max_arrival_gap_ms']) for i, r in results]}; "
           + "; ".join(f"{k}: {lost(r)} of {lost(r) + received(r)} lost"
                       for k, r in others.items()))
-    print("reliable depth 10000 ended "
-          f"{min(n['last_stamp_ns'] - f['last_ns'] for f in deep_result['frames'].values()) / 1e6:.0f} ms "
-          "before the node's last tick")
     for impl, r in results:
         assert_received_everything(f"keep-all {impl} reader", r, n, reading_by)
-    assert set(deep_result["frames"]) == MOUNTS, deep_result
-    for frame, f in deep_result["frames"].items():
-        assert f["missing"] == 0 and f["out_of_order"] == 0, f"reliable depth 10000 {frame}: {deep_result}"
-        assert f["first_ns"] <= reading_by, f"reliable depth 10000 {frame}: {deep_result}"
+    assert_received_everything("reliable depth 10000", deep_result, n, reading_by)
     # CI measured 52-73 ms here on a SCHED_FIFO tick, while a bare real-time sleeper beside it on
     # this machine sees 6-120 ms: the bound is the machine's stall plus #10's 50 ms.
     assert n["lateness_max_us"] < STALL_US + n["floor_max_us"], f"the tick woke late: {n} {out}"

@@ -54,8 +54,8 @@ pub struct LiveOptions<'a> {
     pub input_limit: f64,
     /// Inputs stamped up to this far ahead of the current tick wait for their tick, s.
     pub schedule_horizon_s: f64,
-    /// SCHED_FIFO priority for the tick thread (and locked memory), when permitted; the threads
-    /// that carry its samples to DDS run one below it.
+    /// SCHED_FIFO priority for the tick thread (and locked memory), when permitted; the publisher
+    /// and the inputs run one below it.
     pub rt_priority: Option<i32>,
     /// Run the configured excitation as well as the input topics (repeating it).
     pub builtin_excitation: bool,
@@ -131,10 +131,13 @@ pub struct LiveReport {
     pub lockstep_late: u64,
     pub lockstep_replaced: u64,
     pub rt_enabled: bool,
-    /// Whether the threads that carry samples to DDS ran at SCHED_FIFO one below the tick.
+    /// Whether the publisher (and the inputs) ran at SCHED_FIFO one below the tick.
     pub publishing_rt: bool,
     /// The last tick's stamp, ns (0 without a tick): a reader that drained the stream has it.
     pub last_stamp_ns: u64,
+    /// Whether every reliable subscriber acknowledged the last samples before the node ended
+    /// (it waits up to [`crate::ros::node::LINGER`]).
+    pub acknowledged: bool,
     /// Each body's largest motion from its unloaded pose.
     pub motion: Vec<crate::engine::BodyMotion>,
 }
@@ -227,13 +230,14 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
         )));
     }
 
-    // The threads that carry a tick to DDS run real-time just below the tick when it does: DDS's
-    // own event loops (started with the node, they inherit this thread's policy), the spinner,
-    // the inputs and the publisher. Left ordinary, they fall behind the stream on a machine
-    // shared with other work while the tick keeps time: one CPU taken by a busy loop delayed
-    // samples 1.2 s on their way to DDS.
+    // The threads that carry a tick to and from DDS (the publisher and the inputs) run real-time
+    // just below the tick when it does. Left ordinary, the publisher fell behind the stream on a
+    // machine shared with other work while the tick kept time: one CPU taken by a busy loop
+    // delayed samples 1.2 s on their way to DDS. RustDDS's own event loops stay ordinary: made
+    // real-time as well, on a link losing 10 % of its packets their repair work kept Fast DDS
+    // readers on the same CPU from running, and those stalled for good (4 of 6 runs, 0 of 4 with
+    // the event loops ordinary).
     let publishing_priority = options.rt_priority.map(|p| (p - 1).max(1));
-    let dds_realtime = publishing_priority.is_some_and(|p| set_realtime(Some(p)));
 
     // DDS.
     let controls = Arc::new(RuntimeControls::new(options.builtin_excitation));
@@ -243,28 +247,19 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
         rig.substeps(),
         &controls,
     );
-    let dds_setup = || -> Result<_, LiveError> {
-        let mut node =
-            crate::ros::node::create_node(options.domain_id, &options.node_name, node_options)?;
-        let outputs = Outputs::create(&mut node, options)?;
-        let tf_stamp = if options.sim_time { 0 } else { wall_clock_ns() };
-        let tf = publish_static_frames(&mut node, config, tf_stamp)?;
-        let sources = subscribe(&mut node, options)?;
-        let spinner = node.spinner().map_err(dds)?;
-        std::thread::Builder::new()
-            .name("ros-spinner".into())
-            .spawn(move || {
-                let _ = smol::block_on(spinner.spin());
-            })
-            .map_err(|e| LiveError::Invalid(e.to_string()))?;
-        Ok((node, outputs, tf, sources))
-    };
-    let dds_setup = dds_setup();
-    if dds_realtime {
-        // This thread only waits from here on; what it starts now sets its own policy.
-        set_realtime(None);
-    }
-    let (node, outputs, _tf, sources) = dds_setup?;
+    let (mut node, participant) =
+        crate::ros::node::create_node(options.domain_id, &options.node_name, node_options)?;
+    let outputs = Outputs::create(&mut node, options)?;
+    let tf_stamp = if options.sim_time { 0 } else { wall_clock_ns() };
+    let _tf = publish_static_frames(&mut node, config, tf_stamp)?;
+    let sources = subscribe(&mut node, options)?;
+    let spinner = node.spinner().map_err(dds)?;
+    std::thread::Builder::new()
+        .name("ros-spinner".into())
+        .spawn(move || {
+            let _ = smol::block_on(spinner.spin());
+        })
+        .map_err(|e| LiveError::Invalid(e.to_string()))?;
     if let Some(gate) = &lockstep {
         // Tick 0 goes out once: every controller must be listening and publishing by then.
         let missing = || -> Vec<String> {
@@ -425,14 +420,16 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     let (publisher_realtime, (recording_error, recorded)) = publisher_thread
         .join()
         .map_err(|_| LiveError::Invalid("the publisher thread panicked".into()))?;
-    // Only now, with every sample sent, may DDS shut down.
+    // Only now, with every sample sent and acknowledged (or the wait over), may DDS shut down.
+    let acknowledged = crate::ros::node::linger(&participant);
     drop(input_thread.join());
     let mut report = tick_result.map_err(|e| match e {
         TickError::Engine(e) => LiveError::Engine(e),
         silent @ TickError::Silent { .. } => LiveError::ControllerSilent(silent.to_string()),
     })?;
     let load = |c: &AtomicU64| c.load(Ordering::Relaxed);
-    report.publishing_rt = dds_realtime && publisher_realtime;
+    report.publishing_rt = publisher_realtime;
+    report.acknowledged = acknowledged;
     report.published = load(&counters.published);
     report.undelivered = load(&counters.undelivered);
     report.inputs_accepted = load(&counters.accepted);

@@ -26,6 +26,7 @@
 #include <fastdds/dds/subscriber/Subscriber.hpp>
 #include <fastdds/dds/topic/TypeSupport.hpp>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cstdio>
@@ -166,6 +167,10 @@ int subscribe(const Options& o, DomainParticipant* participant) {
     } else {
         qos.history().kind = KEEP_LAST_HISTORY_QOS;
         qos.history().depth = o.depth;
+        // Room for the whole depth: Fast DDS's default resource limit is 5 000 samples, and a
+        // deeper history would reject what arrives while repair is owed.
+        qos.resource_limits().max_samples = std::max(qos.resource_limits().max_samples, o.depth);
+        qos.resource_limits().max_samples_per_instance = o.depth;
     }
     Events events(now_s());
     // Loss is what best effort means, and a callback per lost sample costs its receive thread.
