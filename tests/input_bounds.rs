@@ -321,7 +321,30 @@ fn non_finite_results_are_errors_that_name_their_cause() {
         &["stiffness", "range of numbers"],
     );
     // One NaN sample in a bag: fft says where, instead of returning empty peaks.
-    let bag = dir.path().join("nan");
+    let bag = total_force_bag(dir.path(), "nan", Some(f64::NAN));
+    refused(
+        &["fft", bag.to_str().unwrap()],
+        &["/mount/total_force", "message 12345", "NaN"],
+    );
+    // One finite sample of 1e308: the spectrum would overflow (fft used to exit 0 with no peaks).
+    let bag = total_force_bag(dir.path(), "huge", Some(1e308));
+    refused(
+        &["fft", bag.to_str().unwrap()],
+        &[
+            "/mount/total_force",
+            "message 12345",
+            &format!("stamp {} ns", STAMP0 + 12_345 * 250_000),
+            "overflows",
+        ],
+    );
+}
+
+const STAMP0: u64 = 1_700_000_000_000_000_000;
+
+/// A 4 kHz bag of 20 000 `/mount/total_force` samples (a tone in force.z), sample 12 345 set to
+/// `odd` if given.
+fn total_force_bag(dir: &Path, name: &str, odd: Option<f64>) -> std::path::PathBuf {
+    let bag = dir.join(name);
     let mut writer = BagWriter::create(&bag, false).unwrap();
     let total = writer.add_topic(TOTAL_FORCE).unwrap();
     let _ = writer.add_topic(MOUNT_FORCE).unwrap();
@@ -329,17 +352,62 @@ fn non_finite_results_are_errors_that_name_their_cause() {
         let mut w: Wrench = [0.0; 6];
         w[2] = (k as f64 * 0.3).sin();
         if k == 12_345 {
-            w[2] = f64::NAN;
+            w[2] = odd.unwrap_or(w[2]);
         }
         writer
-            .write_wrench(total, 1_700_000_000_000_000_000 + k * 250_000, "base", &w)
+            .write_wrench(total, STAMP0 + k * 250_000, "base", &w)
             .unwrap();
     }
     writer.finish().unwrap();
+    bag
+}
+
+#[test]
+fn what_used_to_pass_silently_is_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = total_force_bag(dir.path(), "tone", None);
+    let bag = bag.to_str().unwrap();
+    // A band above the bag's Nyquist frequency (2 kHz) printed an empty analysis.
     refused(
-        &["fft", bag.to_str().unwrap()],
-        &["/mount/total_force", "NaN"],
+        &["fft", bag, "--band", "1e6", "2e6"],
+        &["--band 1000000 2000000", "Nyquist", "2000 Hz"],
     );
+    refused(&["fft", bag, "--band", "100", "2001"], &["Nyquist"]);
+    // Narrower than the spectrum's line spacing (4000 / 4096 Hz): no line in it.
+    refused(
+        &["fft", bag, "--band", "100.1", "100.2", "--nperseg", "4096"],
+        &["holds no frequency", "--nperseg"],
+    );
+    // metadata.yaml that lists no file beside a recording: said, not read as an empty bag.
+    let metadata = Path::new(bag).join("metadata.yaml");
+    let text = std::fs::read_to_string(&metadata).unwrap();
+    let mut emptied = Vec::new();
+    let mut in_list = false;
+    for line in text.lines() {
+        if line.trim_start() == "relative_file_paths:" {
+            emptied.push(line.replace("relative_file_paths:", "relative_file_paths: []"));
+            in_list = true;
+        } else if !(in_list && line.trim_start().starts_with("- ")) {
+            in_list = false;
+            emptied.push(line.to_string());
+        }
+    }
+    let emptied = emptied.join("\n") + "\n";
+    assert!(!emptied.contains("- tone_0.mcap"), "{emptied}");
+    std::fs::write(&metadata, emptied).unwrap();
+    refused(
+        &["bag", "info", bag],
+        &["lists no files", "tone_0.mcap", "mountsim bag recover"],
+    );
+    // A noise band of three frequencies is not a band.
+    let noisy = b0_with(dir.path(), "noisy.yaml", |t| {
+        let start = t.find("excitation:").unwrap();
+        format!(
+            "{}excitation:\n  - component: torque.x\n    signal: {{type: noise, band_hz: [10, 100, 1000], rms: 1, seed: 1}}\n",
+            &t[..start]
+        )
+    });
+    refused(&["check", &noisy], &["band_hz"]);
 }
 
 #[test]

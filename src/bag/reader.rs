@@ -157,6 +157,30 @@ impl Bag {
         let metadata = path.join("metadata.yaml");
         if metadata.exists() {
             let info = read_metadata_yaml(&metadata)?;
+            if info.relative_file_paths.is_empty() {
+                // Reading nothing would report an empty bag where a recording may well be.
+                let found = mcap_files_in(path).map_err(io)?;
+                if !found.is_empty() {
+                    let names: Vec<String> = found
+                        .iter()
+                        .map(|f| {
+                            f.file_name()
+                                .unwrap_or_default()
+                                .to_string_lossy()
+                                .into_owned()
+                        })
+                        .collect();
+                    return Err(BagError::Metadata {
+                        path: metadata,
+                        message: format!(
+                            "lists no files; found {}: `mountsim bag recover {}` rebuilds a bag \
+                             that lists them",
+                            names.join(", "),
+                            path.display()
+                        ),
+                    });
+                }
+            }
             let files = info
                 .relative_file_paths
                 .iter()

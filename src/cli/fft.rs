@@ -102,9 +102,20 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
         f0.is_finite() && f1.is_finite() && 0.0 <= f0 && f0 < f1,
         "--band {f0} {f1}: need 0 ≤ F0 < F1"
     );
+    anyhow::ensure!(
+        f1 <= nyquist,
+        "--band {f0} {f1}: beyond the bag's Nyquist frequency, {nyquist} Hz (sampled at {} Hz)",
+        result.rate_hz
+    );
     let in_band: Vec<usize> = (0..s.frequencies_hz.len())
         .filter(|&k| s.frequencies_hz[k] >= f0 && s.frequencies_hz[k] <= f1)
         .collect();
+    anyhow::ensure!(
+        !in_band.is_empty(),
+        "--band {f0} {f1}: holds no frequency of the spectrum (its lines are {} Hz apart: widen the \
+         band or raise --nperseg)",
+        result.rate_hz / args.nperseg as f64
+    );
     let freqs: Vec<f64> = in_band.iter().map(|&k| s.frequencies_hz[k]).collect();
     let (magnitude, unit): (Vec<f64>, String) = match args.input {
         Some(input) => (

@@ -517,6 +517,7 @@ signals! {
     MultiSine { tones: Vec<Tone> },
     /// Seeded Gaussian noise band-limited to `band_hz`, with the given RMS.
     Noise {
+        #[serde(deserialize_with = "exactly")]
         band_hz: [f64; 2],
         rms: f64,
         #[serde(default)]
@@ -524,6 +525,7 @@ signals! {
     },
     /// Electric-motor run-up: torque ripple at the given orders of a motor speed ramped linearly.
     MotorRunup {
+        #[serde(deserialize_with = "exactly")]
         speed_rpm: [f64; 2],
         duration_s: f64,
         orders: Vec<Order>,
@@ -581,6 +583,19 @@ pub struct Order {
 
 /// A name must be written as a string: YAML's `null`, `true` or `12` would otherwise become the
 /// names "null", "true" or "12".
+/// Exactly `N` numbers. A signal's fields are read through a value tree (see
+/// [`Signal::deserialize`]) whose sequences do not check their length against a fixed-size
+/// array: `band_hz: [10, 100, 1000]` was read as `[10, 100]`.
+fn exactly<'de, D: serde::Deserializer<'de>, const N: usize>(
+    deserializer: D,
+) -> Result<[f64; N], D::Error> {
+    let numbers = Vec::<f64>::deserialize(deserializer)?;
+    let count = numbers.len();
+    numbers
+        .try_into()
+        .map_err(|_| serde::de::Error::invalid_length(count, &format!("{N} numbers").as_str()))
+}
+
 fn a_string<'de, D: serde::Deserializer<'de>>(deserializer: D) -> Result<String, D::Error> {
     struct Text;
     impl serde::de::Visitor<'_> for Text {

@@ -51,6 +51,10 @@ pub enum FftError {
     Signals(String),
 }
 
+/// The largest magnitude a sample may have: a segment's FFT sums up to `MAX_NPERSEG` of them and
+/// squares the sum, which must stay finite (f64 reaches 1.8e308). No physical force is near it.
+pub const MAX_ANALYSABLE: f64 = 1e150;
+
 /// Pending samples waiting for their partner are bounded: two signals whose stamps never meet
 /// are an error, not a memory leak.
 const MAX_PENDING: usize = 1 << 20;
@@ -90,6 +94,8 @@ pub fn welch_from_bag(
     let mut last_stamp: Option<u64> = None;
     let mut irregular = 0u64;
     let mut seen_output = false;
+    // Messages of each signal so far: a bad value is named by its index.
+    let (mut input_messages, mut output_messages) = (0u64, 0u64);
     let mut config_yaml = None;
 
     let mut push = |stamp: u64, u: f64, y: f64| {
@@ -128,21 +134,25 @@ pub fn welch_from_bag(
                 FftError::Signals(format!("{} at log time {} ns: {e}", m.topic(), m.log_time))
             })?;
             let stamp = msg.stamp_ns();
-            let value = |signal: &Signal| {
+            let value = |signal: &Signal, index: u64| {
                 let v = msg.wrench[signal.component.index()];
-                if v.is_finite() {
-                    Ok(v)
+                let why = if !v.is_finite() {
+                    "a spectrum of it would be meaningless"
+                } else if v.abs() > MAX_ANALYSABLE {
+                    "beyond ±1e150, where its spectrum overflows"
                 } else {
-                    Err(FftError::Signals(format!(
-                        "{} at log time {} ns: {} is {v}: a spectrum of it would be meaningless",
-                        m.topic(),
-                        m.log_time,
-                        signal.component
-                    )))
-                }
+                    return Ok(v);
+                };
+                Err(FftError::Signals(format!(
+                    "{} message {index} (stamp {stamp} ns, log time {} ns): {} is {v}: {why}",
+                    m.topic(),
+                    m.log_time,
+                    signal.component
+                )))
             };
             if let Some(s) = input.filter(|s| s.matches(m.topic(), &msg.frame_id)) {
-                let u = value(s)?;
+                let u = value(s, input_messages)?;
+                input_messages += 1;
                 match pending_y.remove(&stamp) {
                     Some(y) => push(stamp, u, y),
                     None => {
@@ -152,7 +162,8 @@ pub fn welch_from_bag(
             }
             if output.matches(m.topic(), &msg.frame_id) {
                 seen_output = true;
-                let y = value(output)?;
+                let y = value(output, output_messages)?;
+                output_messages += 1;
                 match input {
                     None => push(stamp, 0.0, y),
                     Some(_) => match pending_u.remove(&stamp) {
@@ -223,8 +234,23 @@ pub fn welch_from_bag(
     if let Some(config) = &config {
         warnings.extend(uncovered_sweeps(config, samples as f64 / rate_hz));
     }
+    let spectra = welch.spectra(rate_hz);
+    let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+    if !(finite(&spectra.output_psd)
+        && finite(&spectra.coherence)
+        && spectra
+            .h1
+            .iter()
+            .all(|h| h.re.is_finite() && h.im.is_finite()))
+    {
+        // Every sample was bounded; a spectrum that is still not finite is a bug, never a result.
+        return Err(FftError::Signals(format!(
+            "the spectrum of {} is not finite although every sample is within ±{MAX_ANALYSABLE:e}",
+            output.topic
+        )));
+    }
     Ok(BagSpectra {
-        spectra: welch.spectra(rate_hz),
+        spectra,
         rate_hz,
         samples,
         irregular_steps: irregular,
