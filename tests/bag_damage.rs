@@ -443,3 +443,19 @@ fn force_replaces_only_a_bag() {
     let out = run(&bag);
     assert!(out.status.success(), "{}", text(&out));
 }
+
+/// One `.mcap` file alone (a bag whose metadata.yaml was lost, or one file of a split bag) is
+/// recovered into a whole bag: every message, and a metadata.yaml that lists its file.
+#[test]
+fn one_mcap_file_alone_is_recovered_into_a_whole_bag() {
+    let root = tempfile::tempdir().unwrap();
+    let (_, file, all) = fixture(root.path(), "lone", 0.5);
+    let out = root.path().join("whole");
+    let result = recover(&file, &out);
+    assert!(result.status.success(), "{}", text(&result));
+    let bag = Bag::open(&out).unwrap();
+    let info = bag.info.as_ref().expect("a metadata.yaml");
+    assert_eq!(info.relative_file_paths, vec!["whole_0.mcap".to_string()]);
+    assert_eq!(info.message_count, all.len() as u64);
+    assert_eq!(messages(&out, ReadMode::Strict), all);
+}
