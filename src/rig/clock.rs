@@ -92,10 +92,8 @@ pub fn prepare_for_deadlines(rt_priority: Option<i32>) -> bool {
     }
 }
 
-/// Moves the calling thread to SCHED_FIFO at `priority`, or with `None` back to the ordinary
-/// policy. Threads it starts meanwhile inherit the policy (glibc's default for `pthread_create`),
-/// which is how the threads a library starts for itself, such as DDS's event loops, can be made
-/// real-time without its help. Returns whether the change was permitted.
+/// Moves the calling thread to SCHED_FIFO at `priority`, or with `None` to the ordinary policy
+/// (threads it starts afterwards inherit it); returns whether the change was permitted.
 pub fn set_realtime(priority: Option<i32>) -> bool {
     let (policy, priority) = match priority {
         Some(p) => (libc::SCHED_FIFO, p),
