@@ -164,6 +164,11 @@ int subscribe(const Options& o, DomainParticipant* participant) {
     qos.durability().kind = VOLATILE_DURABILITY_QOS;
     if (o.keep_all) {
         qos.history().kind = KEEP_ALL_HISTORY_QOS;
+        // Keep-all means room for what waits for repair: with Fast DDS's default limit of 5 000
+        // samples (0.4 s of the node's stream) a reader that a busy machine held back rejected
+        // what arrived meanwhile, had it resent, and fell further behind.
+        qos.resource_limits().max_samples = 200000;
+        qos.resource_limits().max_samples_per_instance = 200000;
     } else {
         qos.history().kind = KEEP_LAST_HISTORY_QOS;
         qos.history().depth = o.depth;
