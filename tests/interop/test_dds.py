@@ -73,13 +73,18 @@ def take(reader) -> list:
     return [s for s in reader.take(N=10_000) if any(hasattr(s, f) for f in ("header", "clock", "node_entities_info_seq"))]
 
 
-def drain(reader, seconds: float = 3.0) -> list:
-    """What a keep-all reader still holds or receives over `seconds`, once its writer has ended."""
+def drain(reader, quiet: float = 3.0) -> list:
+    """What a keep-all reader still holds or receives once its writer has ended: everything until
+    nothing has come for `quiet` seconds, however far behind a busy machine left this process."""
     received = []
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
-        received.extend(take(reader))
-        time.sleep(0.05)
+    last = time.monotonic()
+    while time.monotonic() - last < quiet:
+        batch = take(reader)
+        if batch:
+            received.extend(batch)
+            last = time.monotonic()
+        else:
+            time.sleep(0.05)
     return received
 
 
@@ -130,8 +135,11 @@ def test_every_mount_force_arrives_at_4_khz_without_loss(reliability):
             f"{frame}: {sum(n for _, _, n in gaps)} lost (a gap is a lost sample): (index, stamp, lost) "
             f"{gaps[:5]}, first stamp {stamps[0]}; the node said: {out.strip()[-600:]}"
         )
-        # A 16 s run, less at most 6 s before the reader's first sample: at least 10 s at 4 kHz.
-        assert len(stamps) >= 40_000, f"{frame}: {len(stamps)} contiguous samples"
+        # To the node's last tick, however long discovery took on this machine, and over most of
+        # the run: the reader was created before the node.
+        n = figures(out)
+        assert stamps[-1] == n["last_stamp_ns"], f"{frame}: the last sample is not the node's last tick: {out}"
+        assert len(stamps) > n["ticks"] // 2, f"{frame}: {len(stamps)} contiguous samples of {n['ticks']} ticks"
     assert "0 dropped" in out and ", 0 undelivered" in out, out
 
 
