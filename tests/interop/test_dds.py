@@ -650,7 +650,9 @@ def test_load_cells_publish_measured_and_ideal_forces(tmp_path):
         ) + "simulation: {seed: 5}\n"
     )
     participant = DomainParticipant(domain)
-    qos = Qos(Policy.Reliability.BestEffort, Policy.History.KeepAll)
+    # Reliable and drained: how many samples a best-effort Python reader gets in a window is this
+    # machine's speed, not the node's.
+    qos = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.History.KeepAll)
     readers = {t: DataReader(participant, Topic(participant, f"rt/mount/{t}", WrenchStamped_), qos=qos)
                for t in ("force", "force_ideal")}
     bag = tmp_path / "bag"
@@ -659,6 +661,8 @@ def test_load_cells_publish_measured_and_ideal_forces(tmp_path):
         got = collect_all(readers, 2.0)
     finally:
         finish(node)
+    for name, reader in readers.items():
+        got[name].extend(drain(reader))
     # The low-pass starts settled at the static preload: no transient on the recording's first tick.
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
