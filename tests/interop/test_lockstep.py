@@ -88,7 +88,10 @@ def test_a_cyclone_controller_in_lockstep_gives_byte_identical_bags_and_exactly_
         controller = Proportional(domain, delay=2)
         bag = tmp_path / f"run{run}"
         started = time.monotonic()
-        node = lockstep_node(domain, 2, "--duration", "1", "--record", str(bag), "--json")
+        # A generous timeout: what is asserted is determinism, and a Python controller on a busy
+        # machine can stall past the default second without anything being wrong.
+        node = lockstep_node(domain, 2, "--duration", "1", "--record", str(bag), "--json",
+                             "--lockstep-timeout", "20")
         out, err = node.communicate(timeout=180)
         wall = time.monotonic() - started
         controller.stop()
@@ -112,7 +115,9 @@ def test_a_controller_that_falls_silent_stops_the_run_by_name_and_the_recording_
     domain = 43
     controller = Proportional(domain, delay=1, answers=500)
     bag = tmp_path / "silent"
-    node = lockstep_node(domain, 1, "--duration", "5", "--lockstep-timeout", "0.5", "--record", str(bag))
+    # 3 s: long enough that a busy machine's stall of the controller before its 500th answer is
+    # not taken for the silence that follows it.
+    node = lockstep_node(domain, 1, "--duration", "5", "--lockstep-timeout", "3", "--record", str(bag))
     out, err = node.communicate(timeout=120)
     controller.stop()
     assert node.returncode != 0, out
