@@ -341,9 +341,6 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
         let exists = matches!(&e, mountsim::ros::live::LiveError::Bag(BagError::Exists(_)));
         force_hint(e.into(), exists)
     })?;
-    if !r.acknowledged {
-        eprintln!("note: {UNACKNOWLEDGED}");
-    }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&r)?);
         if let Some(e) = r.recording_error {
@@ -403,6 +400,10 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
             r.lockstep_late,
             r.lockstep_replaced
         );
+    }
+    if !r.acknowledged {
+        // With the summary: what a reader of it needs to judge a subscriber's missing tail.
+        println!("note: {UNACKNOWLEDGED}");
     }
     print_motion(&r.motion);
     if let Some(n) = r.recorded {

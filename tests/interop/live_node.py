@@ -103,6 +103,8 @@ def figures(out: str) -> dict:
         "undelivered": number(r"(\d+) undelivered"),
         "publish_max_us": number(r"handed to DDS p99 \d+ µs, max (\d+) µs"),
         "lateness_max_us": number(r"lateness p50 .*?max (\d+) µs"),
+        # The node waits up to 2 s at the end for its reliable subscribers' acknowledgements.
+        "acknowledged": "not every reliable subscriber acknowledged" not in out,
     }
 
 

@@ -30,7 +30,7 @@ import time
 
 import pytest
 
-from live_node import figures, finish, floor_max_us, probe, require_private_network, result, start_floor, start_node
+from live_node import PERIOD_NS, figures, finish, floor_max_us, probe, require_private_network, result, start_floor, start_node
 
 require_private_network()
 
@@ -46,16 +46,17 @@ def received(r: dict) -> int:
 
 
 MOUNTS = {"mount_1", "mount_2", "mount_3"}
-PERIOD_NS = 1_000_000_000 // TICKS_PER_S
 
 
 def assert_received_everything(name: str, r: dict, node: dict, reading_by_ns: int) -> None:
     """`r` (a drained reader) holds every sample of every mount from one it had by
-    `reading_by_ns` (wall clock) to the node's last tick, each once, in order."""
+    `reading_by_ns` (wall clock) to the node's last tick, each once, in order. The node waits
+    2 s at the end for the last acknowledgements and says when one did not come: a reader that
+    this machine kept from running longer than that may lack the tail, and only then."""
     assert set(r["frames"]) == MOUNTS, f"{name}: {r}"
     for frame, f in r["frames"].items():
         assert f["missing"] == 0 and f["out_of_order"] == 0, f"{name} {frame} lost samples: {r}"
-        assert f["last_ns"] == node["last_stamp_ns"], (
+        assert f["last_ns"] == node["last_stamp_ns"] or not node["acknowledged"], (
             f"{name} {frame}: its last sample is stamped {f['last_ns']}, the node's last tick "
             f"{node['last_stamp_ns']} ({(node['last_stamp_ns'] - f['last_ns']) // PERIOD_NS} ticks later): {r}")
         assert f["count"] == (f["last_ns"] - f["first_ns"]) // PERIOD_NS + 1, f"{name} {frame}: {r}"
