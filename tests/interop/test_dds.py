@@ -390,6 +390,10 @@ def test_a_signal_during_a_live_recording_leaves_a_valid_bag(tmp_path, sig):
     assert count > 4 * 4000, count
 
 
+# Example controllers run SCHED_FIFO below the node's tick (50) and publisher (49).
+CONTROLLER_PRIORITY = "45"
+
+
 def stall_now_and_then(process: subprocess.Popen, times: int, stopped_s: float, every_s: float) -> threading.Thread:
     """Stops `process` for `stopped_s` every `every_s` (SIGSTOP, SIGCONT), as a host stalling the
     CPU it runs on does, or a user's Ctrl-Z and `fg`."""
@@ -423,7 +427,10 @@ def test_fxlms_live_removes_both_orders_of_a_runup_as_offline():
     node = start_node(domain, "b0", "--sim-time", "--excitation", runup, "--duration", "19",
                       "--rt-priority", "50")
     stalls = stall_now_and_then(node, times=16, stopped_s=0.06, every_s=1.0)
-    controller = subprocess.run([str(example), "--passes", "2", "--lead", "0.03", "--domain-id", str(domain)],
+    # The controller real-time too (below the node's tick and publisher), as on a rig that shares
+    # its machine: an ordinary one beside a busy loop answered late and removed 18.8 dB of order 12.
+    controller = subprocess.run(["chrt", "-f", CONTROLLER_PRIORITY, str(example), "--passes", "2", "--lead", "0.03",
+                                 "--domain-id", str(domain)],
                                 capture_output=True, text=True, timeout=90)
     stalls.join()
     out = finish(node)
@@ -737,10 +744,10 @@ def test_the_example_controller_removes_a_tonal_force():
     example = Path(mountsim()).parent / "examples" / "active_notch"
     assert example.exists(), f"{example}: build the examples (cargo build --examples)"
     tone = "[{component: torque.x, signal: {type: sine, frequency_hz: 300, amplitude: 10}}]"
-    node = start_node(domain, "b0", "--excitation", tone, "--duration", "12")
+    node = start_node(domain, "b0", "--excitation", tone, "--duration", "12", "--rt-priority", "50")
     controller = subprocess.run(
-        [str(example), "--mount", "mount_2", "--frequency", "300", "--off", "2", "--duration", "8",
-         "--domain-id", str(domain)],
+        ["chrt", "-f", CONTROLLER_PRIORITY, str(example), "--mount", "mount_2", "--frequency", "300", "--off",
+         "2", "--duration", "8", "--domain-id", str(domain)],
         capture_output=True, text=True, timeout=60,
     )
     out = finish(node)
