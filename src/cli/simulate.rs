@@ -403,7 +403,7 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
     }
     if !r.acknowledged {
         // With the summary: what a reader of it needs to judge a subscriber's missing tail.
-        println!("note: {UNACKNOWLEDGED}");
+        println!("note: {}", unacknowledged());
     }
     print_motion(&r.motion);
     if let Some(n) = r.recorded {
@@ -422,9 +422,13 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
 }
 
 /// What a node says when it ended before every reliable subscriber acknowledged its last samples.
-const UNACKNOWLEDGED: &str =
-    "not every reliable subscriber acknowledged the last samples within 2 s of the end (one \
-     that died without a goodbye never does; one still waiting for repair lost the end of the stream)";
+fn unacknowledged() -> String {
+    format!(
+        "not every reliable subscriber acknowledged the last samples within {} s of the end (one \
+         that died without a goodbye never does; one still waiting for repair lost the end of the stream)",
+        mountsim::ros::node::LINGER.as_secs_f64()
+    )
+}
 
 #[derive(Debug, clap::Subcommand)]
 pub enum BagCommand {
@@ -641,7 +645,7 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
     };
     let r = mountsim::ros::replay::replay(&options, &stop)?;
     if !r.acknowledged {
-        eprintln!("note: {UNACKNOWLEDGED}");
+        eprintln!("note: {}", unacknowledged());
     }
     println!(
         "replayed {} messages from {} ({} pass{}), last message {:.1} ms behind the recorded timing",

@@ -137,9 +137,9 @@ pub fn welch_from_bag(
             let value = |signal: &Signal, index: u64| {
                 let v = msg.wrench[signal.component.index()];
                 let why = if !v.is_finite() {
-                    "a spectrum of it would be meaningless"
+                    "a spectrum of it would be meaningless".to_string()
                 } else if v.abs() > MAX_ANALYSABLE {
-                    "beyond ±1e150, where its spectrum overflows"
+                    format!("beyond ±{MAX_ANALYSABLE:e}, where its spectrum overflows")
                 } else {
                     return Ok(v);
                 };
