@@ -206,13 +206,21 @@ pub fn topic_name(namespace: &str, topic: &str) -> Result<Name, LiveError> {
 /// Publishers: reliable (REP 2003: reliable and best-effort subscribers both match) and keep-last
 /// with a deep history. Keep-last means no reader can hold the writer back: with the patched
 /// rustdds (vendor/rustdds/UPSTREAM.md) a reader that falls more than the depth behind (slow, dead,
-/// or never acknowledging) loses its own oldest samples and nobody else's. The depth is what
-/// repair can use on a lossy link: 16384 is 1.4 s of `/mount/force` for three mounts at 4 kHz.
-/// The bounded wait applies only when the socket itself cannot drain (only the publisher thread
-/// waits, never the tick).
+/// or never acknowledging) loses its own oldest samples and nobody else's. The bounded wait
+/// applies only when the socket itself cannot drain (only the publisher thread waits, never the
+/// tick).
 pub fn publisher_qos() -> QosProfile {
     QosProfile::publisher_default()
         .reliability_reliable(WhenFull::Wait(Duration::from_millis(20)))
         .durability(Durability::Volatile)
-        .history(History::KeepLast { depth: 16384 })
+        .history(History::KeepLast {
+            depth: HISTORY_DEPTH,
+        })
 }
+
+/// Samples each publisher keeps for repair: how far behind a reliable reader may fall before it
+/// loses its own oldest samples. 65 536 is 5.5 s of `/mount/force` for three mounts at 4 kHz: a
+/// keep-all Cyclone DDS reader on a link dropping 10 % of packets was measured up to 2.3 s behind
+/// (it re-requests everything after 128 samples out of order), more than the 1.4 s that 16 384
+/// held.
+pub const HISTORY_DEPTH: usize = 65536;
