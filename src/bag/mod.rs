@@ -1,10 +1,12 @@
 //! Recordings as rosbag2 bags (MCAP storage), readable by `ros2 bag`, rosbags, the mcap tools and
-//! Foxglove: the writer, a streaming reader for any rosbag2 MCAP bag, crash recovery and `info`.
+//! Foxglove: the writer, a streaming reader for any rosbag2 bag (MCAP, or SQLite3 as Humble
+//! records by default), crash recovery and `info`.
 
 pub mod metadata;
 pub mod reader;
 pub mod recorder;
 pub mod recover;
+pub mod sqlite;
 pub mod summary;
 pub mod writer;
 
@@ -21,7 +23,7 @@ pub const RUN_METADATA: &str = "mountsim";
 pub enum BagError {
     #[error("{0}: already exists and is not empty, and replacing it was not asked for")]
     Exists(PathBuf),
-    #[error("{0}: does not look like a rosbag2 bag (no metadata.yaml or .mcap files only)")]
+    #[error("{0}: does not look like a rosbag2 bag (no metadata.yaml, no .mcap or .db3 file)")]
     NotABag(PathBuf),
     #[error("{path}: only a rosbag2 bag is replaced, and {why}; nothing was deleted")]
     NotReplaceable { path: PathBuf, why: String },

@@ -1,6 +1,7 @@
-//! Reading any rosbag2 MCAP bag as a stream: a bag directory (its metadata.yaml lists the files; a
-//! directory without one is scanned for `.mcap` files) or a single `.mcap` file. Records are read
-//! one at a time, so memory stays flat however long the bag.
+//! Reading any rosbag2 bag as a stream: a bag directory (its metadata.yaml lists the files; a
+//! directory without one is scanned for `.mcap` and `.db3` files) or a single file. Records are
+//! read one at a time, so memory stays flat however long the bag. MCAP files are read here;
+//! SQLite3 ones (Humble's default storage) by [`super::sqlite`], recognised by their first bytes.
 //!
 //! Every check MCAP provides is made: the magic at both ends, each chunk's CRC and uncompressed
 //! size, the data section's CRC and the summary's CRC. [`ReadMode::Strict`] fails on the first
@@ -92,11 +93,16 @@ pub struct Damage {
 
 impl std::fmt::Display for Damage {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "offset {} ({} bytes): {}",
-            self.offset, self.bytes, self.what
-        )?;
+        if self.offset == 0 && self.bytes == 0 {
+            // Not located by offset (an SQLite3 bag's rows say where they are themselves).
+            write!(f, "{}", self.what)?;
+        } else {
+            write!(
+                f,
+                "offset {} ({} bytes): {}",
+                self.offset, self.bytes, self.what
+            )?;
+        }
         if let Some((a, b)) = self.log_times {
             write!(f, "; messages logged {a}..={b} ns lost")?;
         }
@@ -159,7 +165,7 @@ impl Bag {
             let info = read_metadata_yaml(&metadata)?;
             if info.relative_file_paths.is_empty() {
                 // Reading nothing would report an empty bag where a recording may well be.
-                let found = mcap_files_in(path).map_err(io)?;
+                let found = storage_files_in(path).map_err(io)?;
                 if !found.is_empty() {
                     let names: Vec<String> = found
                         .iter()
@@ -192,7 +198,7 @@ impl Bag {
                 info: Some(info),
             });
         }
-        let files = mcap_files_in(path).map_err(io)?;
+        let files = storage_files_in(path).map_err(io)?;
         if files.is_empty() {
             return Err(BagError::NotABag(path.to_path_buf()));
         }
@@ -234,11 +240,11 @@ impl Bag {
     }
 }
 
-/// The `.mcap` files directly inside `dir`, sorted by name.
-pub(crate) fn mcap_files_in(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
+/// The storage files (`.mcap`, `.db3`) directly inside `dir`, sorted by name.
+pub(crate) fn storage_files_in(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)?
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.is_file() && p.extension().is_some_and(|e| e == "mcap"))
+        .filter(|p| p.is_file() && p.extension().is_some_and(|e| e == "mcap" || e == "db3"))
         .collect();
     files.sort();
     Ok(files)
@@ -486,8 +492,21 @@ fn split_records(mut bytes: &[u8]) -> impl Iterator<Item = Result<(u8, &[u8]), S
     })
 }
 
-/// Reads one MCAP file from start to end, checking everything MCAP lets a reader check.
+/// Reads one storage file from start to end: an SQLite3 database (by its first bytes) through
+/// [`super::sqlite`], anything else as MCAP.
 pub fn read_file(
+    path: &Path,
+    mode: ReadMode,
+    visit: &mut dyn FnMut(MessageRef<'_>) -> Result<(), BagError>,
+) -> Result<FileSummary, BagError> {
+    if super::sqlite::is_sqlite(path).map_err(|e| BagError::io(path, e))? {
+        return super::sqlite::read_file(path, mode, visit);
+    }
+    read_mcap_file(path, mode, visit)
+}
+
+/// Reads one MCAP file from start to end, checking everything MCAP lets a reader check.
+fn read_mcap_file(
     path: &Path,
     mode: ReadMode,
     visit: &mut dyn FnMut(MessageRef<'_>) -> Result<(), BagError>,

@@ -14,7 +14,9 @@ use std::io::{BufWriter, Read};
 use std::path::{Path, PathBuf};
 
 use super::metadata::{BagInfo, FileInfo, TopicCount, TopicMetadata};
-use super::reader::{mcap_files_in, read_file, read_metadata_yaml, Damage, MessageRef, ReadMode};
+use super::reader::{
+    read_file, read_metadata_yaml, storage_files_in, Damage, MessageRef, ReadMode,
+};
 use super::writer::{bag_name, file_name_for, write_metadata_yaml, write_options};
 use super::BagError;
 
@@ -89,9 +91,11 @@ fn source_files(input: &Path) -> Result<Sources, BagError> {
     if let Ok(info) = listed {
         for name in &info.relative_file_paths {
             let path = input.join(Path::new(name).file_name().unwrap_or_default());
-            let not_read = match is_mcap(&path) {
+            let not_read = match is_storage_file(&path) {
                 Ok(true) => None,
-                Ok(false) => Some("not an MCAP file (no .mcap name, no MCAP magic)".to_string()),
+                Ok(false) => Some(
+                    "neither MCAP nor SQLite3 (no .mcap name, no MCAP or SQLite magic)".to_string(),
+                ),
                 Err(e) => Some(format!("cannot be read: {e}")),
             };
             if !files.iter().any(|(p, _)| *p == path) {
@@ -99,7 +103,7 @@ fn source_files(input: &Path) -> Result<Sources, BagError> {
             }
         }
     }
-    for path in mcap_files_in(input).map_err(|e| BagError::io(input, e))? {
+    for path in storage_files_in(input).map_err(|e| BagError::io(input, e))? {
         if !files.iter().any(|(p, _)| *p == path) {
             files.push((path, None));
         }
@@ -110,11 +114,11 @@ fn source_files(input: &Path) -> Result<Sources, BagError> {
     Ok((files, metadata_not_used))
 }
 
-/// A regular file named `.mcap`, or one that starts with the MCAP magic; an error for anything
-/// but a regular file.
-fn is_mcap(path: &Path) -> std::io::Result<bool> {
+/// A regular file named `.mcap`, or one that starts with the MCAP or the SQLite magic; an error
+/// for anything but a regular file.
+fn is_storage_file(path: &Path) -> std::io::Result<bool> {
     let (mut file, _) = crate::file::open_regular(path)?;
-    if path.extension().is_some_and(|e| e == "mcap") {
+    if path.extension().is_some_and(|e| e == "mcap") || super::sqlite::is_sqlite(path)? {
         return Ok(true);
     }
     let mut magic = [0u8; 8];

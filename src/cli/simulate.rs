@@ -477,22 +477,25 @@ pub fn bag(command: &BagCommand) -> anyhow::Result<()> {
                     None if file.complete => String::new(),
                     None => " (the file has no summary: it was not finished)".to_string(),
                 };
+                let chunks = if file.chunks > 0 {
+                    format!(" in {} chunks", file.chunks)
+                } else {
+                    String::new()
+                };
                 println!(
-                    "{source}: kept {} messages in {} chunks{expected}{}",
+                    "{source}: kept {} messages{chunks}{expected}{}",
                     file.messages,
-                    file.chunks,
                     file.output
                         .as_ref()
                         .map(|o| format!(" -> {o}"))
                         .unwrap_or_default()
                 );
                 for damage in &file.damage {
-                    let verb = if damage.bytes > 0 {
-                        "dropped"
-                    } else {
-                        "noticed"
-                    };
-                    println!("  {verb} at {damage}");
+                    match (damage.offset, damage.bytes) {
+                        (0, 0) => println!("  noticed: {damage}"),
+                        (_, 0) => println!("  noticed at {damage}"),
+                        _ => println!("  dropped at {damage}"),
+                    }
                 }
                 if file.orphaned_messages > 0 {
                     println!(

@@ -183,10 +183,11 @@ def test_mountsim_reads_back_what_the_readers_read(bags):
 TONE_HZ = 437.0
 
 
-def write_foreign_bag(path: Path, seconds: float = 2.0, gap_s: float = 0.0) -> list:
+def write_foreign_bag(path: Path, seconds: float = 2.0, gap_s: float = 0.0, sqlite3: bool = False) -> list:
     """A bag written by rosbags' rosbag2 writer (MCAP storage, metadata version 9, as Jazzy's
-    `ros2 bag record` writes), on a topic and frame of its own: a 4 kHz load cell with a tone,
-    paused for `gap_s` halfway. Returns the (stamp, frame, force z) it wrote."""
+    `ros2 bag record` writes, or SQLite3 storage, Humble's default), on a topic and frame of its
+    own: a 4 kHz load cell with a tone, paused for `gap_s` halfway. Returns the (stamp, frame,
+    force z) it wrote."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     store = get_typestore(Stores.ROS2_JAZZY)
@@ -194,7 +195,8 @@ def write_foreign_bag(path: Path, seconds: float = 2.0, gap_s: float = 0.0) -> l
     H, T, V = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"], store.types["geometry_msgs/msg/Vector3"]
     Wr = store.types["geometry_msgs/msg/Wrench"]
     written = []
-    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+    storage = StoragePlugin.SQLITE3 if sqlite3 else StoragePlugin.MCAP
+    with Writer(path, version=9, storage_plugin=storage) as writer:
         connection = writer.add_connection("/rig/load_cell", W.__msgtype__, typestore=store)
         start = 1_765_000_000_000_000_000
         count = int(seconds * 4000)

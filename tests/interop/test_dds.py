@@ -781,10 +781,12 @@ def replay_foreign_bag(bag: Path, domain: int, **bag_options):
     return written, reader, player
 
 
-def test_replay_of_a_bag_another_writer_recorded(tmp_path):
-    """`mountsim replay` of a rosbag2 MCAP bag written by rosbags (metadata version 9, as Jazzy's
-    `ros2 bag record`), on a topic of its own: Cyclone receives every message with its stamp."""
-    written, reader, player = replay_foreign_bag(tmp_path / "foreign", 27, seconds=1.0)
+@pytest.mark.parametrize("sqlite3", [False, True], ids=["mcap", "sqlite3"])
+def test_replay_of_a_bag_another_writer_recorded(tmp_path, sqlite3):
+    """`mountsim replay` of a rosbag2 bag written by rosbags (metadata version 9, as Jazzy's
+    `ros2 bag record`; MCAP, or SQLite3 as Humble records by default), on a topic of its own:
+    Cyclone receives every message with its stamp."""
+    written, reader, player = replay_foreign_bag(tmp_path / "foreign", 27, seconds=1.0, sqlite3=sqlite3)
     received = collect(reader, 2.0)
     finish(player)
     deadline = time.monotonic() + 5
