@@ -6,6 +6,7 @@ pub mod metadata;
 pub mod reader;
 pub mod recorder;
 pub mod recover;
+pub mod reserve;
 pub mod sqlite;
 pub mod summary;
 pub mod writer;
@@ -51,6 +52,26 @@ pub enum BagError {
         #[source]
         source: crate::msg::CdrError,
     },
+    /// The file system refused the space a bag needs to be closed: it takes no more messages.
+    #[error("{path}: the file system has no more space for it ({why})")]
+    DiskFull { path: PathBuf, why: String },
+    /// A recording that failed was closed at its last complete message: readable, shorter.
+    #[error(
+        "{dir}: the recording ended early: {cause}; the bag was closed there and is readable, \
+         with {messages} messages over {seconds:.3} s"
+    )]
+    EndedEarly {
+        dir: PathBuf,
+        cause: String,
+        messages: u64,
+        seconds: f64,
+    },
+    /// A recording that failed and could not be closed.
+    #[error(
+        "{dir}: the recording failed: {cause}; the bag could not be closed: `mountsim bag \
+         recover {dir}` rebuilds it from every complete chunk"
+    )]
+    Unfinished { dir: PathBuf, cause: String },
     /// A visitor of [`Bag::for_each_message`] ended the pass early on purpose (a stop request);
     /// not a failure of the bag.
     #[error("stopped before the end of the bag")]

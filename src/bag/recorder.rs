@@ -75,8 +75,10 @@ impl Recorder {
         })
     }
 
-    /// Writes one tick's messages.
+    /// Writes one tick's messages: all of them, or none once the disk is full (so that a bag
+    /// ended early still holds whole ticks).
     pub fn record(&mut self, stamp_ns: u64, sample: &Sample) -> Result<(), BagError> {
+        self.writer.ensure_space()?;
         for (name, wrench) in self.mount_names.iter().zip(&sample.mounts) {
             self.writer
                 .write_wrench(self.mount_topic, stamp_ns, name, wrench)?;
@@ -102,6 +104,30 @@ impl Recorder {
 
     pub fn finish(self) -> Result<crate::bag::metadata::BagInfo, BagError> {
         self.writer.finish()
+    }
+
+    /// Ends the recording after `cause` made a write fail: a bag whose reserve ran out (a full
+    /// disk) is closed at its last message and stays readable; any other failure leaves it
+    /// unfinished, and the error says how to rebuild it.
+    pub fn end_early(self, cause: BagError) -> BagError {
+        let dir = self.writer.dir().to_path_buf();
+        let clean = matches!(cause, BagError::DiskFull { .. });
+        let cause = cause.to_string();
+        if !clean {
+            return BagError::Unfinished { dir, cause };
+        }
+        match self.writer.finish() {
+            Ok(info) => BagError::EndedEarly {
+                dir,
+                cause,
+                messages: info.message_count,
+                seconds: info.duration.nanoseconds as f64 * 1e-9,
+            },
+            Err(e) => BagError::Unfinished {
+                dir,
+                cause: format!("{cause}, and closing it failed: {e}"),
+            },
+        }
     }
 }
 
@@ -184,16 +210,24 @@ impl RecorderThread {
             .spawn(move || {
                 for mut block in from_ticks {
                     for (stamp, sample) in block.stamps.iter().zip(&block.samples).take(block.len) {
-                        recorder.record(*stamp, sample)?;
+                        if let Err(e) = recorder.record(*stamp, sample) {
+                            return Err(recorder.end_early(e));
+                        }
                     }
                     block.len = 0;
                     // The stepping side may be gone already (it stopped): then the block is dropped.
                     let _ = to_free.send(block);
                 }
                 for (name, entries) in closing_records.try_iter() {
-                    recorder.writer.add_metadata(&name, entries)?;
+                    if let Err(e) = recorder.writer.add_metadata(&name, entries) {
+                        return Err(recorder.end_early(e));
+                    }
                 }
-                recorder.finish()
+                let dir = recorder.writer.dir().to_path_buf();
+                recorder.finish().map_err(|e| BagError::Unfinished {
+                    dir,
+                    cause: e.to_string(),
+                })
             })
             .ok();
         RecorderThread {

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 
 use super::metadata::{BagInfo, TopicCount, TopicMetadata, OFFERED_QOS};
 use super::reader::read_metadata_yaml;
+use super::reserve::{Reserve, ReservedFile};
 use super::BagError;
 use crate::excitation::Wrench;
 use crate::msg::schema::{ros2msg, WRENCH_STAMPED};
@@ -31,7 +32,9 @@ struct Topic {
 pub struct BagWriter {
     dir: PathBuf,
     file_name: String,
-    mcap: Option<mcap::Writer<BufWriter<File>>>,
+    mcap: Option<mcap::Writer<BufWriter<ReservedFile>>>,
+    /// Low when the file system refused more space: the bag must be closed now.
+    reserve: std::sync::Arc<Reserve>,
     schema: u16,
     topics: Vec<Topic>,
     bounds: Option<(u64, u64)>,
@@ -135,6 +138,12 @@ impl BagWriter {
         let file_name = file_name_for(dir);
         let path = dir.join(&file_name);
         let file = File::create(&path).map_err(|e| BagError::io(&path, e))?;
+        let file = ReservedFile::new(file);
+        let reserve = file.reserve();
+        // metadata.yaml's space too, so that closing on a full disk can write it.
+        let tmp = metadata_tmp(dir);
+        let placeholder = File::create(&tmp).map_err(|e| BagError::io(&tmp, e))?;
+        let _ = super::reserve::allocate(&placeholder, 0, METADATA_RESERVE);
         let mut mcap = write_options()
             .create(BufWriter::with_capacity(1 << 16, file))
             .map_err(|e| BagError::mcap(&path, e))?;
@@ -146,6 +155,7 @@ impl BagWriter {
             dir: dir.to_path_buf(),
             file_name,
             mcap: Some(mcap),
+            reserve,
             schema,
             topics: Vec::new(),
             bounds: None,
@@ -157,7 +167,12 @@ impl BagWriter {
         self.dir.join(&self.file_name)
     }
 
-    fn writer(&mut self) -> Result<&mut mcap::Writer<BufWriter<File>>, BagError> {
+    /// The bag's folder.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    fn writer(&mut self) -> Result<&mut mcap::Writer<BufWriter<ReservedFile>>, BagError> {
         let path = self.path();
         self.mcap.as_mut().ok_or(BagError::Closed(path))
     }
@@ -232,6 +247,18 @@ impl BagWriter {
         Ok(())
     }
 
+    /// An error once the file system refused the space that closing the bag needs: write no
+    /// more then (the space still reserved holds what is written) and finish the bag.
+    pub fn ensure_space(&self) -> Result<(), BagError> {
+        if self.reserve.is_low() {
+            return Err(BagError::DiskFull {
+                path: self.path(),
+                why: self.reserve.why().to_string(),
+            });
+        }
+        Ok(())
+    }
+
     /// Messages written so far.
     pub fn message_count(&self) -> u64 {
         self.topics.iter().map(|t| t.count).sum()
@@ -247,7 +274,9 @@ impl BagWriter {
         mcap.finish().map_err(|e| BagError::mcap(&path, e))?;
         let mut inner = mcap.into_inner();
         std::io::Write::flush(&mut inner).map_err(|e| BagError::io(&path, e))?;
+        inner.get_mut().release();
         inner
+            .get_ref()
             .get_ref()
             .sync_all()
             .map_err(|e| BagError::io(&path, e))?;
@@ -271,10 +300,31 @@ impl BagWriter {
     }
 }
 
-/// Writes DIR/metadata.yaml atomically (temporary file, then rename).
+/// Space reserved for metadata.yaml when a recording starts, bytes (one with a hundred topics
+/// is about 50 KB).
+const METADATA_RESERVE: u64 = 64 << 10;
+
+/// Where metadata.yaml is written before it is renamed into place.
+fn metadata_tmp(dir: &Path) -> PathBuf {
+    dir.join(".metadata.yaml.tmp")
+}
+
+/// Writes DIR/metadata.yaml atomically (temporary file, then rename). The temporary file is
+/// written over in place, not recreated: a recording reserved its space when it started.
 pub fn write_metadata_yaml(dir: &Path, info: &BagInfo) -> Result<(), BagError> {
     let path = dir.join("metadata.yaml");
-    let tmp = dir.join(".metadata.yaml.tmp");
-    fs::write(&tmp, info.to_yaml()).map_err(|e| BagError::io(&tmp, e))?;
+    let tmp = metadata_tmp(dir);
+    let text = info.to_yaml();
+    let write = || -> std::io::Result<()> {
+        let mut file = fs::OpenOptions::new()
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&tmp)?;
+        std::io::Write::write_all(&mut file, text.as_bytes())?;
+        file.set_len(text.len() as u64)?;
+        file.sync_all()
+    };
+    write().map_err(|e| BagError::io(&tmp, e))?;
     fs::rename(&tmp, &path).map_err(|e| BagError::io(&path, e))
 }

@@ -817,14 +817,17 @@ def test_a_replay_paused_by_a_day_long_gap_ends_at_once_on_ctrl_c(tmp_path):
 
 
 def test_a_full_disk_stops_the_recording_not_the_node(tmp_path):
-    """The recording goes to a 1 MiB tmpfs, full after about a second: the node reports the
-    recording's failure and keeps publishing every tick; what reached the disk is recoverable.
-    A run of known length that cannot fit is refused before it starts; one without a duration
-    (stopped by Ctrl-C) cannot be estimated, and that is the case a full disk meets."""
+    """The recording goes to a 4 MiB tmpfs, full after about two seconds: the node says the
+    recording ended, closes the bag in the space it reserved (whole ticks that rosbags reads as
+    they are) and keeps publishing every tick. A run of known length that cannot fit is refused
+    before it starts; one without a duration (stopped by Ctrl-C) cannot be estimated, and that is
+    the case a full disk meets."""
+    from test_full_disk import assert_readable_whole_ticks
+
     domain = 29
     small = tmp_path / "small"
     small.mkdir()
-    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(small)], check=True)
+    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(small)], check=True)
     try:
         refused = subprocess.run([mountsim(), "run", "b0", "--duration", "7", "--record", str(small / "bag"),
                                   "--domain-id", str(domain)], capture_output=True, text=True, timeout=60)
@@ -842,23 +845,12 @@ def test_a_full_disk_stops_the_recording_not_the_node(tmp_path):
         node.send_signal(signal.SIGINT)
         out, err = node.communicate(timeout=60)
         assert node.returncode != 0, "a failed recording is an error"
-        assert "recording stopped" in err and "No space left" in err, err
+        assert "recording stopped" in err and "No space left" in err and "ended early" in err, err
         ticks = figures(out)["ticks"]
         assert ticks > 20_000 and "0 dropped" in out, out
         stamps = sorted(stamp(m) for m in received)
         assert {b - a for a, b in zip(stamps, stamps[1:])} == {PERIOD_NS}, "publishing went on without a gap"
-        kept = tmp_path / "kept"
-        kept.mkdir()
-        for f in (small / "bag").iterdir():
-            (kept / f.name).write_bytes(f.read_bytes())
+        recorded = assert_readable_whole_ticks(small / "bag", 5, err)
+        assert 2000 < recorded < ticks, (recorded, ticks)
     finally:
         subprocess.run(["umount", str(small)], check=True)
-    recovered = tmp_path / "recovered"
-    subprocess.run([mountsim(), "bag", "recover", str(kept), "--out", str(recovered)], check=True,
-                   capture_output=True)
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
-
-    with AnyReader([recovered], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as bag:
-        count = sum(1 for _ in bag.messages())
-    assert count > 4000, count
