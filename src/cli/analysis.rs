@@ -60,8 +60,40 @@ pub fn check(config: &Config) -> anyhow::Result<()> {
             load.force[2]
         );
     }
+    print_fits(config);
     println!();
     print_modes(&linear)
+}
+
+/// The fit of every bushing DOF that is not viscous.
+fn print_fits(config: &Config) {
+    let fits = mountsim::model::viscoelastic::fits(config);
+    if fits.is_empty() {
+        return;
+    }
+    println!(
+        "\n{:<24} {:>3} {:>9} {:>13} {:>9} {:>12} {:>16}",
+        "rubber bushing",
+        "dof",
+        "source",
+        "band (Hz)",
+        "branches",
+        "storage err",
+        "loss-factor err"
+    );
+    for f in &fits {
+        println!(
+            "{:<24} {:>3} {:>9} {:>6}–{:<6} {:>9} {:>11.3}% {:>15.2}%",
+            f.bushing,
+            f.dof.name(),
+            if f.measured { "measured" } else { "η" },
+            f.band[0],
+            f.band[1],
+            f.fit.branches.len(),
+            100.0 * f.quality.storage_error,
+            100.0 * f.quality.loss_factor_error
+        );
+    }
 }
 
 fn print_modes(linear: &LinearModel) -> anyhow::Result<()> {

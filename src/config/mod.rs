@@ -226,17 +226,91 @@ pub struct ForceTorque<T> {
 }
 
 /// A 6-DOF linear visco-elastic element, diagonal in the mount frame.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Bushing {
-    /// Translational N/m (`x y z`) and rotational N·m/rad (`rx ry rz`).
+    /// Translational N/m (`x y z`) and rotational N·m/rad (`rx ry rz`); with `hysteresis`, the
+    /// storage stiffness at its `reference_hz`.
     pub stiffness: Axes6,
     /// Translational N·s/m and rotational N·m·s/rad; zero when omitted.
     #[serde(default)]
     pub damping: Axes6,
-    /// Structural loss factor η for frequency-domain work: k̃ = k(1 + iη).
+    /// Structural loss factor η for frequency-domain work: k̃ = k(1 + iη); with `hysteresis`,
+    /// the loss factor it holds over its band.
     #[serde(default)]
     pub loss_factor: f64,
+    /// The loss factor as a causal, passive model (a Prony fit, see [`crate::model::viscoelastic`])
+    /// instead of viscous `damping`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hysteresis: Option<Hysteresis>,
+    /// Measured dynamic stiffness of the DOFs it lists (storage and loss factor against
+    /// frequency), fitted the same way; the other DOFs as `damping` or `hysteresis` say.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub dynamic_stiffness: std::collections::BTreeMap<Dof, StiffnessTable>,
+}
+
+/// Where a bushing's loss factor is held in the time domain.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Hysteresis {
+    /// Hz, low < high.
+    pub band_hz: [f64; 2],
+    /// Where the storage stiffness equals `stiffness`, Hz, inside the band; default: the band's
+    /// geometric mean.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reference_hz: Option<f64>,
+}
+
+impl Hysteresis {
+    pub fn reference(&self) -> f64 {
+        self.reference_hz
+            .unwrap_or_else(|| (self.band_hz[0] * self.band_hz[1]).sqrt())
+    }
+}
+
+/// A measured dynamic stiffness: rows of (frequency Hz, storage N/m or N·m/rad, loss factor),
+/// given inline (`table`) or as a CSV file (`file`, columns `frequency_hz,storage,loss_factor`,
+/// relative to the configuration's folder), which loading reads into `table`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StiffnessTable {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub file: Option<String>,
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub table: Vec<[f64; 3]>,
+}
+
+impl Bushing {
+    /// Each DOF's dynamic-stiffness target and fit band, where it is not viscous.
+    pub fn viscoelastic_targets(
+        &self,
+    ) -> [Option<(crate::model::viscoelastic::Target, [f64; 2])>; 6] {
+        use crate::model::viscoelastic::Target;
+        let stiffness = self.stiffness.to_array();
+        std::array::from_fn(|i| {
+            let dof = Dof::ALL[i];
+            if let Some(t) = self.dynamic_stiffness.get(&dof) {
+                let (first, last) = (t.table.first()?, t.table.last()?);
+                return Some((Target::Table(t.table.clone()), [first[0], last[0]]));
+            }
+            let h = self.hysteresis?;
+            (stiffness[i] > 0.0).then(|| {
+                (
+                    Target::ConstantQ {
+                        stiffness: stiffness[i],
+                        loss_factor: self.loss_factor,
+                        reference_hz: h.reference(),
+                    },
+                    h.band_hz,
+                )
+            })
+        })
+    }
+
+    /// Whether any DOF is not viscous.
+    pub fn is_viscoelastic(&self) -> bool {
+        self.hysteresis.is_some() || !self.dynamic_stiffness.is_empty()
+    }
 }
 
 /// Six per-axis values: three translations then three rotations, in the mount frame.
@@ -648,12 +722,21 @@ impl Config {
     /// every error. Whether the model the fields describe can be solved (nothing left free to
     /// move at 0 Hz) is the model's check: [`crate::linear::LinearModel::solvable`].
     pub fn from_yaml_str(text: &str, origin: &str) -> Result<Config, ConfigError> {
-        let config: Config = yaml::from_str(text).map_err(|e| ConfigError::Parse {
+        Config::parse(text, origin, Path::new("."))
+    }
+
+    /// Parses, reads the `dynamic_stiffness` files (relative to `folder`) into their tables,
+    /// and validates.
+    fn parse(text: &str, origin: &str, folder: &Path) -> Result<Config, ConfigError> {
+        let mut config: Config = yaml::from_str(text).map_err(|e| ConfigError::Parse {
             origin: origin.to_string(),
             field: e.path,
             message: e.message,
         })?;
-        let errors = validate::validate(&config);
+        let mut errors = validate::read_stiffness_tables(&mut config, folder);
+        if errors.is_empty() {
+            errors = validate::validate(&config);
+        }
         if errors.is_empty() {
             Ok(config)
         } else {
@@ -671,7 +754,8 @@ impl Config {
             origin: origin.clone(),
             source: std::io::Error::other(message),
         })?;
-        Config::from_yaml_str(&text, &origin)
+        let folder = path.parent().filter(|p| !p.as_os_str().is_empty());
+        Config::parse(&text, &origin, folder.unwrap_or(Path::new(".")))
     }
 
     /// A file path, or the name of a built-in model (`a0` … `c1`).

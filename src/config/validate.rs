@@ -211,12 +211,80 @@ impl Checker {
                 ),
             );
         }
+        self.viscoelastic(field, bushing);
         let translational = bushing.stiffness.x + bushing.stiffness.y + bushing.stiffness.z;
         if translational.is_finite() && translational <= 0.0 {
             self.fail(
                 format!("{field}.stiffness"),
                 "a bushing needs translational stiffness in at least one axis",
             );
+        }
+    }
+
+    /// `hysteresis` and `dynamic_stiffness`: bands, tables, and that viscous damping is not
+    /// given beside hysteresis.
+    fn viscoelastic(&mut self, field: &str, bushing: &Bushing) {
+        if let Some(h) = &bushing.hysteresis {
+            if bushing.damping.to_array().iter().any(|c| *c != 0.0) {
+                self.fail(
+                    format!("{field}.damping"),
+                    format!(
+                        "`{field}.damping` and `{field}.hysteresis` exclude each other: \
+                         hysteresis is the damping (from `loss_factor`)"
+                    ),
+                );
+            }
+            let band = format!("{field}.hysteresis.band_hz");
+            let [lo, hi] = h.band_hz;
+            if self.finite(&band, lo) && self.finite(&band, hi) && !(lo > 0.0 && lo < hi) {
+                self.fail(&band, format!("needs 0 < low < high, got [{lo}, {hi}]"));
+            } else if let Some(r) = h.reference_hz {
+                let reference = format!("{field}.hysteresis.reference_hz");
+                if self.finite(&reference, r) && !(lo..=hi).contains(&r) {
+                    self.fail(
+                        reference,
+                        format!("must lie inside band_hz [{lo}, {hi}], got {r}"),
+                    );
+                }
+            }
+            if bushing.loss_factor <= 0.0 {
+                self.fail(
+                    format!("{field}.loss_factor"),
+                    "hysteresis holds this loss factor over its band: it must be positive",
+                );
+            }
+        }
+        for (dof, table) in &bushing.dynamic_stiffness {
+            let at = format!("{field}.dynamic_stiffness.{dof}");
+            if table.table.len() < 2 {
+                self.fail(
+                    &at,
+                    "needs at least two rows (frequency_hz, storage, loss_factor)",
+                );
+            }
+            let mut previous = 0.0;
+            for (i, [f, storage, eta]) in table.table.iter().copied().enumerate() {
+                let row = format!("{at}.table[{i}]");
+                if !(f.is_finite() && storage.is_finite() && eta.is_finite()) {
+                    self.fail(
+                        &row,
+                        format!("must be finite numbers, got [{f}, {storage}, {eta}]"),
+                    );
+                } else if f <= previous {
+                    self.fail(
+                        &row,
+                        format!("frequencies must be positive and increasing: {f} Hz after {previous} Hz"),
+                    );
+                } else if storage <= 0.0 {
+                    self.fail(
+                        &row,
+                        format!("storage stiffness must be positive, got {storage}"),
+                    );
+                } else if !(0.0..=2.0).contains(&eta) {
+                    self.fail(&row, format!("loss factor must lie in [0, 2], got {eta}"));
+                }
+                previous = if f.is_finite() { f } else { previous };
+            }
         }
     }
 
@@ -312,6 +380,73 @@ const MAX_GRAVITY: f64 = 1e4;
 pub const MAX_MOUNTS: usize = 200;
 
 /// Every problem found; empty when the configuration is usable.
+/// Reads each `dynamic_stiffness` entry given as a `file` (relative to `folder`) into its
+/// `table`; each problem names the field, or the file and its row.
+pub(super) fn read_stiffness_tables(
+    config: &mut Config,
+    folder: &std::path::Path,
+) -> Vec<FieldError> {
+    let mut errors = Vec::new();
+    for (m, mount) in config.mounts.iter_mut().enumerate() {
+        for (side, bushing) in [
+            ("base_bushing", &mut mount.base_bushing),
+            ("unit_bushing", &mut mount.unit_bushing),
+        ] {
+            for (dof, table) in bushing.dynamic_stiffness.iter_mut() {
+                let field = format!("mounts[{m}].{side}.dynamic_stiffness.{dof}");
+                match (&table.file, table.table.is_empty()) {
+                    (Some(_), false) => errors.push(FieldError {
+                        field,
+                        reason: "give `file` or `table`, not both".into(),
+                    }),
+                    (None, true) => errors.push(FieldError {
+                        field,
+                        reason: "needs `file` (a CSV) or `table` (rows of frequency_hz, storage, \
+                                 loss_factor)"
+                            .into(),
+                    }),
+                    (Some(file), true) => match read_stiffness_csv(&folder.join(file)) {
+                        Ok(rows) => table.table = rows,
+                        Err(reason) => errors.push(FieldError {
+                            field: format!("{field}.file"),
+                            reason,
+                        }),
+                    },
+                    (None, false) => {}
+                }
+            }
+        }
+    }
+    errors
+}
+
+/// The rows of a `frequency_hz,storage,loss_factor` CSV (a header line is optional).
+fn read_stiffness_csv(path: &std::path::Path) -> Result<Vec<[f64; 3]>, String> {
+    let text = super::read_text_file(path, super::yaml::MAX_BYTES)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut rows = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+        let numbers: Result<Vec<f64>, _> = cells.iter().map(|c| c.parse::<f64>()).collect();
+        match numbers {
+            Ok(v) if v.len() == 3 => rows.push([v[0], v[1], v[2]]),
+            Err(_) if rows.is_empty() && n == 0 => continue, // the header
+            _ => {
+                return Err(format!(
+                    "{} line {}: expected three numbers `frequency_hz,storage,loss_factor`, got `{line}`",
+                    path.display(),
+                    n + 1
+                ))
+            }
+        }
+    }
+    Ok(rows)
+}
+
 pub(super) fn validate(config: &Config) -> Vec<FieldError> {
     let mut check = Checker { errors: Vec::new() };
     if config.mounts.len() > MAX_MOUNTS {

@@ -17,6 +17,9 @@ pub enum Damping {
     Structural,
     /// Per-element viscous damping: k + iωc (what the time-domain engines use).
     Viscous,
+    /// The configuration's own model: viscous where a bushing is, and each fitted dynamic
+    /// stiffness (`hysteresis`, `dynamic_stiffness`) where it has one.
+    Model,
 }
 
 /// A complex frequency response on a grid.
@@ -51,6 +54,8 @@ struct SensorRow {
     stiffness: RowDVector<f64>,
     damping: RowDVector<f64>,
     loss_factor: f64,
+    element: usize,
+    shift: nalgebra::Matrix6<f64>,
 }
 
 impl LinearModel {
@@ -61,17 +66,32 @@ impl LinearModel {
         Ok(self
             .sensor_elements(sensor)?
             .into_iter()
-            .map(|(e, shift)| {
-                let e = &self.elements[e];
+            .map(|(index, shift)| {
+                let e = &self.elements[index];
                 let k_row = (shift * e.k).row(row) * &e.g;
                 let c_row = (shift * e.c).row(row) * &e.g;
                 SensorRow {
                     stiffness: k_row,
                     damping: c_row,
                     loss_factor: e.loss_factor,
+                    element: index,
+                    shift,
                 }
             })
             .collect())
+    }
+
+    /// Z(f) = K*(f) − ω²M with each element's dynamic stiffness ([`Damping::Model`]).
+    fn model_impedance(&self, f_hz: f64, g: &[DMatrix<Complex<f64>>]) -> DMatrix<Complex<f64>> {
+        let omega = 2.0 * std::f64::consts::PI * f_hz;
+        let mut z =
+            (&self.preload_stiffness - &self.mass * (omega * omega)).map(|v| Complex::new(v, 0.0));
+        for (e, g) in self.elements.iter().zip(g) {
+            let k = self.model.bushings[e.bushing].dynamic_stiffness_matrix(f_hz);
+            let k = DMatrix::from_iterator(6, 6, k.iter().copied());
+            z += g.transpose() * k * g;
+        }
+        z
     }
 
     /// K̃ assembled with each element's loss factor: Σ (1 + iη_e) G_eᵀ K_e G_e.
@@ -100,6 +120,20 @@ impl LinearModel {
         let k_structural = self.structural_stiffness();
         let k_real = self.stiffness.map(|v| Complex::new(v, 0.0));
         let c = self.damping.map(|v| Complex::new(0.0, v));
+        let g: Vec<DMatrix<Complex<f64>>> = match damping {
+            Damping::Model => self
+                .elements
+                .iter()
+                .map(|e| {
+                    DMatrix::from_iterator(
+                        6,
+                        e.g.ncols(),
+                        e.g.iter().map(|v| Complex::new(*v, 0.0)),
+                    )
+                })
+                .collect(),
+            _ => Vec::new(),
+        };
 
         let mut values = Vec::with_capacity(frequencies_hz.len());
         for &f in frequencies_hz {
@@ -109,6 +143,7 @@ impl LinearModel {
                 Damping::Viscous => {
                     &k_real + &c * Complex::from(omega) - &mass * Complex::from(omega * omega)
                 }
+                Damping::Model => self.model_impedance(f, &g),
             };
             let x: DVector<Complex<f64>> = z
                 .lu()
@@ -128,6 +163,15 @@ impl LinearModel {
                         let cx: Complex<f64> =
                             row.damping.iter().zip(x.iter()).map(|(a, b)| b * *a).sum();
                         kx + cx * Complex::new(0.0, omega)
+                    }
+                    Damping::Model => {
+                        let e = &self.elements[row.element];
+                        let k = self.model.bushings[e.bushing].dynamic_stiffness_matrix(f);
+                        let shift = row.shift.map(|v| Complex::new(v, 0.0));
+                        let wrench = shift * k;
+                        let sensed = wrench.row(sensor.component.index());
+                        let motion = &g[row.element] * &x;
+                        (0..6).map(|i| sensed[i] * motion[i]).sum()
                     }
                 };
             }

@@ -37,6 +37,8 @@ struct Element {
     k: Matrix6<f64>,
     c: Matrix6<f64>,
     loss_factor: f64,
+    /// Index in [`Model::bushings`].
+    bushing: usize,
 }
 
 /// Why a linear computation could not be done.
@@ -395,7 +397,7 @@ fn assemble(
     let mut stiffness = DMatrix::zeros(n, n);
     let mut damping = DMatrix::zeros(n, n);
     let mut elements = Vec::with_capacity(model.bushings.len());
-    for bushing in &model.bushings {
+    for (index, bushing) in model.bushings.iter().enumerate() {
         let b_side = arm_map(bushing.b, &bushing.point);
         let g = match bushing.a {
             Anchor::Base => b_side,
@@ -410,6 +412,7 @@ fn assemble(
             k,
             c,
             loss_factor: bushing.loss_factor,
+            bushing: index,
         });
     }
     (mass, stiffness, damping, elements)

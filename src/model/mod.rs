@@ -5,7 +5,9 @@
 //! mass in base axes, bushing stiffness and damping rotated from the mount frame into base axes. Both
 //! engines (the exact linear reference and rapier) are built from this one description.
 
-use nalgebra::{Matrix3, Matrix6, Rotation3, Vector3, Vector6};
+use nalgebra::{Complex, Matrix3, Matrix6, Rotation3, Vector3, Vector6};
+
+pub mod viscoelastic;
 
 use crate::config::{Config, Dof};
 
@@ -89,9 +91,35 @@ pub struct Bushing {
     pub damping: Vector6<f64>,
     /// Structural loss factor η.
     pub loss_factor: f64,
+    /// Mount frame, per DOF: the fitted dynamic stiffness where the configuration asks for
+    /// hysteresis or gives measured data (the DOF's `damping` is then unused).
+    pub dynamics: [Option<viscoelastic::Prony>; 6],
 }
 
 impl Bushing {
+    /// Whether any DOF has a fitted dynamic stiffness.
+    pub fn is_viscoelastic(&self) -> bool {
+        self.dynamics.iter().any(Option::is_some)
+    }
+
+    /// The dynamic stiffness k*(f) in base axes (6×6): each DOF's fit where it has one, else
+    /// k + iωc (ω = 2πf).
+    pub fn dynamic_stiffness_matrix(&self, f_hz: f64) -> Matrix6<Complex<f64>> {
+        let omega = 2.0 * std::f64::consts::PI * f_hz;
+        let diagonal: [Complex<f64>; 6] = std::array::from_fn(|i| match &self.dynamics[i] {
+            Some(fit) => fit.at(f_hz),
+            None => Complex::new(self.stiffness[i], omega * self.damping[i]),
+        });
+        let r = self.rotation.matrix().map(|v| Complex::new(v, 0.0));
+        let mut out = Matrix6::zeros();
+        for offset in [0, 3] {
+            let d = Matrix3::from_diagonal(&Vector3::from_fn(|i, _| diagonal[offset + i]));
+            out.fixed_view_mut::<3, 3>(offset, offset)
+                .copy_from(&(r * d * r.transpose()));
+        }
+        out
+    }
+
     fn to_base_axes(&self, diagonal: &Vector6<f64>) -> Matrix6<f64> {
         let r = self.rotation.matrix();
         let mut out = Matrix6::zeros();
@@ -181,6 +209,9 @@ impl Model {
                 stiffness: Vector6::from(spec.stiffness.to_array()),
                 damping: Vector6::from(spec.damping.to_array()),
                 loss_factor: spec.loss_factor,
+                dynamics: spec
+                    .viscoelastic_targets()
+                    .map(|t| t.map(|(target, band)| viscoelastic::Prony::fit(&target, band).0)),
             };
             let base_bushing = bushings.len();
             bushings.push(bushing("base_bushing", Anchor::Base, &mount.base_bushing));

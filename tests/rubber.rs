@@ -1,0 +1,277 @@
+//! Rubber bushings (`hysteresis`, `dynamic_stiffness`): the causal Prony fit against the paper's
+//! ideal structural damping in the exact model, measured tables, and bad input named by field.
+
+use mountsim::config::{builtin, Config, Input};
+use mountsim::linear::{Damping, LinearModel};
+use mountsim::model::viscoelastic::{fits, Branch, Prony, Target, MAX_BRANCHES};
+use mountsim::sensor::Sensor;
+
+fn b0h() -> Config {
+    builtin("b0h").unwrap().unwrap()
+}
+
+/// (frequency Hz, dB) of each local maximum of |H| on a 0.05 Hz grid from 1 to 1000 Hz.
+fn peaks(config: &Config, damping: Damping) -> Vec<(f64, f64)> {
+    let linear = LinearModel::new(config);
+    let grid: Vec<f64> = (20..=20_000).map(|i| i as f64 * 0.05).collect();
+    let input: Input = "torque.x".parse().unwrap();
+    let sensor: Sensor = "total.force.z".parse().unwrap();
+    let h = linear
+        .frf(&input, &sensor, &grid, damping)
+        .unwrap()
+        .magnitude_db();
+    (1..grid.len() - 1)
+        .filter(|&i| h[i] > h[i - 1] && h[i] >= h[i + 1])
+        .map(|i| (grid[i], h[i]))
+        .collect()
+}
+
+#[test]
+fn hysteresis_matches_structural_damping_peak_for_peak_within_what_causality_allows() {
+    let config = b0h();
+    let structural = peaks(&config, Damping::Structural);
+    let model = peaks(&config, Damping::Model);
+    assert_eq!(structural.len(), model.len(), "{structural:?}\n{model:?}");
+    assert!(structural.len() >= 5, "{structural:?}");
+    let eta = 0.05;
+    for ((fs, ds), (fm, dm)) in structural.iter().zip(&model) {
+        assert!(
+            (ds - dm).abs() < 1.0,
+            "peak at {fs} Hz: {ds:.2} dB structural, {dm:.2} dB model"
+        );
+        // A constant-η causal model's storage stiffness is (f/f_ref)^(2η/π) of the ideal's.
+        let allowed = eta / std::f64::consts::PI * (fs / 650.0).ln().abs() + 0.005;
+        assert!(
+            (fm / fs - 1.0).abs() <= allowed,
+            "peak at {fs} Hz moved to {fm} Hz: more than {:.2} %",
+            100.0 * allowed
+        );
+    }
+    // Viscous dashpots with b0's 112 N·s/m leave the rigid-body peaks some 25 dB sharper.
+    let viscous = peaks(&builtin("b0").unwrap().unwrap(), Damping::Viscous);
+    assert!(viscous[0].1 - structural[0].1 > 20.0, "{viscous:?}");
+}
+
+#[test]
+fn every_fit_of_b0h_holds_its_loss_factor_within_5_percent_with_at_most_8_branches() {
+    let fitted = fits(&b0h());
+    assert_eq!(fitted.len(), 3 * 2 * 6);
+    for f in &fitted {
+        assert!(f.fit.branches.len() <= MAX_BRANCHES, "{f:?}");
+        assert!(f.quality.loss_factor_error < 0.05, "{f:?}");
+        assert!(f.quality.storage_error < 0.01, "{f:?}");
+    }
+}
+
+#[test]
+fn viscous_bushings_are_unchanged_by_the_model_damping() {
+    let config = builtin("b0").unwrap().unwrap();
+    let linear = LinearModel::new(&config);
+    let grid = [30.0, 300.0, 650.0, 900.0];
+    let input: Input = "torque.x".parse().unwrap();
+    let sensor: Sensor = "mount_2.force.z".parse().unwrap();
+    let a = linear
+        .frf(&input, &sensor, &grid, Damping::Viscous)
+        .unwrap();
+    let b = linear.frf(&input, &sensor, &grid, Damping::Model).unwrap();
+    for (x, y) in a.values.iter().zip(&b.values) {
+        assert!((x - y).norm() <= 1e-9 * x.norm(), "{x} vs {y}");
+    }
+}
+
+/// A deterministic ±`amount` relative perturbation.
+fn noise(i: usize, amount: f64) -> f64 {
+    let x = ((i as f64 + 1.0) * 12.9898).sin() * 43758.5453;
+    1.0 + amount * (2.0 * (x - x.floor()) - 1.0)
+}
+
+fn table_of(k: impl Fn(f64) -> (f64, f64), noisy: f64) -> Vec<[f64; 3]> {
+    (0..=30)
+        .map(|i| {
+            let f = 5.0 * (400.0f64).powf(i as f64 / 30.0);
+            let (storage, eta) = k(f);
+            [
+                f,
+                storage * noise(2 * i, noisy),
+                eta * noise(2 * i + 1, noisy),
+            ]
+        })
+        .collect()
+}
+
+#[test]
+fn measured_tables_are_fitted_within_0_2_db_of_their_own_complex_stiffness() {
+    let constant_q = Target::ConstantQ {
+        stiffness: 8.4e6,
+        loss_factor: 0.08,
+        reference_hz: 300.0,
+    };
+    let three = Prony {
+        relaxed: 5.0e6,
+        branches: [(1.5e6, 15.0), (1.0e6, 150.0), (2.0e6, 1200.0)]
+            .map(|(k, f)| Branch {
+                stiffness: k,
+                tau_s: 1.0 / (2.0 * std::f64::consts::PI * f),
+            })
+            .to_vec(),
+    };
+    let tables = [
+        table_of(|f| constant_q.at(f), 0.0),
+        table_of(
+            |f| {
+                let k = three.at(f);
+                (k.re, k.im / k.re)
+            },
+            0.01,
+        ),
+    ];
+    for rows in tables {
+        let band = [rows[0][0], rows[rows.len() - 1][0]];
+        let target = Target::Table(rows);
+        let (fit, _) = Prony::fit(&target, band);
+        for i in 0..=200 {
+            let f = band[0] * (band[1] / band[0]).powf(i as f64 / 200.0);
+            let (want, got) = (target.complex_at(f), fit.at(f));
+            let db = 20.0 * (got.norm() / want.norm()).log10();
+            assert!(db.abs() < 0.2, "{db:.3} dB at {f:.1} Hz");
+            let phase = (got.arg() - want.arg()).abs();
+            assert!(
+                phase < 0.2 * want.arg().max(0.01),
+                "phase {phase} at {f:.1} Hz"
+            );
+        }
+    }
+}
+
+fn with_base_bushing(extra: &str) -> String {
+    let mut text = include_str!("../launch_configs/b0h.yaml").to_string();
+    text = text.replace(
+        "      hysteresis: {band_hz: [5.0, 2000.0], reference_hz: 650.0}",
+        &format!("      hysteresis: {{band_hz: [5.0, 2000.0], reference_hz: 650.0}}\n{extra}"),
+    );
+    text
+}
+
+fn error_of(text: &str) -> String {
+    match Config::from_yaml_str(text, "test") {
+        Ok(_) => panic!("accepted:\n{text}"),
+        Err(e) => e.to_string(),
+    }
+}
+
+#[test]
+fn bad_rubber_input_is_refused_naming_the_field() {
+    let cases = [
+        (
+            "      damping: {x: 112, y: 0, z: 0, rx: 0, ry: 0, rz: 0}",
+            "exclude each other",
+        ),
+        (
+            "      dynamic_stiffness: {z: {table: [[10, 8e6, 0.05]]}}",
+            "dynamic_stiffness.z`: needs at least two rows",
+        ),
+        (
+            "      dynamic_stiffness: {z: {table: [[100, 8e6, 0.05], [10, 8e6, 0.05]]}}",
+            "dynamic_stiffness.z.table[1]`: frequencies must be positive and increasing",
+        ),
+        (
+            "      dynamic_stiffness: {z: {table: [[10, -8e6, 0.05], [100, 8e6, 0.05]]}}",
+            "table[0]`: storage stiffness must be positive",
+        ),
+        (
+            "      dynamic_stiffness: {z: {table: [[10, 8e6, -0.05], [100, 8e6, 0.05]]}}",
+            "table[0]`: loss factor must lie in [0, 2]",
+        ),
+        (
+            "      dynamic_stiffness: {z: {file: no-such-table.csv}}",
+            "dynamic_stiffness.z.file`",
+        ),
+        (
+            "      dynamic_stiffness: {z: {file: no-such-table.csv, table: [[1, 1, 0], [2, 1, 0]]}}",
+            "not both",
+        ),
+    ];
+    for (extra, expected) in cases {
+        let e = error_of(&with_base_bushing(extra));
+        assert!(
+            e.contains(expected) && e.contains("mounts[0].base_bushing"),
+            "{expected}: {e}"
+        );
+    }
+    for (band, expected) in [
+        (
+            "[2000.0, 5.0], reference_hz: 650.0",
+            "band_hz`: needs 0 < low < high",
+        ),
+        (
+            "[5.0, 2000.0], reference_hz: 3000.0",
+            "reference_hz`: must lie inside band_hz",
+        ),
+    ] {
+        let text = include_str!("../launch_configs/b0h.yaml").replacen(
+            "[5.0, 2000.0], reference_hz: 650.0",
+            band,
+            1,
+        );
+        let e = error_of(&text);
+        assert!(e.contains(expected), "{expected}: {e}");
+    }
+}
+
+#[test]
+fn a_table_read_from_csv_equals_the_same_table_inline_and_bad_csv_names_its_line() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("mount_z.csv"),
+        "frequency_hz,storage,loss_factor\n10,7.9e6,0.04\n100,8.4e6,0.05\n1000,9.6e6,0.07\n",
+    )
+    .unwrap();
+    let write = |name: &str, table: &str| {
+        let path = dir.path().join(name);
+        std::fs::write(
+            &path,
+            with_base_bushing(&format!("      dynamic_stiffness: {{z: {table}}}")),
+        )
+        .unwrap();
+        path
+    };
+    let from_file = Config::load(&write("file.yaml", "{file: mount_z.csv}")).unwrap();
+    let inline = Config::load(&write(
+        "inline.yaml",
+        "{table: [[10, 7.9e6, 0.04], [100, 8.4e6, 0.05], [1000, 9.6e6, 0.07]]}",
+    ))
+    .unwrap();
+    assert_eq!(
+        from_file.mounts[0].base_bushing.dynamic_stiffness[&mountsim::config::Dof::Z].table,
+        inline.mounts[0].base_bushing.dynamic_stiffness[&mountsim::config::Dof::Z].table
+    );
+    std::fs::write(
+        dir.path().join("bad.csv"),
+        "frequency_hz,storage,loss_factor\n10,7.9e6\n",
+    )
+    .unwrap();
+    let e = Config::load(&write("bad.yaml", "{file: bad.csv}"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("bad.csv line 2") && e.contains("dynamic_stiffness.z.file"),
+        "{e}"
+    );
+}
+
+#[test]
+fn the_time_engines_refuse_what_they_cannot_step_yet_naming_the_mounts() {
+    for kind in [
+        mountsim::engine::EngineKind::Linear,
+        mountsim::engine::EngineKind::Rapier,
+    ] {
+        let e = mountsim::engine::build(kind, &b0h(), None)
+            .err()
+            .expect("refused")
+            .to_string();
+        assert!(
+            e.contains("mount_1, mount_2, mount_3") && e.contains("hysteresis"),
+            "{e}"
+        );
+    }
+}
