@@ -145,10 +145,32 @@ pub fn frf(args: &FrfArgs) -> anyhow::Result<()> {
     let config = super::load(args.config.as_deref())?;
     let grid = frequency_grid(args.from, args.to, args.step)
         .map_err(|e| anyhow::anyhow!("--from/--to/--step: {e}"))?;
-    let compute = |config: &Config| {
-        LinearModel::new(config)
-            .frf(&args.input, &args.output, &grid, args.damping)
-            .with_context(|| format!("model {}", config.name))
+    // In parts, so that a long grid shows its progress on a terminal (each part in parallel).
+    let compute = |config: &Config| -> anyhow::Result<Frf> {
+        let linear = LinearModel::new(config);
+        let bar = indicatif::ProgressBar::new(grid.len() as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{spinner} [{elapsed_precise}] {wide_bar} {pos}/{len} frequencies ({eta})",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        let mut values = Vec::with_capacity(grid.len());
+        let mut unit = String::new();
+        for part in grid.chunks((grid.len() / 100).max(256)) {
+            let frf = linear
+                .frf(&args.input, &args.output, part, args.damping)
+                .with_context(|| format!("model {}", config.name))?;
+            values.extend(frf.values);
+            unit = frf.unit;
+            bar.inc(part.len() as u64);
+        }
+        bar.finish_and_clear();
+        Ok(Frf {
+            frequencies_hz: grid.clone(),
+            values,
+            unit,
+        })
     };
     let frf = compute(&config)?;
     let other = match &args.compare {

@@ -135,8 +135,8 @@ impl LinearModel {
             _ => Vec::new(),
         };
 
-        let mut values = Vec::with_capacity(frequencies_hz.len());
-        for &f in frequencies_hz {
+        // Each frequency is its own solve: in parallel over the cores, in grid order.
+        let at = |f: f64| -> Result<Complex<f64>, LinearError> {
             let omega = 2.0 * std::f64::consts::PI * f;
             let z = match damping {
                 Damping::Structural => &k_structural - &mass * Complex::from(omega * omega),
@@ -178,8 +178,13 @@ impl LinearModel {
             if !h.re.is_finite() || !h.im.is_finite() {
                 return Err(LinearError::Singular { frequency_hz: f });
             }
-            values.push(h);
-        }
+            Ok(h)
+        };
+        use rayon::prelude::*;
+        let values = frequencies_hz
+            .par_iter()
+            .map(|&f| at(f))
+            .collect::<Result<Vec<_>, _>>()?;
         Ok(Frf {
             frequencies_hz: frequencies_hz.to_vec(),
             values,
