@@ -275,3 +275,46 @@ fn the_time_engines_refuse_what_they_cannot_step_yet_naming_the_mounts() {
         );
     }
 }
+
+#[test]
+fn the_bushing_command_writes_target_and_fit_side_by_side() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("fit.csv");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_mountsim"))
+        .args([
+            "bushing",
+            "b0h",
+            "--mount",
+            "mount_2",
+            "--bushing",
+            "unit",
+            "--csv",
+        ])
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let rows: Vec<Vec<f64>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').skip(1).map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert!(rows.len() > 6 * 100, "{}", rows.len());
+    for r in &rows {
+        assert!(
+            (r[3] / r[1] - 1.0).abs() < 0.005 && (r[4] / r[2] - 1.0).abs() < 0.05,
+            "{r:?}"
+        );
+    }
+    let viscous = std::process::Command::new(env!("CARGO_BIN_EXE_mountsim"))
+        .args(["bushing", "b0", "--mount", "mount_2", "--bushing", "base"])
+        .output()
+        .unwrap();
+    assert!(!viscous.status.success());
+    assert!(String::from_utf8_lossy(&viscous.stderr).contains("is viscous"));
+}

@@ -40,6 +40,20 @@ enum Command {
     DesignMount(DesignArgs),
     /// Validate a configuration and summarise it: masses, static load per mount, modes.
     Check { config: Option<String> },
+    /// A rubber bushing's target (hysteresis or measured table) against its fitted model:
+    /// storage stiffness and loss factor per DOF over the band.
+    Bushing {
+        config: Option<String>,
+        /// The mount's name.
+        #[arg(long)]
+        mount: String,
+        /// Which of its bushings.
+        #[arg(long, value_parser = ["base", "unit"])]
+        bushing: String,
+        /// Write `dof,frequency_hz,target_storage,target_loss_factor,fit_storage,fit_loss_factor`.
+        #[arg(long)]
+        csv: Option<std::path::PathBuf>,
+    },
     /// Simulate in time (`--offline`: as fast as possible) and record a rosbag2 bag.
     Run(simulate::RunArgs),
     /// Frequency response (Welch H1) or spectrum of a recorded bag, with peaks and anti-resonances.
@@ -177,6 +191,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         None => analysis::check(&load(None)?),
         Some(Command::Check { config }) => analysis::check(&load(config.as_deref())?),
+        Some(Command::Bushing {
+            config,
+            mount,
+            bushing,
+            csv,
+        }) => {
+            let inputs: Vec<std::path::PathBuf> = config.iter().map(Into::into).collect();
+            check_outputs(&[&csv], &inputs)?;
+            analysis::bushing(&load(config.as_deref())?, &mount, &bushing, csv.as_deref())
+        }
         Some(Command::Modes { config, json }) => analysis::modes(&load(config.as_deref())?, json),
         Some(Command::Frf(frf)) => analysis::frf(&frf),
         Some(Command::DesignMount(design)) => analysis::design_mount(&design),
