@@ -128,7 +128,13 @@ fn the_bag_says_what_produced_it() {
     );
     let embedded = Config::from_yaml_str(&run["config"], "embedded").unwrap();
     assert_eq!(embedded, config);
-    assert_eq!(meta["rosbag2"]["ROS_DISTRO"], "humble");
+    // The distribution this build announces itself to (the default build is Jazzy's).
+    let distro = if cfg!(feature = "humble") {
+        "humble"
+    } else {
+        "jazzy"
+    };
+    assert_eq!(meta["rosbag2"]["ROS_DISTRO"], distro);
 }
 
 #[test]

@@ -23,6 +23,13 @@ fn check(args: &[String], inputs: &[&Path]) -> i32 {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
+    // Read stderr while the child runs: a child that fills the pipe (64 KiB) would otherwise
+    // block on it, and the loop below would call that a hang.
+    let mut pipe = child.stderr.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        let mut text = String::new();
+        std::io::Read::read_to_string(&mut pipe, &mut text).map(|_| text)
+    });
     let start = Instant::now();
     let status = loop {
         if let Some(status) = child.try_wait().unwrap() {
@@ -34,8 +41,7 @@ fn check(args: &[String], inputs: &[&Path]) -> i32 {
         }
         std::thread::sleep(Duration::from_millis(5));
     };
-    let mut stderr = String::new();
-    std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut stderr).unwrap();
+    let stderr = reader.join().unwrap().unwrap();
     let code = status
         .code()
         .unwrap_or_else(|| panic!("mountsim {args:?} was killed by a signal: {stderr}"));

@@ -527,6 +527,14 @@ fn arguments_are_diagnosed_by_their_real_cause() {
         &["loopback", "--duration", "1e308"],
         &["--duration", "got 1e308"],
     );
+    // --ahead counts the node's ticks, which `--rate` says the length of (it used to assume
+    // 250 µs whatever the node's rate).
+    for rate in ["3", "0", "NaN", "2e6"] {
+        refused(
+            &["loopback", "--ahead", "2", "--rate", rate],
+            &["--rate", "whole-nanosecond period"],
+        );
+    }
     refused(
         &["floor", "--seconds", "1e308"],
         &["--seconds", "got 1e308"],

@@ -11,6 +11,14 @@ use crate::engine::{BodyMotion, EngineKind, Sample};
 use crate::model::{BASE_FRAME, DRIVE_UNIT_FRAME};
 use crate::msg::topic::{EXCITATION_APPLIED, MOUNT_FORCE, MOUNT_FORCE_IDEAL, TOTAL_FORCE};
 
+/// The distribution this build speaks to (its `humble` or `jazzy` feature), as `ros2 bag record`
+/// notes it in the bag.
+const ROS_DISTRO: &str = if cfg!(feature = "humble") {
+    "humble"
+} else {
+    "jazzy"
+};
+
 /// The recording side of a run: topics of the bag contract and a writer.
 pub struct Recorder {
     writer: BagWriter,
@@ -63,7 +71,7 @@ impl Recorder {
         writer.add_metadata(RUN_METADATA, entries)?;
         writer.add_metadata(
             "rosbag2",
-            BTreeMap::from([("ROS_DISTRO".to_string(), "humble".to_string())]),
+            BTreeMap::from([("ROS_DISTRO".to_string(), ROS_DISTRO.to_string())]),
         )?;
         Ok(Recorder {
             writer,

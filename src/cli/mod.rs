@@ -76,10 +76,13 @@ enum Command {
     Loopback {
         #[arg(long, default_value = "mount_1")]
         mount: String,
-        /// Stamp each answer this many 250 µs ticks after the sample it answers (for a lock-step
-        /// node: its --lockstep-delay).
+        /// Stamp each answer this many of the node's ticks after the sample it answers (for a
+        /// lock-step node: its --lockstep-delay).
         #[arg(long, default_value_t = 0)]
         ahead: u64,
+        /// The node's tick rate, Hz (its --rate): what one tick of --ahead is.
+        #[arg(long, default_value_t = 4000.0)]
+        rate: f64,
         /// Seconds to run.
         #[arg(long, default_value_t = 60.0)]
         duration: f64,
@@ -214,6 +217,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(Command::Loopback {
             mount,
             ahead,
+            rate,
             duration,
             domain_id,
             namespace,
@@ -223,12 +227,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 duration.is_finite() && duration > 0.0 && duration <= most,
                 "--duration must be a number of seconds in (0, {most}], got {duration:e}"
             );
+            mountsim::config::check_rate_hz(rate).map_err(|e| anyhow::anyhow!("--rate {e}"))?;
+            let period_ns = (1e9 / rate).round() as u64;
             let stop = simulate::stop_on_signals()?;
             let sent = mountsim::ros::echo::echo(
                 domain_id,
                 &namespace,
                 &mount,
-                ahead.saturating_mul(250_000),
+                ahead.saturating_mul(period_ns),
                 std::time::Duration::from_secs_f64(duration),
                 &stop,
             )?;

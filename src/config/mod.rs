@@ -21,6 +21,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 pub use builtin::{builtin, builtin_names, DEFAULT_MODEL};
+pub use validate::check_rate_hz;
 pub use validate::FieldError;
 pub use yaml::read_text_file;
 

@@ -447,6 +447,23 @@ fn read_stiffness_csv(path: &std::path::Path) -> Result<Vec<[f64; 3]>, String> {
     Ok(rows)
 }
 
+/// A tick rate the product can keep: 1 Hz to 1 MHz with a whole-nanosecond period.
+pub fn check_rate_hz(rate_hz: f64) -> Result<(), String> {
+    let period = 1e9 / rate_hz;
+    // 1 MHz is 250 times the product's rate; beyond it every tick's setup (e.g. 20 s of a
+    // noise filter's impulse response) becomes billions of steps.
+    if rate_hz.is_finite()
+        && (1.0..=1e6).contains(&rate_hz)
+        && (period - period.round()).abs() <= 1e-6
+    {
+        Ok(())
+    } else {
+        Err(format!(
+            "must be between 1 Hz and 1 MHz with a whole-nanosecond period (4000 Hz → 250000 ns), got {rate_hz}"
+        ))
+    }
+}
+
 pub(super) fn validate(config: &Config) -> Vec<FieldError> {
     let mut check = Checker { errors: Vec::new() };
     if config.mounts.len() > MAX_MOUNTS {
@@ -534,17 +551,8 @@ pub(super) fn validate(config: &Config) -> Vec<FieldError> {
 
     let sim = &config.simulation;
     if check.finite("simulation.rate_hz", sim.rate_hz) {
-        let period = 1e9 / sim.rate_hz;
-        // 1 MHz is 250 times the product's rate; beyond it every tick's setup (e.g. 20 s of a
-        // noise filter's impulse response) becomes billions of steps.
-        if !(1.0..=1e6).contains(&sim.rate_hz) || (period - period.round()).abs() > 1e-6 {
-            check.fail(
-                "simulation.rate_hz",
-                format!(
-                    "must be between 1 Hz and 1 MHz with a whole-nanosecond period (4000 Hz → 250000 ns), got {}",
-                    sim.rate_hz
-                ),
-            );
+        if let Err(why) = check_rate_hz(sim.rate_hz) {
+            check.fail("simulation.rate_hz", why);
         }
     }
     if sim.substeps == 0 || sim.substeps > 1024 {
