@@ -5,12 +5,13 @@ use mountsim::config::{builtin, Config, Input};
 use mountsim::linear::{Damping, LinearModel};
 use mountsim::model::viscoelastic::{fits, Branch, Prony, Target, MAX_BRANCHES};
 use mountsim::sensor::Sensor;
+use mountsim::spectrum;
 
 fn b0h() -> Config {
     builtin("b0h").unwrap().unwrap()
 }
 
-/// (frequency Hz, dB) of each local maximum of |H| on a 0.05 Hz grid from 1 to 1000 Hz.
+/// (frequency Hz, dB) of each peak on a 0.05 Hz grid from 1 to 1000 Hz, as `frf` lists them.
 fn peaks(config: &Config, damping: Damping) -> Vec<(f64, f64)> {
     let linear = LinearModel::new(config);
     let grid: Vec<f64> = (20..=20_000).map(|i| i as f64 * 0.05).collect();
@@ -19,10 +20,10 @@ fn peaks(config: &Config, damping: Damping) -> Vec<(f64, f64)> {
     let h = linear
         .frf(&input, &sensor, &grid, damping)
         .unwrap()
-        .magnitude_db();
-    (1..grid.len() - 1)
-        .filter(|&i| h[i] > h[i - 1] && h[i] >= h[i + 1])
-        .map(|i| (grid[i], h[i]))
+        .magnitude();
+    spectrum::peaks(&grid, &h, spectrum::DEFAULT_PROMINENCE_DB)
+        .into_iter()
+        .map(|p| (p.frequency_hz, spectrum::to_db(p.magnitude)))
         .collect()
 }
 

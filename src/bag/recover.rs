@@ -117,13 +117,13 @@ fn source_files(input: &Path) -> Result<Sources, BagError> {
 /// A regular file named `.mcap`, or one that starts with the MCAP or the SQLite magic; an error
 /// for anything but a regular file.
 fn is_storage_file(path: &Path) -> std::io::Result<bool> {
-    let (mut file, _) = crate::file::open_regular(path)?;
-    if path.extension().is_some_and(|e| e == "mcap") || super::sqlite::is_sqlite(path)? {
+    let (file, _) = crate::file::open_regular(path)?;
+    if path.extension().is_some_and(|e| e == "mcap") {
         return Ok(true);
     }
-    let mut magic = [0u8; 8];
-    let n = file.read(&mut magic)?;
-    Ok(n == 8 && magic == mcap::MAGIC)
+    let mut start = Vec::with_capacity(16);
+    file.take(16).read_to_end(&mut start)?;
+    Ok(start.starts_with(mcap::MAGIC) || start.starts_with(super::sqlite::MAGIC))
 }
 
 /// A temporary folder that is removed unless it was renamed into place.

@@ -19,7 +19,7 @@ use super::reader::{Channel, Damage, FileSummary, MessageRef, ReadMode, Schema, 
 use super::BagError;
 
 /// The 16 bytes every SQLite 3 database starts with.
-const MAGIC: &[u8; 16] = b"SQLite format 3\0";
+pub(crate) const MAGIC: &[u8; 16] = b"SQLite format 3\0";
 /// `quick_check` lines reported in an error (SQLite stops at 100 by itself).
 const CHECK_LINES: usize = 3;
 

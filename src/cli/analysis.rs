@@ -73,47 +73,35 @@ pub fn bushing(
     side: &str,
     csv: Option<&std::path::Path>,
 ) -> anyhow::Result<()> {
-    use mountsim::model::viscoelastic::Prony;
+    use mountsim::model::viscoelastic::{fits, log_grid};
     let known: Vec<&str> = config.mounts.iter().map(|m| m.name.as_str()).collect();
-    let m = config.mount(mount).with_context(|| {
-        format!(
-            "--mount: no mount named `{mount}` (mounts: {})",
-            known.join(", ")
-        )
-    })?;
-    let spec = if side == "base" {
-        &m.base_bushing
-    } else {
-        &m.unit_bushing
-    };
-    let targets: Vec<_> = mountsim::config::Dof::ALL
-        .iter()
-        .zip(spec.viscoelastic_targets())
-        .filter_map(|(dof, t)| t.map(|t| (*dof, t)))
+    anyhow::ensure!(
+        config.mount(mount).is_some(),
+        "--mount: no mount named `{mount}` (mounts: {})",
+        known.join(", ")
+    );
+    let name = format!("{mount}.{side}_bushing");
+    let fitted: Vec<_> = fits(config)
+        .into_iter()
+        .filter(|f| f.bushing == name)
         .collect();
     anyhow::ensure!(
-        !targets.is_empty(),
-        "{mount}.{side}_bushing is viscous (no `hysteresis` or `dynamic_stiffness`): its dynamic \
-         stiffness is k + iωc, nothing is fitted"
+        !fitted.is_empty(),
+        "{name} is viscous (no `hysteresis` or `dynamic_stiffness`): its dynamic stiffness is \
+         k + iωc, nothing is fitted"
     );
-    let grid = |band: [f64; 2], per_decade: f64| -> Vec<f64> {
-        let n = ((band[1] / band[0]).log10() * per_decade).ceil().max(1.0) as usize;
-        (0..=n)
-            .map(|i| band[0] * (band[1] / band[0]).powf(i as f64 / n as f64))
-            .collect()
-    };
     let mut rows = String::from(
         "dof,frequency_hz,target_storage,target_loss_factor,fit_storage,fit_loss_factor\n",
     );
-    for (dof, (target, band)) in &targets {
-        let (fit, quality) = Prony::fit(target, *band);
+    for f in &fitted {
+        let (dof, band, fit) = (f.dof, f.band, &f.fit);
         println!(
-            "{mount}.{side}_bushing {dof}: k0 {:.4e}, {} branches, worst storage error {:.3} %, \
-             worst loss-factor error {:.2} % over {}–{} Hz",
+            "{name} {dof}: k0 {:.4e}, {} branches, worst storage error {:.3} %, worst loss-factor \
+             error {:.2} % over {}–{} Hz",
             fit.relaxed,
             fit.branches.len(),
-            100.0 * quality.storage_error,
-            100.0 * quality.loss_factor_error,
+            100.0 * f.quality.storage_error,
+            100.0 * f.quality.loss_factor_error,
             band[0],
             band[1]
         );
@@ -121,20 +109,20 @@ pub fn bushing(
             "  {:>10} {:>14} {:>8} {:>14} {:>8}",
             "f (Hz)", "target k'", "η", "fit k'", "η"
         );
-        for f in grid(*band, 50.0) {
-            let (storage, eta) = target.at(f);
-            let k = fit.at(f);
+        for freq in log_grid(band, 50.0) {
+            let (storage, eta) = f.target.at(freq);
+            let k = fit.at(freq);
             rows.push_str(&format!(
-                "{dof},{f},{storage},{eta},{},{}\n",
+                "{dof},{freq},{storage},{eta},{},{}\n",
                 k.re,
                 k.im / k.re
             ));
         }
-        for f in grid(*band, 10.0) {
-            let (storage, eta) = target.at(f);
-            let k = fit.at(f);
+        for freq in log_grid(band, 10.0) {
+            let (storage, eta) = f.target.at(freq);
+            let k = fit.at(freq);
             println!(
-                "  {f:>10.2} {storage:>14.5e} {eta:>8.4} {:>14.5e} {:>8.4}",
+                "  {freq:>10.2} {storage:>14.5e} {eta:>8.4} {:>14.5e} {:>8.4}",
                 k.re,
                 k.im / k.re
             );
@@ -167,7 +155,7 @@ fn print_fits(config: &Config) {
             "{:<24} {:>3} {:>9} {:>6}–{:<6} {:>9} {:>11.3}% {:>15.2}%",
             f.bushing,
             f.dof.name(),
-            if f.measured { "measured" } else { "η" },
+            if f.is_measured() { "measured" } else { "η" },
             f.band[0],
             f.band[1],
             f.fit.branches.len(),

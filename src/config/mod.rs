@@ -281,6 +281,24 @@ pub struct StiffnessTable {
     pub table: Vec<[f64; 3]>,
 }
 
+impl Mount {
+    /// Its two bushings by field name: `base_bushing`, then `unit_bushing`.
+    pub fn bushings(&self) -> [(&'static str, &Bushing); 2] {
+        [
+            ("base_bushing", &self.base_bushing),
+            ("unit_bushing", &self.unit_bushing),
+        ]
+    }
+
+    /// [`Mount::bushings`], to change them.
+    pub fn bushings_mut(&mut self) -> [(&'static str, &mut Bushing); 2] {
+        [
+            ("base_bushing", &mut self.base_bushing),
+            ("unit_bushing", &mut self.unit_bushing),
+        ]
+    }
+}
+
 impl Bushing {
     /// Each DOF's dynamic-stiffness target and fit band, where it is not viscous.
     pub fn viscoelastic_targets(

@@ -388,10 +388,7 @@ pub(super) fn read_stiffness_tables(
 ) -> Vec<FieldError> {
     let mut errors = Vec::new();
     for (m, mount) in config.mounts.iter_mut().enumerate() {
-        for (side, bushing) in [
-            ("base_bushing", &mut mount.base_bushing),
-            ("unit_bushing", &mut mount.unit_bushing),
-        ] {
+        for (side, bushing) in mount.bushings_mut() {
             for (dof, table) in bushing.dynamic_stiffness.iter_mut() {
                 let field = format!("mounts[{m}].{side}.dynamic_stiffness.{dof}");
                 match (&table.file, table.table.is_empty()) {
@@ -542,8 +539,9 @@ pub(super) fn validate(config: &Config) -> Vec<FieldError> {
         );
         check.inertia(&format!("{field}.inertia"), &mount.inertia);
         check.locked(&format!("{field}.locked"), &mount.locked);
-        check.bushing(&format!("{field}.base_bushing"), &mount.base_bushing);
-        check.bushing(&format!("{field}.unit_bushing"), &mount.unit_bushing);
+        for (side, bushing) in mount.bushings() {
+            check.bushing(&format!("{field}.{side}"), bushing);
+        }
         if let Some(cell) = &mount.sensor {
             check.load_cell(&format!("{field}.sensor"), cell, config.simulation.rate_hz);
         }

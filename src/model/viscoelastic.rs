@@ -212,22 +212,26 @@ pub struct FittedDof {
     /// `<mount>.base_bushing` or `<mount>.unit_bushing`.
     pub bushing: String,
     pub dof: crate::config::Dof,
-    /// Hz.
+    /// What was fitted (a measured table, or hysteresis' constant loss factor), and over what
+    /// band, Hz.
+    pub target: Target,
     pub band: [f64; 2],
-    /// Measured data (else hysteresis).
-    pub measured: bool,
     pub fit: Prony,
     pub quality: FitQuality,
+}
+
+impl FittedDof {
+    /// Fitted to measured data (else to hysteresis' constant loss factor).
+    pub fn is_measured(&self) -> bool {
+        matches!(self.target, Target::Table(_))
+    }
 }
 
 /// Every non-viscous bushing DOF of `config`, fitted (what [`crate::model::Model`] steps).
 pub fn fits(config: &crate::config::Config) -> Vec<FittedDof> {
     let mut out = Vec::new();
     for mount in &config.mounts {
-        for (side, bushing) in [
-            ("base_bushing", &mount.base_bushing),
-            ("unit_bushing", &mount.unit_bushing),
-        ] {
+        for (side, bushing) in mount.bushings() {
             for (dof, target) in crate::config::Dof::ALL
                 .iter()
                 .zip(bushing.viscoelastic_targets())
@@ -239,8 +243,8 @@ pub fn fits(config: &crate::config::Config) -> Vec<FittedDof> {
                 out.push(FittedDof {
                     bushing: format!("{}.{side}", mount.name),
                     dof: *dof,
+                    target,
                     band,
-                    measured: matches!(target, Target::Table(_)),
                     fit,
                     quality,
                 });
@@ -251,7 +255,7 @@ pub fn fits(config: &crate::config::Config) -> Vec<FittedDof> {
 }
 
 /// Frequencies log-spaced over `band` (both ends included), `per_decade` of them per decade.
-fn log_grid(band: [f64; 2], per_decade: f64) -> Vec<f64> {
+pub fn log_grid(band: [f64; 2], per_decade: f64) -> Vec<f64> {
     let [lo, hi] = band;
     let n = ((hi / lo).log10() * per_decade).ceil().max(1.0) as usize;
     (0..=n)
