@@ -58,7 +58,7 @@ fn db(z: Complex<f64>) -> f64 {
 
 #[test]
 fn linear_engine_impulse_response_is_the_exact_zoh_response() {
-    for name in ["a1", "b0"] {
+    for name in ["a1", "b0", "b0h", "b0m"] {
         let config = config(name);
         let linear = LinearModel::new(&config);
         let mut engine = LinearEngine::new(&linear, RATE).unwrap();
@@ -164,11 +164,14 @@ fn rapier_modes_match_the_exact_model_within_0_1_percent_at_each_configs_substep
 
 #[test]
 fn rapier_chirp_frf_is_within_half_a_db_of_the_analytic_zoh_frf() {
-    for (name, input, output) in [
-        ("a0", "force.z", "total.force.z"),
-        ("a1", "force.z", "total.force.z"),
-        ("b0", "torque.x", "total.force.z"),
-        ("c1", "torque.x", "total.force.y"),
+    // Seconds of ring-down after the 10 s chirp: until the least damped mode has decayed to
+    // 1e-5 (viscous: ζ ≈ 0.1 %, 50 s; b0h's rubber holds ζ ≈ 2.5 % down to 30 Hz: 2.5 s).
+    for (name, input, output, ring_down) in [
+        ("a0", "force.z", "total.force.z", 50),
+        ("a1", "force.z", "total.force.z", 50),
+        ("b0", "torque.x", "total.force.z", 50),
+        ("b0h", "torque.x", "total.force.z", 4),
+        ("c1", "torque.x", "total.force.y", 50),
     ] {
         let config = config(name);
         let linear = LinearModel::new(&config);
@@ -196,9 +199,9 @@ fn rapier_chirp_frf_is_within_half_a_db_of_the_analytic_zoh_frf() {
             amplitude,
         };
         let mut excitation = Excitation::single(input, chirp, RATE);
-        // 10 s of chirp and 50 s of ring-down: the rigid modes (ζ ≈ 0.1 %) decay to 1e-5, so the
-        // ratio of whole-record spectra is the response itself, with no window and no leakage.
-        let ticks = 60 * RATE as usize;
+        // 10 s of chirp and the ring-down: the ratio of whole-record spectra is then the response
+        // itself, with no window and no leakage.
+        let ticks = (10 + ring_down) * RATE as usize;
         let (u, mut y) = run(engine.as_mut(), &mut excitation, ticks, input, &sensor);
         let preload = DiscreteModel::new(&linear, RATE).unwrap();
         let offset = preload_of(&preload, &sensor);

@@ -47,9 +47,10 @@ fn allocations() -> u64 {
 
 const SUBSTEPS: u32 = 8;
 
-/// b0 with a noisy, filtered load cell on mount_1.
+/// b0h (b0 with rubber: Maxwell branches on every bushing) with a noisy, filtered load cell on
+/// mount_1.
 fn b0_with_a_load_cell() -> mountsim::config::Config {
-    let mut config = builtin("b0").unwrap().unwrap();
+    let mut config = builtin("b0h").unwrap().unwrap();
     config.mounts[0].sensor = Some(LoadCell {
         bandwidth_hz: Some(800.0),
         noise_std: ForceTorque {

@@ -6,6 +6,7 @@ use mountsim::linear::{Damping, LinearModel};
 use mountsim::model::viscoelastic::{fits, Branch, Prony, Target, MAX_BRANCHES};
 use mountsim::sensor::Sensor;
 use mountsim::spectrum;
+use nalgebra::{Complex, DMatrix};
 
 fn b0h() -> Config {
     builtin("b0h").unwrap().unwrap()
@@ -260,21 +261,69 @@ fn a_table_read_from_csv_equals_the_same_table_inline_and_bad_csv_names_its_line
     );
 }
 
+/// The first-order system the time engines step has exactly the response `frf --damping model`
+/// computes: C (iωI − A)⁻¹ B against the model's dynamic stiffness, per mount and DOF.
 #[test]
-fn the_time_engines_refuse_what_they_cannot_step_yet_naming_the_mounts() {
-    for kind in [
-        mountsim::engine::EngineKind::Linear,
-        mountsim::engine::EngineKind::Rapier,
-    ] {
-        let e = mountsim::engine::build(kind, &b0h(), None)
-            .err()
-            .expect("refused")
-            .to_string();
-        assert!(
-            e.contains("mount_1, mount_2, mount_3") && e.contains("hysteresis"),
-            "{e}"
-        );
+fn the_time_engines_state_space_is_the_exact_models_frf() {
+    let linear = LinearModel::new(&b0h());
+    let system = linear.state_space().unwrap();
+    let branches: usize = fits(&b0h()).iter().map(|f| f.fit.branches.len()).sum();
+    assert_eq!(system.branches, branches);
+    let states = system.a.nrows();
+    let a = system.a.map(|v| Complex::new(v, 0.0));
+    let input: Input = "torque.x".parse().unwrap();
+    for f in [3.0, 29.7, 120.0, 653.0, 1500.0] {
+        let omega = 2.0 * std::f64::consts::PI * f;
+        let z = DMatrix::<Complex<f64>>::identity(states, states) * Complex::new(0.0, omega) - &a;
+        let x = z
+            .lu()
+            .solve(&system.b.column(3).map(|v| Complex::new(v, 0.0)))
+            .unwrap();
+        let y = system.c.map(|v| Complex::new(v, 0.0)) * x;
+        for (mount, name) in ["mount_1", "mount_2", "mount_3"].iter().enumerate() {
+            for (c, component) in ["force.x", "force.y", "force.z", "torque.x"]
+                .iter()
+                .enumerate()
+            {
+                let sensor: Sensor = format!("{name}.{component}").parse().unwrap();
+                let exact = linear
+                    .frf(&input, &sensor, &[f], Damping::Model)
+                    .unwrap()
+                    .values[0];
+                let found = y[6 * mount + c];
+                assert!(
+                    (found - exact).norm() <= 1e-7 * exact.norm().max(1e-12),
+                    "{sensor} at {f} Hz: state space {found}, frf {exact}"
+                );
+            }
+        }
     }
+}
+
+/// Statics holds the unit on the relaxed (zero-frequency) springs, where the time engines settle
+/// once the branches have relaxed: softer than the reference `stiffness`, so it sags further.
+#[test]
+fn statics_use_the_relaxed_stiffness() {
+    let viscous = LinearModel::new(&builtin("b0").unwrap().unwrap());
+    let rubber = LinearModel::new(&b0h());
+    let sag = |l: &LinearModel| l.static_equilibrium().unwrap().displacement[2];
+    let ratio = sag(&rubber) / sag(&viscous);
+    let fit = &fits(&b0h())[2].fit;
+    assert!(
+        ratio > 1.05 && ratio < 1.3,
+        "sag ratio {ratio}, relaxed k0 {}",
+        fit.relaxed
+    );
+    // The same loads carried either way: the unit's weight.
+    let total = |l: &LinearModel| -> f64 {
+        l.static_equilibrium()
+            .unwrap()
+            .mount_loads
+            .iter()
+            .map(|m| m.force[2])
+            .sum()
+    };
+    assert!((total(&rubber) / total(&viscous) - 1.0).abs() < 1e-9);
 }
 
 #[test]

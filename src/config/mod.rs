@@ -49,6 +49,46 @@ pub struct Config {
 }
 
 impl Config {
+    /// Whether some bushing has fitted rubber (`hysteresis` or `dynamic_stiffness`).
+    pub fn has_rubber(&self) -> bool {
+        self.mounts
+            .iter()
+            .any(|m| m.bushings().iter().any(|(_, b)| b.is_viscoelastic()))
+    }
+
+    /// The same configuration with every bushing viscous (what rubber is compared with, e.g. in
+    /// `mountsim bench`): each fitted DOF becomes the spring and dashpot with its target's storage
+    /// and loss at the middle of its band (geometric mean; `reference_hz` for hysteresis),
+    /// c = k'·η/ω there.
+    pub fn viscous(&self) -> Config {
+        let mut config = self.clone();
+        for mount in &mut config.mounts {
+            for (_, bushing) in mount.bushings_mut() {
+                let mut stiffness = bushing.stiffness.to_array();
+                let mut damping = bushing.damping.to_array();
+                for (i, target) in bushing.viscoelastic_targets().into_iter().enumerate() {
+                    let Some((target, band)) = target else {
+                        continue;
+                    };
+                    let f = match (&target, bushing.hysteresis) {
+                        (crate::model::viscoelastic::Target::ConstantQ { .. }, Some(h)) => {
+                            h.reference()
+                        }
+                        _ => (band[0] * band[1]).sqrt(),
+                    };
+                    let (storage, eta) = target.at(f);
+                    stiffness[i] = storage;
+                    damping[i] = storage * eta / (2.0 * std::f64::consts::PI * f);
+                }
+                bushing.stiffness = Axes6::from_array(stiffness);
+                bushing.damping = Axes6::from_array(damping);
+                bushing.hysteresis = None;
+                bushing.dynamic_stiffness.clear();
+            }
+        }
+        config
+    }
+
     /// Whether some mount has a load-cell model (so measured and ideal forces differ).
     pub fn has_load_cells(&self) -> bool {
         self.mounts.iter().any(|m| m.sensor.is_some())
@@ -347,6 +387,17 @@ pub struct Axes6 {
 impl Axes6 {
     pub fn to_array(self) -> [f64; 6] {
         [self.x, self.y, self.z, self.rx, self.ry, self.rz]
+    }
+
+    pub fn from_array([x, y, z, rx, ry, rz]: [f64; 6]) -> Axes6 {
+        Axes6 {
+            x,
+            y,
+            z,
+            rx,
+            ry,
+            rz,
+        }
     }
 }
 

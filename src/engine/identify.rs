@@ -38,8 +38,9 @@ pub fn step_map(engine: &mut dyn Engine, delta: f64) -> Result<DMatrix<f64>, Eng
 
 /// Oscillatory modes of a step map with period `h`, ascending in frequency (one per conjugate pair).
 pub fn modes(a: &DMatrix<f64>, h: f64) -> Vec<DiscreteMode> {
-    let mut modes: Vec<DiscreteMode> = a
-        .complex_eigenvalues()
+    // None (did not converge) leaves no modes, which `mode_error` reports as a mismatch.
+    let eigenvalues = crate::linear::eigen::eigenvalues(a).unwrap_or_default();
+    let mut modes: Vec<DiscreteMode> = eigenvalues
         .iter()
         .filter(|l| l.im > 0.0)
         .map(|l| {
@@ -71,22 +72,29 @@ pub fn mode_error(
 ) -> Result<ModeError, EngineError> {
     let h = engine.period();
     let identified = modes(&step_map(engine, 1e-7)?, h);
-    let exact = linear
-        .modes()
-        .map_err(|e| EngineError::Model(e.to_string()))?;
+    let model = |e: crate::linear::LinearError| EngineError::Model(e.to_string());
+    let exact = linear.modes().map_err(model)?;
+    // With rubber the engines step a damped system whose modes sit apart from the undamped ones:
+    // its own modes are the reference, each labelled as the undamped mode of its rank.
+    let frequencies: Vec<f64> = if linear.branches().is_empty() {
+        exact.iter().map(|m| m.frequency_hz).collect()
+    } else {
+        let damped = linear.damped_modes().map_err(model)?;
+        damped.iter().map(|m| m.frequency_hz).collect()
+    };
     let unit = &linear.model.bodies[crate::model::DRIVE_UNIT].name;
     let mut error = ModeError {
         mounts: 0.0,
         all: 0.0,
     };
-    for (m, e) in identified.iter().zip(&exact) {
-        let relative = (m.frequency_hz - e.frequency_hz).abs() / e.frequency_hz;
+    for ((m, e), f) in identified.iter().zip(&exact).zip(&frequencies) {
+        let relative = (m.frequency_hz - f).abs() / f;
         error.all = error.all.max(relative);
         if !e.label.starts_with(unit.as_str()) {
             error.mounts = error.mounts.max(relative);
         }
     }
-    if identified.len() != exact.len() {
+    if identified.len() != exact.len() || frequencies.len() != exact.len() {
         error.all = f64::INFINITY;
     }
     Ok(error)

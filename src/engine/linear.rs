@@ -1,8 +1,10 @@
 //! The exact zero-order-hold discretisation of the linear reference.
 //!
-//! x = [q − q_static; q̇], ẋ = A x + B u with A = [[0, I], [−M⁻¹K, −M⁻¹C]] and B = [0; M⁻¹ B_u].
-//! One matrix exponential of [[A, B], [0, 0]]·h gives A_d and B_d; each tick is then
-//! x ← A_d x + B_d u, and the mounts' wrenches are W_static + [K G, C G] x.
+//! x = [q − q_static; q̇; e], ẋ = A x + B u: the coordinates, their rates and one state per
+//! Maxwell branch of a fitted bushing DOF ([`LinearModel::state_space`]; for viscous bushings
+//! A = [[0, I], [−M⁻¹K, −M⁻¹C]] and B = [0; M⁻¹ B_u]). One matrix exponential of
+//! [[A, B], [0, 0]]·h gives A_d and B_d; each tick is then x ← A_d x + B_d u, and the mounts'
+//! wrenches are W_static + C x.
 
 use nalgebra::{Complex, DMatrix, DVector, Vector3};
 
@@ -18,11 +20,11 @@ use crate::sensor::{Location, Sensor};
 /// The discrete-time model: matrices only, no run state.
 #[derive(Debug, Clone)]
 pub struct DiscreteModel {
-    /// 2n × 2n.
+    /// N × N, N = 2n + branches.
     pub ad: DMatrix<f64>,
-    /// 2n × 6 (drive-unit wrench).
+    /// N × 6 (drive-unit wrench).
     pub bd: DMatrix<f64>,
-    /// 6·mounts × 2n: mount wrench deviations from the state.
+    /// 6·mounts × N: mount wrench deviations from the state.
     pub output: DMatrix<f64>,
     /// Static wrench per mount.
     pub preload: Vec<Wrench>,
@@ -37,32 +39,16 @@ pub struct DiscreteModel {
 
 impl DiscreteModel {
     pub fn new(linear: &LinearModel, rate_hz: f64) -> Result<DiscreteModel, LinearError> {
-        let n = linear.len();
         let h = 1.0 / rate_hz;
-        let m_inv = linear
-            .mass
-            .clone()
-            .cholesky()
-            .ok_or(LinearError::MassNotPositive)?
-            .inverse();
-        let mut aug = DMatrix::zeros(2 * n + 6, 2 * n + 6);
-        aug.view_mut((0, n), (n, n)).fill_with_identity();
-        aug.view_mut((n, 0), (n, n))
-            .copy_from(&(-&m_inv * &linear.stiffness));
-        aug.view_mut((n, n), (n, n))
-            .copy_from(&(-&m_inv * &linear.damping));
-        aug.view_mut((n, 2 * n), (n, 6))
-            .copy_from(&(&m_inv * linear.excitation_matrix()));
+        let system = linear.state_space()?;
+        let states = system.a.nrows();
+        let mut aug = DMatrix::zeros(states + 6, states + 6);
+        aug.view_mut((0, 0), (states, states)).copy_from(&system.a);
+        aug.view_mut((0, states), (states, 6)).copy_from(&system.b);
         let e = (aug * h).exp();
-        let ad = e.view((0, 0), (2 * n, 2 * n)).into_owned();
-        let bd = e.view((0, 2 * n), (2 * n, 6)).into_owned();
-
-        let maps = linear.mount_output_maps();
-        let mut output = DMatrix::zeros(6 * maps.len(), 2 * n);
-        for (i, (kg, cg)) in maps.iter().enumerate() {
-            output.view_mut((6 * i, 0), (6, n)).copy_from(kg);
-            output.view_mut((6 * i, n), (6, n)).copy_from(cg);
-        }
+        let ad = e.view((0, 0), (states, states)).into_owned();
+        let bd = e.view((0, states), (states, 6)).into_owned();
+        let output = system.c;
         let statics = linear.static_equilibrium()?;
         let preload = statics
             .mount_loads

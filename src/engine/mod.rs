@@ -82,12 +82,6 @@ impl EngineKind {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum EngineError {
     #[error(
-        "the bushings of {bushings} have `hysteresis` or `dynamic_stiffness`, which the time-domain \
-         engines do not step yet: `frf --damping model` and `check` use the fitted model; for a run \
-         in time, give those bushings viscous `damping` instead"
-    )]
-    NotInTime { bushings: String },
-    #[error(
         "the state of {body} became non-finite at t = {time_s:.6} s (tick {tick}); \
          the run is stopped and what was recorded so far is kept"
     )]
@@ -151,7 +145,8 @@ pub trait Engine: Send {
     /// Advances one tick with `input` (drive-unit wrench) held over it and fills `out` for this tick.
     fn step(&mut self, input: &Wrench, out: &mut Sample) -> Result<(), EngineError>;
 
-    /// The state as deviation from static equilibrium, linear-model coordinates (q, then q̇).
+    /// The state as deviation from static equilibrium, linear-model coordinates: q, then q̇, then
+    /// the rubber's branch states in [`crate::linear::LinearModel::branches`] order.
     fn state(&self) -> DVector<f64>;
 
     /// Sets the state (same layout as [`Engine::state`]); the tick counter is kept.
@@ -300,28 +295,12 @@ pub fn choose_substeps(
     }
 }
 
-/// The bushings whose `hysteresis` or `dynamic_stiffness` the engines cannot step yet.
-fn linear_rubber(config: &crate::config::Config) -> Vec<&str> {
-    config
-        .mounts
-        .iter()
-        .filter(|m| m.base_bushing.is_viscoelastic() || m.unit_bushing.is_viscoelastic())
-        .map(|m| m.name.as_str())
-        .collect()
-}
-
 /// Builds the engine of that kind for a configuration.
 pub fn build(
     kind: EngineKind,
     config: &crate::config::Config,
     substeps: Option<u32>,
 ) -> Result<Box<dyn Engine>, EngineError> {
-    let rubber: Vec<&str> = linear_rubber(config);
-    if !rubber.is_empty() {
-        return Err(EngineError::NotInTime {
-            bushings: rubber.join(", "),
-        });
-    }
     let linear = LinearModel::new(config);
     let rate = config.simulation.rate_hz;
     Ok(match kind {

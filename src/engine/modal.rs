@@ -44,6 +44,10 @@ pub struct ModalForm {
     input: Vec<f64>,
     /// Modal state: pairs re, pairs im, reals.
     state: Vec<f64>,
+    /// A tick's non-zero inputs (where their column starts in `input`, value); as many slots as
+    /// inputs, so that filling it never allocates.
+    active: Vec<(usize, f64)>,
+    inputs: usize,
     /// V (2n × 2n, with the pairs' conjugate columns) and V⁻¹, for the physical state.
     v: DMatrix<Complex<f64>>,
     w: DMatrix<Complex<f64>>,
@@ -56,11 +60,11 @@ impl ModalForm {
     pub fn new(ad: &DMatrix<f64>, bd: &DMatrix<f64>) -> Result<ModalForm, String> {
         let n2 = ad.nrows();
         // Positions and velocities differ in scale by ω: decompose the balanced D⁻¹ A_d D.
-        let d = balance(ad);
+        let d = crate::linear::eigen::balance(ad);
         let balanced = DMatrix::from_fn(n2, n2, |i, j| ad[(i, j)] * d[j] / d[i]);
         let a = balanced.map(|v| Complex::new(v, 0.0));
         let scale = balanced.amax().max(f64::MIN_POSITIVE);
-        let schur = nalgebra::Schur::try_new(a.clone(), f64::EPSILON, 100 * n2.max(10))
+        let schur = crate::linear::eigen::schur(a.clone())
             .ok_or("the Schur decomposition did not converge")?;
         let (q, t) = schur.unpack();
 
@@ -177,6 +181,8 @@ impl ModalForm {
             real: lambdas[2 * p..].iter().map(|l| l.re).collect(),
             input,
             state: vec![0.0; modes],
+            active: Vec::with_capacity(bd.ncols()),
+            inputs: bd.ncols(),
             v,
             w,
             condition,
@@ -395,13 +401,21 @@ fn advance_portable(form: &mut ModalForm, u: &[f64]) -> bool {
     }
     // Then the inputs, a register's width of state at a time, each entry summed in the same
     // order as one at a time would: loaded once, added to once per input, flushed, stored once.
+    // A zero input component adds nothing (an excitation is mostly one component): skipped.
     const LANES: usize = 8;
+    form.active.clear();
+    for (c, &uc) in u.iter().enumerate().take(form.inputs) {
+        if uc != 0.0 {
+            form.active.push((c * modes, uc));
+        }
+    }
+    let active = &form.active;
     let mut finite = true;
     let (chunks, rest) = form.state.as_chunks_mut::<LANES>();
     for (i, z) in chunks.iter_mut().enumerate() {
         let mut sum = *z;
-        for (row, &uc) in form.input.chunks_exact(modes).zip(u) {
-            let b: &[f64; LANES] = row[i * LANES..][..LANES].try_into().unwrap();
+        for &(start, uc) in active {
+            let b: &[f64; LANES] = form.input[start + i * LANES..][..LANES].try_into().unwrap();
             for lane in 0..LANES {
                 sum[lane] += b[lane] * uc;
             }
@@ -412,8 +426,8 @@ fn advance_portable(form: &mut ModalForm, u: &[f64]) -> bool {
     }
     let done = modes - rest.len();
     for (k, z) in rest.iter_mut().enumerate() {
-        for (row, &uc) in form.input.chunks_exact(modes).zip(u) {
-            *z += row[done + k] * uc;
+        for &(start, uc) in active {
+            *z += form.input[start + done + k] * uc;
         }
         flush_tiny(std::slice::from_mut(z));
         finite &= z.is_finite();
@@ -479,35 +493,6 @@ fn bound_portable(state: &[f64], pairs: usize, bound: &mut AmplitudeBound, bound
         *a = x.abs();
     }
     read_portable(&bound.amplitudes, &bound.weights, bounds);
-}
-
-/// Powers of two d with D⁻¹ A D balanced (each coordinate's row and column of similar size,
-/// as LAPACK's gebal does): exact in floating point, and it makes the eigenvectors well-conditioned.
-fn balance(a: &DMatrix<f64>) -> Vec<f64> {
-    let n = a.nrows();
-    let mut d = vec![1.0f64; n];
-    for _ in 0..64 {
-        let mut changed = false;
-        for i in 0..n {
-            let (mut column, mut row) = (0.0, 0.0);
-            for j in (0..n).filter(|&j| j != i) {
-                column += (a[(j, i)] * d[i] / d[j]).abs();
-                row += (a[(i, j)] * d[j] / d[i]).abs();
-            }
-            if column == 0.0 || row == 0.0 {
-                continue;
-            }
-            let f = (row / column).sqrt().log2().round().exp2();
-            if f != 1.0 && (column * f + row / f) < 0.95 * (column + row) {
-                d[i] *= f;
-                changed = true;
-            }
-        }
-        if !changed {
-            break;
-        }
-    }
-    d
 }
 
 /// Sets the entries below [`FLUSH_BELOW`] in magnitude to zero (branch-free, so it vectorises).

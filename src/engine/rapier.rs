@@ -14,6 +14,10 @@
 //! ([`RigidBody::angvel_with_gyroscopic_forces`]) and its linearised quaternion update, on the
 //! bodies of a rapier [`RigidBodySet`]. Finite rotations and gyroscopic terms stay: that is what
 //! this engine is for beside the linear one.
+//!
+//! A bushing with fitted rubber ([`crate::model::viscoelastic`]) has its relaxed springs k₀ here
+//! and its Maxwell branches beside them ([`Rubber`]), one state per branch, each advanced exactly
+//! over each substep.
 
 use nalgebra::{DVector, Matrix3, Vector3};
 use rapier3d_f64::math::{Pose, Rotation, Vector};
@@ -83,6 +87,120 @@ struct Element {
     c_r: Mat3,
     /// Index of the mount whose transmitted wrench this is (base-side bushings only).
     mount: Option<usize>,
+    /// Index in [`RapierEngine::rubber`] where the bushing has fitted DOFs.
+    rubber: Option<usize>,
+}
+
+/// One Maxwell branch's exact update over a substep (see [`Rubber`]).
+#[derive(Debug, Clone, Copy)]
+struct BranchStep {
+    /// N/m or N·m/rad.
+    stiffness: f64,
+    /// e^(−dt/τ).
+    decay: f64,
+    /// What the deflection's change over the substep and its rate at the end add to −e.
+    per_change: f64,
+    per_rate: f64,
+}
+
+impl BranchStep {
+    /// For a branch of relaxation time `tau_s` and substeps of `dt` s.
+    ///
+    /// ė = −u̇ − e/τ over [0, dt] with u quadratic through its value at both ends and its rate w
+    /// at the end (rapier's positions and the velocity the damping is read at): e(dt) =
+    /// a·e(0) − 2(φ₁ − φ₂)·Δu − dt(2φ₂ − φ₁)·w, with a = e^(−x), x = dt/τ, φ₁ = (1 − a)/x and
+    /// φ₂ = (x − 1 + a)/x². Exact for such u, so a fast branch (τ ≪ dt) is the dashpot kτ at the
+    /// current rate and a slow one a spring, with no step-size limit of its own.
+    fn new(stiffness: f64, tau_s: f64, dt: f64) -> BranchStep {
+        let x = dt / tau_s;
+        let phi1 = -(-x).exp_m1() / x;
+        let phi2 = if x < 1e-3 {
+            0.5 - x / 6.0 + x * x / 24.0 - x * x * x / 120.0
+        } else {
+            (x + (-x).exp_m1()) / (x * x)
+        };
+        BranchStep {
+            stiffness,
+            decay: (-x).exp(),
+            per_change: 2.0 * (phi1 - phi2),
+            per_rate: dt * (2.0 * phi2 - phi1),
+        }
+    }
+}
+
+/// The Maxwell branches of one bushing's fitted DOFs, stepped beside its relaxed springs.
+///
+/// Each branch's state e = z − u (its dashpot's elongation less the DOF's deflection, mount
+/// frame) adds −k·e to that DOF's force; it starts at zero (relaxed at the static state).
+#[derive(Debug, Clone)]
+struct Rubber {
+    /// Base axes → mount frame.
+    to_mount: Mat3,
+    /// Mount frame → base axes.
+    to_base: Mat3,
+    /// (DOF 0–5, its branches' range in `steps` and `states`).
+    dofs: Vec<(usize, std::ops::Range<usize>)>,
+    steps: Vec<BranchStep>,
+    states: Vec<f64>,
+    /// The deflection (mount frame) when the states were last advanced; `None` before the first
+    /// substep.
+    previous: Option<[f64; 6]>,
+    /// The branches' force per DOF (mount frame) at their states.
+    force: [f64; 6],
+}
+
+impl Rubber {
+    /// Sets the states (zero: relaxed) from `states`, in order; the next substep starts from them.
+    fn set(&mut self, states: &mut impl Iterator<Item = f64>) {
+        for e in self.states.iter_mut() {
+            *e = states.next().unwrap_or(0.0);
+        }
+        self.previous = None;
+        for (dof, range) in &self.dofs {
+            self.force[*dof] = -self.steps[range.clone()]
+                .iter()
+                .zip(&self.states[range.clone()])
+                .map(|(step, e)| step.stiffness * e)
+                .sum::<f64>();
+        }
+    }
+
+    /// Advances the states to deflection `u` with rate `w` (mount frame) and returns the
+    /// change of the branches' force (mount frame).
+    /// On the first call after [`relax`](Self::relax) or a set state the states are already
+    /// those at `u`: they are kept, and only the force is read.
+    fn advance(&mut self, u: [f64; 6], w: [f64; 6]) -> [f64; 6] {
+        let previous = self.previous.replace(u);
+        let mut change = [0.0; 6];
+        for (dof, range) in &self.dofs {
+            let mut force = 0.0;
+            for (step, e) in self.steps[range.clone()]
+                .iter()
+                .zip(&mut self.states[range.clone()])
+            {
+                if let Some(previous) = previous {
+                    let delta = u[*dof] - previous[*dof];
+                    *e = step.decay * *e - step.per_change * delta - step.per_rate * w[*dof];
+                }
+                // A state left alone decays into subnormal numbers, which cost ~100× each.
+                if e.abs() < super::modal::FLUSH_BELOW {
+                    *e = 0.0;
+                }
+                force -= step.stiffness * *e;
+            }
+            change[*dof] = force - self.force[*dof];
+            self.force[*dof] = force;
+        }
+        change
+    }
+}
+
+fn split(v: [f64; 6]) -> (Vector, Vector) {
+    (Vector::new(v[0], v[1], v[2]), Vector::new(v[3], v[4], v[5]))
+}
+
+fn join(t: Vector, r: Vector) -> [f64; 6] {
+    [t.x, t.y, t.z, r.x, r.y, r.z]
 }
 
 /// Per-tick working values of a body (reused; no allocation per tick).
@@ -114,6 +232,9 @@ impl Default for BodyScratch {
 struct ElementScratch {
     pa: Vector,
     pb: Vector,
+    /// Its deflection: the translation pb − pa and the rotation vector, base axes.
+    stretch: Vector,
+    twist: Vector,
     force: Vector,
     torque: Vector,
 }
@@ -179,6 +300,33 @@ fn effective_inertia(inertia: &Matrix3<f64>, locked: &[bool; 6]) -> Matrix3<f64>
     j
 }
 
+/// The branches of `bushing`'s fitted DOFs, relaxed, for substeps of `dt` s.
+fn rubber_of(bushing: &crate::model::Bushing, dt: f64) -> Rubber {
+    let r = bushing.rotation.matrix();
+    let (mut dofs, mut steps) = (Vec::new(), Vec::new());
+    for dof in 0..6 {
+        let start = steps.len();
+        steps.extend(
+            bushing
+                .branches()
+                .filter(|(d, _)| *d == dof)
+                .map(|(_, b)| BranchStep::new(b.stiffness, b.tau_s, dt)),
+        );
+        if steps.len() > start {
+            dofs.push((dof, start..steps.len()));
+        }
+    }
+    Rubber {
+        to_mount: to_mat3(&r.transpose()),
+        to_base: to_mat3(r),
+        dofs,
+        states: vec![0.0; steps.len()],
+        steps,
+        previous: None,
+        force: [0.0; 6],
+    }
+}
+
 /// Rapier bodies for one configuration.
 pub struct RapierEngine {
     bodies_set: RigidBodySet,
@@ -194,6 +342,7 @@ pub struct RapierEngine {
     /// (body, dof) of each linear-model coordinate.
     coordinates: Vec<(usize, Dof)>,
     elements: Vec<Element>,
+    rubber: Vec<Rubber>,
     props: Vec<BodyProps>,
     bodies: Vec<BodyScratch>,
     scratch: Vec<ElementScratch>,
@@ -265,12 +414,14 @@ impl RapierEngine {
         }
 
         let mount_of = |bushing: usize| model.mounts.iter().position(|m| m.base_bushing == bushing);
+        let dt = period / f64::from(substeps);
+        let mut rubber = Vec::new();
         let elements: Vec<Element> = model
             .bushings
             .iter()
             .enumerate()
             .map(|(i, bushing)| {
-                let k = bushing.stiffness_matrix();
+                let k = bushing.relaxed_stiffness_matrix();
                 let c = bushing.damping_matrix();
                 let block = |m: &nalgebra::Matrix6<f64>, r: usize| {
                     to_mat3(&m.fixed_view::<3, 3>(r, r).into_owned())
@@ -291,6 +442,10 @@ impl RapierEngine {
                     c_t: block(&c, 0),
                     c_r: block(&c, 3),
                     mount: mount_of(i),
+                    rubber: bushing.is_viscoelastic().then(|| {
+                        rubber.push(rubber_of(bushing, dt));
+                        rubber.len() - 1
+                    }),
                 }
             })
             .collect();
@@ -312,8 +467,9 @@ impl RapierEngine {
         let mut engine = RapierEngine {
             bodies_set,
             gravity: vec(&model.gravity),
-            dt: period / f64::from(substeps),
+            dt,
             props,
+            rubber,
             bodies: vec![BodyScratch::default(); model.bodies.len()],
             scratch,
             handles,
@@ -338,7 +494,7 @@ impl RapierEngine {
     /// remove that residual.
     fn settle(&mut self, linear: &LinearModel) -> Result<(), EngineError> {
         let stiffness = linear
-            .stiffness
+            .relaxed_stiffness
             .clone()
             .cholesky()
             .ok_or_else(|| EngineError::Model("the stiffness matrix is singular".into()))?;
@@ -427,11 +583,20 @@ impl RapierEngine {
             };
             let b = &self.bodies[e.b];
             let pb = b.position + b.rotation * e.local_b;
-            let force = mul(&e.k_t, pb - pa);
-            let torque = mul(&e.k_r, rotation_vector(b.rotation * qa.inverse()));
+            let (stretch, twist) = (pb - pa, rotation_vector(b.rotation * qa.inverse()));
+            let mut force = mul(&e.k_t, stretch);
+            let mut torque = mul(&e.k_r, twist);
+            if let Some(r) = e.rubber {
+                // The branches as they were: the half-step velocities see their force too.
+                let (f, t) = split(self.rubber[r].force);
+                force += mul(&self.rubber[r].to_base, f);
+                torque += mul(&self.rubber[r].to_base, t);
+            }
             *scratch = ElementScratch {
                 pa,
                 pb,
+                stretch,
+                twist,
                 force,
                 torque,
             };
@@ -460,8 +625,18 @@ impl RapierEngine {
             };
             let b = &self.bodies[e.b];
             let vb = point_velocity(b, scratch.pb);
-            scratch.force += mul(&e.c_t, vb - va);
-            scratch.torque += mul(&e.c_r, b.angular_velocity - wa);
+            let (rate, spin) = (vb - va, b.angular_velocity - wa);
+            scratch.force += mul(&e.c_t, rate);
+            scratch.torque += mul(&e.c_r, spin);
+            if let Some(r) = e.rubber {
+                let rubber = &mut self.rubber[r];
+                let m = &rubber.to_mount;
+                let u = join(mul(m, scratch.stretch), mul(m, scratch.twist));
+                let w = join(mul(m, rate), mul(m, spin));
+                let (f, t) = split(rubber.advance(u, w));
+                scratch.force += mul(&rubber.to_base, f);
+                scratch.torque += mul(&rubber.to_base, t);
+            }
             if let (Some(i), Some(out)) = (e.mount, out.as_deref_mut()) {
                 let (f, t) = (scratch.force, scratch.torque);
                 out.mounts[i] = [f.x, f.y, f.z, t.x, t.y, t.z];
@@ -591,9 +766,20 @@ impl Engine for RapierEngine {
         self.check_state()
     }
 
+    /// [q − q_static; q̇; e], as the linear engine's: the branch states in
+    /// [`LinearModel::branches`] order, as of the last substep's start (they are advanced with
+    /// the forces, a substep behind the pose the state reads).
     fn state(&self) -> DVector<f64> {
         let n = self.coordinates.len();
-        let mut x = DVector::zeros(2 * n);
+        let branches: usize = self.rubber.iter().map(|r| r.states.len()).sum();
+        let mut x = DVector::zeros(2 * n + branches);
+        for (slot, e) in x
+            .iter_mut()
+            .skip(2 * n)
+            .zip(self.rubber.iter().flat_map(|r| &r.states))
+        {
+            *slot = *e;
+        }
         for (j, &(body, dof)) in self.coordinates.iter().enumerate() {
             let rb = &self.bodies_set[self.handles[body]];
             let i = dof.index();
@@ -608,8 +794,14 @@ impl Engine for RapierEngine {
         x
     }
 
+    /// Sets the bodies' pose and twist and the rubber's branch states (relaxed where `state` ends
+    /// before them).
     fn set_state(&mut self, state: &DVector<f64>) {
         let n = self.coordinates.len();
+        let mut branches = state.iter().skip(2 * n).copied();
+        for rubber in &mut self.rubber {
+            rubber.set(&mut branches);
+        }
         let mut pose = self.equilibrium.clone();
         let mut twist = vec![[0.0; 6]; self.handles.len()];
         for (j, &(body, dof)) in self.coordinates.iter().enumerate() {

@@ -8,6 +8,7 @@
 //! From the matrices: [`modes`](LinearModel::modes), [`frf`](LinearModel::frf) and
 //! [`static_equilibrium`](LinearModel::static_equilibrium).
 
+pub mod eigen;
 mod frf;
 mod modes;
 mod statics;
@@ -19,7 +20,7 @@ use crate::model::{arm_map, wrench_shift, Anchor, Model, DRIVE_UNIT};
 use crate::sensor::{Location, Sensor};
 
 pub use frf::{frequency_grid, Damping, Frf};
-pub use modes::Mode;
+pub use modes::{DampedMode, Mode};
 pub use statics::{MountLoad, StaticState};
 
 /// A generalised coordinate: one free DOF of one body.
@@ -35,6 +36,8 @@ struct Element {
     /// 6 × n: coordinates → relative motion (b side − a side) at the bushing point.
     g: Matrix6xX<f64>,
     k: Matrix6<f64>,
+    /// `k` with each fitted DOF's relaxed k₀ (see [`crate::model::Bushing::relaxed_stiffness_matrix`]).
+    k_relaxed: Matrix6<f64>,
     c: Matrix6<f64>,
     loss_factor: f64,
     /// Index in [`Model::bushings`].
@@ -55,6 +58,8 @@ pub enum LinearError {
          add damping or move the grid"
     )]
     Singular { frequency_hz: f64 },
+    #[error("the eigenvalue problem of the damped system did not converge")]
+    NoEigenvalues,
     #[error("the mass matrix is not positive definite")]
     MassNotPositive,
     #[error("the stiffness matrix is singular: the model is not held in every direction")]
@@ -78,8 +83,13 @@ pub struct LinearModel {
     /// own ([`elastic_stiffness`](Self::elastic_stiffness)) plus what their gravity preloads add
     /// ([`preload_stiffness`](Self::preload_stiffness)). Modes, FRFs and the linear engine use it.
     pub stiffness: DMatrix<f64>,
-    /// The bushings' stiffness about the unloaded layout, n × n; statics solves with it.
+    /// The bushings' static (relaxed, zero-frequency) stiffness about the unloaded layout, n × n;
+    /// statics solves with it.
     pub elastic_stiffness: DMatrix<f64>,
+    /// [`stiffness`](Self::stiffness) with each fitted bushing DOF's relaxed k₀ in place of its
+    /// `stiffness` (equal to it for viscous bushings): the springs the time engines step, beside
+    /// the Maxwell branches of [`state_space`](Self::state_space).
+    pub relaxed_stiffness: DMatrix<f64>,
     /// Geometric stiffness of the static preloads, N·m/rad, n × n (zero without gravity). A bushing
     /// that pushes a body with force F at arm r from its centre of mass tilts with it: F stays,
     /// the arm turns, which adds (F·r)I − ½(F rᵀ + r Fᵀ) to that body's rotations. It is negative
@@ -87,9 +97,50 @@ pub struct LinearModel {
     /// engine has it by construction (see `linearise_about_static_load` for what leaving it out
     /// cost).
     pub preload_stiffness: DMatrix<f64>,
-    /// Viscous, n × n.
+    /// Viscous, n × n (none from fitted DOFs).
     pub damping: DMatrix<f64>,
     elements: Vec<Element>,
+}
+
+/// Matrices of one assembly (see [`assemble`]).
+struct Assembly {
+    mass: DMatrix<f64>,
+    stiffness: DMatrix<f64>,
+    relaxed: DMatrix<f64>,
+    damping: DMatrix<f64>,
+    elements: Vec<Element>,
+}
+
+/// One Maxwell branch of a fitted bushing DOF, as the time engines step it.
+///
+/// Its state e = z − u (m or rad) is the dashpot's elongation z less the DOF's deflection u (both
+/// deviations from the static state, mount frame): ė = −u̇ − e/τ, and it adds −k·e to the
+/// bushing's force in that DOF (the branch pulls back as a spring stretched by u − z).
+#[derive(Debug, Clone)]
+pub struct BranchState {
+    /// Index in [`Model::bushings`].
+    pub bushing: usize,
+    /// Mount-frame DOF, 0–5.
+    pub dof: usize,
+    /// N/m or N·m/rad.
+    pub stiffness: f64,
+    /// s.
+    pub tau_s: f64,
+    /// u = pᵀ q: the DOF's deflection from the coordinates (n).
+    pub p: DVector<f64>,
+}
+
+/// The continuous first-order system the time engines step: ẋ = A x + B w, y = C x, with
+/// x = [q − q_static; q̇; e] (coordinates, their rates, then one state per Maxwell branch), w the
+/// drive-unit wrench and y the mounts' transmitted-wrench deviations (6 per mount).
+#[derive(Debug, Clone)]
+pub struct StateSpace {
+    pub a: DMatrix<f64>,
+    pub b: DMatrix<f64>,
+    pub c: DMatrix<f64>,
+    /// Coordinates (n); the state has 2n + branches entries.
+    pub coordinates: usize,
+    pub branches: usize,
 }
 
 impl LinearModel {
@@ -108,17 +159,18 @@ impl LinearModel {
             }
         }
         let unloaded = vec![Rotation3::identity(); model.bodies.len()];
-        let (mass, stiffness, damping, elements) = assemble(&model, &coordinates, &unloaded);
+        let assembly = assemble(&model, &coordinates, &unloaded);
         let n = coordinates.len();
         let mut linear = LinearModel {
             model,
             coordinates,
-            mass,
-            elastic_stiffness: stiffness.clone(),
+            mass: assembly.mass,
+            elastic_stiffness: assembly.relaxed.clone(),
+            relaxed_stiffness: assembly.relaxed,
             preload_stiffness: DMatrix::zeros(n, n),
-            stiffness,
-            damping,
-            elements,
+            stiffness: assembly.stiffness,
+            damping: assembly.damping,
+            elements: assembly.elements,
         };
         linear.linearise_about_static_load();
         linear
@@ -151,12 +203,13 @@ impl LinearModel {
                 Rotation3::new(phi)
             })
             .collect();
-        let (mass, stiffness, damping, elements) = assemble(&self.model, &self.coordinates, &tilt);
-        self.mass = mass;
-        self.stiffness = stiffness + &preload;
+        let assembly = assemble(&self.model, &self.coordinates, &tilt);
+        self.mass = assembly.mass;
+        self.stiffness = assembly.stiffness + &preload;
+        self.relaxed_stiffness = assembly.relaxed + &preload;
         self.preload_stiffness = preload;
-        self.damping = damping;
-        self.elements = elements;
+        self.damping = assembly.damping;
+        self.elements = assembly.elements;
     }
 
     /// The geometric stiffness of the preloads that the static displacement `q0` puts in the
@@ -179,7 +232,7 @@ impl LinearModel {
         for (bushing, element) in self.model.bushings.iter().zip(&self.elements) {
             let deflection = &element.g * q0;
             // Its wrench on side a; side b feels the opposite.
-            let on_a = element.k * deflection;
+            let on_a = element.k_relaxed * deflection;
             let force = Vector3::new(on_a[0], on_a[1], on_a[2]);
             let a = bushing.a.body();
             for (body, f) in [(Some(bushing.b), -force), (a, force)] {
@@ -268,14 +321,15 @@ impl LinearModel {
         }
     }
 
-    /// The transmitted wrench (6-vector, base axes) of every mount for a displacement `q`.
+    /// The static transmitted wrench (6-vector, base axes) of every mount for a displacement `q`
+    /// (each fitted DOF at its relaxed stiffness).
     pub fn mount_wrenches(&self, q: &DVector<f64>) -> Vec<Vector6<f64>> {
         self.model
             .mounts
             .iter()
             .map(|m| {
                 let e = &self.elements[m.base_bushing];
-                e.k * (&e.g * q)
+                e.k_relaxed * (&e.g * q)
             })
             .collect()
     }
@@ -291,17 +345,79 @@ impl LinearModel {
         b
     }
 
-    /// Per mount, the maps from displacement and from velocity to its transmitted wrench
-    /// (K G and C G of its base-side bushing, 6 × n each).
-    pub fn mount_output_maps(&self) -> Vec<(Matrix6xX<f64>, Matrix6xX<f64>)> {
-        self.model
-            .mounts
-            .iter()
-            .map(|m| {
-                let e = &self.elements[m.base_bushing];
-                (e.k * &e.g, e.c * &e.g)
-            })
-            .collect()
+    /// Every Maxwell branch of the fitted bushing DOFs, bushing by bushing.
+    pub fn branches(&self) -> Vec<BranchState> {
+        let mut out = Vec::new();
+        for e in &self.elements {
+            let bushing = &self.model.bushings[e.bushing];
+            let local = rotate_to_mount(bushing.rotation.matrix()) * &e.g;
+            for (dof, branch) in bushing.branches() {
+                out.push(BranchState {
+                    bushing: e.bushing,
+                    dof,
+                    stiffness: branch.stiffness,
+                    tau_s: branch.tau_s,
+                    p: local.row(dof).transpose(),
+                });
+            }
+        }
+        out
+    }
+
+    /// The first-order system the time engines step (see [`StateSpace`]): the relaxed springs,
+    /// the viscous dashpots and one state per Maxwell branch. Its response C (iωI − A)⁻¹ B is
+    /// [`frf`](Self::frf) with [`Damping::Model`].
+    pub fn state_space(&self) -> Result<StateSpace, LinearError> {
+        let n = self.len();
+        let branches = self.branches();
+        let nb = branches.len();
+        let m_inv = self
+            .mass
+            .clone()
+            .cholesky()
+            .ok_or(LinearError::MassNotPositive)?
+            .inverse();
+        let states = 2 * n + nb;
+        let mut a = DMatrix::zeros(states, states);
+        a.view_mut((0, n), (n, n)).fill_with_identity();
+        a.view_mut((n, 0), (n, n))
+            .copy_from(&(-&m_inv * &self.relaxed_stiffness));
+        a.view_mut((n, n), (n, n))
+            .copy_from(&(-&m_inv * &self.damping));
+        for (j, branch) in branches.iter().enumerate() {
+            let column = 2 * n + j;
+            // −k·e in the DOF's force is +k·e·p in the generalised force.
+            a.view_mut((n, column), (n, 1))
+                .copy_from(&(&m_inv * &branch.p * branch.stiffness));
+            a.view_mut((column, n), (1, n))
+                .copy_from(&(-branch.p.transpose()));
+            a[(column, column)] = -1.0 / branch.tau_s;
+        }
+        let mut b = DMatrix::zeros(states, 6);
+        b.view_mut((n, 0), (n, 6))
+            .copy_from(&(&m_inv * self.excitation_matrix()));
+        let mut c = DMatrix::zeros(6 * self.model.mounts.len(), states);
+        for (i, mount) in self.model.mounts.iter().enumerate() {
+            let e = &self.elements[mount.base_bushing];
+            c.view_mut((6 * i, 0), (6, n))
+                .copy_from(&(e.k_relaxed * &e.g));
+            c.view_mut((6 * i, n), (6, n)).copy_from(&(e.c * &e.g));
+            let rotation =
+                rotate_to_mount(self.model.bushings[e.bushing].rotation.matrix()).transpose();
+            for (j, branch) in branches.iter().enumerate() {
+                if branch.bushing == mount.base_bushing {
+                    c.view_mut((6 * i, 2 * n + j), (6, 1))
+                        .copy_from(&(rotation.column(branch.dof) * -branch.stiffness));
+                }
+            }
+        }
+        Ok(StateSpace {
+            a,
+            b,
+            c,
+            coordinates: n,
+            branches: nb,
+        })
     }
 
     /// Index of the coordinate of this body and DOF; `None` where the DOF is locked.
@@ -361,13 +477,18 @@ impl LinearModel {
     }
 }
 
-/// Mass, stiffness and damping matrices and the bushing elements, with each body turned by
-/// `tilt` (its lever arms and inertia turn with it; the bushings' axes stay with the base).
-fn assemble(
-    model: &Model,
-    coordinates: &[Coordinate],
-    tilt: &[Rotation3<f64>],
-) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, Vec<Element>) {
+/// Base axes → mount frame for a bushing's 6-vectors: blockdiag(Rᵀ, Rᵀ).
+fn rotate_to_mount(r: &Matrix3<f64>) -> Matrix6<f64> {
+    let mut out = Matrix6::zeros();
+    out.fixed_view_mut::<3, 3>(0, 0).copy_from(&r.transpose());
+    out.fixed_view_mut::<3, 3>(3, 3).copy_from(&r.transpose());
+    out
+}
+
+/// Mass, stiffness (reference and relaxed) and damping matrices and the bushing elements, with
+/// each body turned by `tilt` (its lever arms and inertia turn with it; the bushings' axes stay
+/// with the base).
+fn assemble(model: &Model, coordinates: &[Coordinate], tilt: &[Rotation3<f64>]) -> Assembly {
     let n = coordinates.len();
     // Selection of a body's free DOFs: 6 × n with ones where coordinate j is (body, dof).
     let select = |body: usize| {
@@ -395,6 +516,7 @@ fn assemble(
     }
 
     let mut stiffness = DMatrix::zeros(n, n);
+    let mut relaxed = DMatrix::zeros(n, n);
     let mut damping = DMatrix::zeros(n, n);
     let mut elements = Vec::with_capacity(model.bushings.len());
     for (index, bushing) in model.bushings.iter().enumerate() {
@@ -404,18 +526,27 @@ fn assemble(
             Anchor::Body(a) => b_side - arm_map(a, &bushing.point),
         };
         let k = bushing.stiffness_matrix();
+        let k_relaxed = bushing.relaxed_stiffness_matrix();
         let c = bushing.damping_matrix();
         stiffness += g.transpose() * k * &g;
+        relaxed += g.transpose() * k_relaxed * &g;
         damping += g.transpose() * c * &g;
         elements.push(Element {
             g,
             k,
+            k_relaxed,
             c,
             loss_factor: bushing.loss_factor,
             bushing: index,
         });
     }
-    (mass, stiffness, damping, elements)
+    Assembly {
+        mass,
+        stiffness,
+        relaxed,
+        damping,
+        elements,
+    }
 }
 
 impl LinearModel {

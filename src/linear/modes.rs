@@ -20,6 +20,16 @@ pub struct Mode {
     pub shape: DVector<f64>,
 }
 
+/// One damped mode of the system the time engines step: an oscillatory eigenvalue s of
+/// [`LinearModel::state_space`]'s A (one of each conjugate pair).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct DampedMode {
+    /// |s| / 2π, Hz.
+    pub frequency_hz: f64,
+    /// −Re s / |s|.
+    pub damping_ratio: f64,
+}
+
 /// Eigenvalues ω² (rad²/s²) ascending and mass-normalised shapes as columns.
 struct Eigen {
     omega_squared: Vec<f64>,
@@ -106,6 +116,24 @@ impl LinearModel {
                 }
             })
             .collect())
+    }
+
+    /// The damped modes of the time engines' system, ascending in frequency: with fitted
+    /// rubber, the springs, dashpots and Maxwell branches together (the branches' own
+    /// relaxations are real eigenvalues and not listed).
+    pub fn damped_modes(&self) -> Result<Vec<DampedMode>, LinearError> {
+        let a = self.state_space()?.a;
+        let eigenvalues = super::eigen::eigenvalues(&a).ok_or(LinearError::NoEigenvalues)?;
+        let mut modes: Vec<DampedMode> = eigenvalues
+            .iter()
+            .filter(|s| s.im > 1e-9 * s.norm())
+            .map(|s| DampedMode {
+                frequency_hz: s.norm() / (2.0 * std::f64::consts::PI),
+                damping_ratio: -s.re / s.norm(),
+            })
+            .collect();
+        modes.sort_by(|a, b| a.frequency_hz.total_cmp(&b.frequency_hz));
+        Ok(modes)
     }
 
     /// The coordinate that moves most in a rigid-body (zero-frequency) motion, if there is one.

@@ -87,7 +87,7 @@ pub struct Bushing {
     pub rotation: Rotation3<f64>,
     /// Mount frame: N/m (x y z), N·m/rad (rx ry rz).
     pub stiffness: Vector6<f64>,
-    /// Mount frame: N·s/m, N·m·s/rad.
+    /// Mount frame: N·s/m, N·m·s/rad; zero on DOFs with [`dynamics`](Self::dynamics).
     pub damping: Vector6<f64>,
     /// Structural loss factor η.
     pub loss_factor: f64,
@@ -138,6 +138,25 @@ impl Bushing {
     /// Viscous damping in base axes (6×6).
     pub fn damping_matrix(&self) -> Matrix6<f64> {
         self.to_base_axes(&self.damping)
+    }
+
+    /// The zero-frequency stiffness in base axes (6×6): each fitted DOF's relaxed k₀ in place of
+    /// its `stiffness`. What statics solves with and what the time engines' springs are; the
+    /// branches ([`branches`](Self::branches)) add the rest.
+    pub fn relaxed_stiffness_matrix(&self) -> Matrix6<f64> {
+        let relaxed = Vector6::from_fn(|i, _| match &self.dynamics[i] {
+            Some(fit) => fit.relaxed,
+            None => self.stiffness[i],
+        });
+        self.to_base_axes(&relaxed)
+    }
+
+    /// Every Maxwell branch with its DOF (mount frame, 0–5), DOF by DOF.
+    pub fn branches(&self) -> impl Iterator<Item = (usize, viscoelastic::Branch)> + '_ {
+        self.dynamics.iter().enumerate().flat_map(|(dof, fit)| {
+            fit.iter()
+                .flat_map(move |fit| fit.branches.iter().map(move |b| (dof, *b)))
+        })
     }
 }
 
@@ -200,18 +219,28 @@ impl Model {
                 center_of_mass: position,
                 locked: lock_mask(&mount.locked),
             });
-            let bushing = |name: &str, a: Anchor, spec: &crate::config::Bushing| Bushing {
-                name: format!("{}.{name}", mount.name),
-                a,
-                b: ring,
-                point: position,
-                rotation,
-                stiffness: Vector6::from(spec.stiffness.to_array()),
-                damping: Vector6::from(spec.damping.to_array()),
-                loss_factor: spec.loss_factor,
-                dynamics: spec
+            let bushing = |name: &str, a: Anchor, spec: &crate::config::Bushing| {
+                let dynamics = spec
                     .viscoelastic_targets()
-                    .map(|t| t.map(|(target, band)| viscoelastic::Prony::fit(&target, band).0)),
+                    .map(|t| t.map(|(target, band)| viscoelastic::Prony::fit(&target, band).0));
+                let damping = spec.damping.to_array();
+                Bushing {
+                    name: format!("{}.{name}", mount.name),
+                    a,
+                    b: ring,
+                    point: position,
+                    rotation,
+                    stiffness: Vector6::from(spec.stiffness.to_array()),
+                    damping: Vector6::from_fn(|i, _| {
+                        if dynamics[i].is_some() {
+                            0.0
+                        } else {
+                            damping[i]
+                        }
+                    }),
+                    loss_factor: spec.loss_factor,
+                    dynamics,
+                }
             };
             let base_bushing = bushings.len();
             bushings.push(bushing("base_bushing", Anchor::Base, &mount.base_bushing));
