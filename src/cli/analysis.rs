@@ -7,7 +7,7 @@ use serde_json::json;
 
 use mountsim::config::Config;
 use mountsim::design::CylindricalMount;
-use mountsim::linear::{frequency_grid, Frf, LinearModel};
+use mountsim::linear::{frequency_grid, DampedMode, Frf, LinearModel};
 use mountsim::report::plot::{Curve, Figure};
 use mountsim::report::write_frf_csv;
 use mountsim::spectrum::{antiresonances, bands_below, peaks, DEFAULT_PROMINENCE_DB};
@@ -62,7 +62,7 @@ pub fn check(config: &Config) -> anyhow::Result<()> {
     }
     print_fits(config);
     println!();
-    print_modes(&linear)
+    print_modes(&linear, rubber_modes(config, &linear)?.as_deref())
 }
 
 /// `mountsim bushing`: one bushing's targets against their fits, per DOF, 10 points per decade
@@ -165,19 +165,44 @@ fn print_fits(config: &Config) {
     }
 }
 
-fn print_modes(linear: &LinearModel) -> anyhow::Result<()> {
+/// The damped modes of a configuration with fitted rubber, `None` for a viscous one (whose
+/// undamped modes are what its users compare with the paper).
+fn rubber_modes(config: &Config, linear: &LinearModel) -> anyhow::Result<Option<Vec<DampedMode>>> {
+    Ok(if config.has_rubber() {
+        Some(linear.damped_modes()?)
+    } else {
+        None
+    })
+}
+
+fn print_modes(linear: &LinearModel, damped: Option<&[DampedMode]>) -> anyhow::Result<()> {
     let modes = linear.modes()?;
+    let damped_header = if damped.is_some() {
+        format!(" {:>14} {:>8}", "damped (Hz)", "ζ (%)")
+    } else {
+        String::new()
+    };
     println!(
-        "{:>4} {:>12}  {:<16} {:>8}",
+        "{:>4} {:>12}  {:<16} {:>8}{damped_header}",
         "mode", "freq (Hz)", "moves most", "share"
     );
     for (i, mode) in modes.iter().enumerate() {
+        let damped = match damped.and_then(|d| d.get(i)) {
+            Some(d) => format!(" {:>14.3} {:>8.3}", d.frequency_hz, 100.0 * d.damping_ratio),
+            None => String::new(),
+        };
         println!(
-            "{:>4} {:>12.3}  {:<16} {:>7.1}%",
+            "{:>4} {:>12.3}  {:<16} {:>7.1}%{damped}",
             i + 1,
             mode.frequency_hz,
             mode.label,
             100.0 * mode.participation
+        );
+    }
+    if damped.is_some() {
+        println!(
+            "damped: the time engines' system (relaxed springs and the rubber's Maxwell branches), \
+             its modes in ascending order beside the undamped ones at `stiffness`"
         );
     }
     Ok(())
@@ -185,16 +210,18 @@ fn print_modes(linear: &LinearModel) -> anyhow::Result<()> {
 
 pub fn modes(config: &Config, as_json: bool) -> anyhow::Result<()> {
     let linear = LinearModel::new(config);
+    let damped = rubber_modes(config, &linear)?;
     if as_json {
         let modes = linear.modes()?;
-        println!(
-            "{}",
-            serde_json::to_string_pretty(&json!({ "model": config.name, "modes": modes }))?
-        );
+        let mut out = json!({ "model": config.name, "modes": modes });
+        if let Some(damped) = &damped {
+            out["damped_modes"] = json!(damped);
+        }
+        println!("{}", serde_json::to_string_pretty(&out)?);
         Ok(())
     } else {
         println!("model {}", config.name);
-        print_modes(&linear)
+        print_modes(&linear, damped.as_deref())
     }
 }
 

@@ -17,7 +17,7 @@ use mountsim::run::OfflineRun;
 #[command(allow_negative_numbers = true)]
 pub struct BenchArgs {
     /// Launch configs to time (files or built-in names).
-    #[arg(long, value_delimiter = ',', default_value = "a0,a1,b0,c1")]
+    #[arg(long, value_delimiter = ',', default_value = "a0,a1,b0,b0h,c1")]
     configs: Vec<String>,
     /// Simulated seconds per timed run.
     #[arg(long, default_value_t = 5.0)]
@@ -367,6 +367,11 @@ fn plain_times(
 
 /// The worst mount-mode error of `engine` on `config` (its configured substeps).
 fn mode_error(config: &Config, engine: EngineKind) -> anyhow::Result<f64> {
+    if engine == EngineKind::Rapier && config.has_rubber() {
+        // Its state reads the branches as of the last substep's start, a substep behind the pose:
+        // a one-step map identified from it would not be the engine's.
+        return Ok(f64::NAN);
+    }
     let mut built = mountsim::engine::build(engine, config, Some(config.simulation.substeps))?;
     let linear = mountsim::linear::LinearModel::new(config);
     Ok(mountsim::engine::identify::mode_error(built.as_mut(), &linear)?.mounts)
@@ -428,6 +433,7 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
     );
     let scratch = tempfile::tempdir()?;
     let mut forms = Vec::new();
+    let mut rubber = Vec::new();
     for spec in &args.configs {
         let config = super::load(Some(spec))?;
         let linear_engine = mountsim::engine::linear::LinearEngine::new(
@@ -437,6 +443,21 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
         forms.push(format!("{} {}", config.name, linear_engine.form()));
         let bag = scratch.path().join("bench");
         let (rapier, linear) = plain_times(&config, args, linear_seconds)?;
+        if config.has_rubber() {
+            let (viscous_rapier, viscous_linear) =
+                plain_times(&config.viscous(), args, linear_seconds)?;
+            rubber.push(format!(
+                "{}: rapier at {:.0}% of the viscous speed ({:.1} against {:.1} ×RT), linear at \
+                 {:.0}% ({:.0} against {:.0} ×RT)",
+                config.name,
+                100.0 * viscous_rapier.0 / rapier.0,
+                args.seconds / rapier.0,
+                args.seconds / viscous_rapier.0,
+                100.0 * viscous_linear.0 / linear.0,
+                linear_seconds / linear.0,
+                linear_seconds / viscous_linear.0,
+            ));
+        }
         // The recorder thread gets the other core, as in a real run.
         pin_to_one_core(false);
         let rapier_rec = best_time(
@@ -467,11 +488,15 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
             )
         };
         println!(
-            "{:<8} {:>9} {:>13.1} {:>13.3}% {:>13.0} {:>13.1e}% {:>14.1} {:>22} {:>22}",
+            "{:<8} {:>9} {:>13.1} {:>14} {:>13.0} {:>13.1e}% {:>14.1} {:>22} {:>22}",
             config.name,
             config.simulation.substeps,
             args.seconds / rapier.0,
-            100.0 * rapier_modes,
+            if rapier_modes.is_nan() {
+                "n/a".to_string()
+            } else {
+                format!("{:.3}%", 100.0 * rapier_modes)
+            },
             linear_seconds / linear.0,
             100.0 * linear_modes,
             (rapier.0 / args.seconds) / (linear.0 / linear_seconds),
@@ -488,10 +513,18 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
     }
     println!(
         "(modes: the worst mount-mode frequency error of the engine's own one-step map, identified by \
-         finite differences, against the exact model; rec.: extra wall time / extra CPU time of \
+         finite differences, against the exact model (n/a: rapier with rubber, whose branch \
+         states in its state vector are a substep behind its pose); rec.: extra wall time / extra CPU time of \
          recording every tick as a bag, the writer on its own thread, relative to the same run without)"
     );
     println!("linear engine's form per config: {}", forms.join("; "));
+    if !rubber.is_empty() {
+        println!(
+            "rubber against the same layout with viscous bushings of the same storage and loss at \
+             the middle of each band (the Maxwell branches are the difference):\n  {}",
+            rubber.join("\n  ")
+        );
+    }
     println!(
         "\nlinear engine stepping alone ({linear_seconds} s, the excitation repeated as live, best of {}): \
          the exact largest motion with the coordinates read only where a bound on the modal \
