@@ -166,13 +166,33 @@ fn rapier_modes_match_the_exact_model_within_0_1_percent_at_each_configs_substep
 fn rapier_chirp_frf_is_within_half_a_db_of_the_analytic_zoh_frf() {
     // Seconds of ring-down after the 10 s chirp: until the least damped mode has decayed to
     // 1e-5 (viscous: ζ ≈ 0.1 %, 50 s; b0h's rubber holds ζ ≈ 2.5 % down to 30 Hz: 2.5 s).
-    for (name, input, output, ring_down) in [
+    // Each configuration on its own thread: this is the suite's longest test.
+    let cases = [
         ("a0", "force.z", "total.force.z", 50),
         ("a1", "force.z", "total.force.z", 50),
         ("b0", "torque.x", "total.force.z", 50),
         ("b0h", "torque.x", "total.force.z", 4),
         ("c1", "torque.x", "total.force.y", 50),
-    ] {
+    ];
+    let worst = std::thread::scope(|scope| {
+        let runs: Vec<_> = cases
+            .iter()
+            .map(|&case| scope.spawn(move || rapier_chirp_worst_db(case)))
+            .collect();
+        runs.into_iter()
+            .map(|run| run.join().unwrap())
+            .collect::<Vec<_>>()
+    });
+    for (name, (db, f)) in cases.iter().map(|c| c.0).zip(worst) {
+        assert!(db < 0.5, "{name}: worst {db:.3} dB at {f:.2} Hz");
+    }
+}
+
+/// The worst |rapier − exact ZOH| (dB) of a chirp and its ring-down, and where (Hz).
+fn rapier_chirp_worst_db(
+    (name, input, output, ring_down): (&str, &str, &str, usize),
+) -> (f64, f64) {
+    {
         let config = config(name);
         let linear = LinearModel::new(&config);
         let input: Component = input.parse().unwrap();
@@ -221,6 +241,10 @@ fn rapier_chirp_frf_is_within_half_a_db_of_the_analytic_zoh_frf() {
                     .all(|r| (*b as f64 * df - r).abs() > 0.01 * r)
             })
             .collect();
+        // A large state (b0h's 264) costs a dense solve per bin; its well-damped response is
+        // smooth, so every 8th bin of the 0.07 Hz grid checks it as well.
+        let stride = if preload.ad.nrows() > 100 { 8 } else { 1 };
+        let bins: Vec<usize> = bins.into_iter().step_by(stride).collect();
         let freqs: Vec<f64> = bins.iter().map(|&b| b as f64 * df).collect();
         let exact = preload.frf(&input.into(), &sensor, &freqs).unwrap();
         let mut worst = (0.0, 0.0);
@@ -230,12 +254,7 @@ fn rapier_chirp_frf_is_within_half_a_db_of_the_analytic_zoh_frf() {
                 worst = (err, *f);
             }
         }
-        assert!(
-            worst.0 < 0.5,
-            "{name}: worst {:.3} dB at {:.2} Hz",
-            worst.0,
-            worst.1
-        );
+        worst
     }
 }
 

@@ -15,7 +15,8 @@ pub enum Damping {
     /// Per-element loss factor: k̃ = k(1 + iη) (the paper's Model A).
     #[default]
     Structural,
-    /// Per-element viscous damping: k + iωc (what the time-domain engines use).
+    /// Per-element viscous damping: k + iωc (what the time-domain engines step where a bushing
+    /// is viscous; with rubber, see `Model`).
     Viscous,
     /// The configuration's own model: viscous where a bushing is, and each fitted dynamic
     /// stiffness (`hysteresis`, `dynamic_stiffness`) where it has one.
