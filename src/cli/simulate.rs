@@ -403,7 +403,7 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
     }
     if !r.acknowledged {
         // With the summary: what a reader of it needs to judge a subscriber's missing tail.
-        println!("note: {}", unacknowledged());
+        println!("note: {}", unacknowledged(&r.unacknowledged));
     }
     print_motion(&r.motion);
     if let Some(n) = r.recorded {
@@ -422,11 +422,12 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
 }
 
 /// What a node says when it ended before every reliable subscriber acknowledged its last samples.
-fn unacknowledged() -> String {
+fn unacknowledged(writers: &[String]) -> String {
     format!(
         "not every reliable subscriber acknowledged the last samples within {} s of the end (one \
-         that died without a goodbye never does; one still waiting for repair lost the end of the stream)",
-        mountsim::ros::node::LINGER.as_secs_f64()
+         that died without a goodbye never does; one still waiting for repair lost the end of the stream): {}",
+        mountsim::ros::node::LINGER.as_secs_f64(),
+        writers.join("; ")
     )
 }
 
@@ -648,7 +649,7 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
     };
     let r = mountsim::ros::replay::replay(&options, &stop)?;
     if !r.acknowledged {
-        eprintln!("note: {}", unacknowledged());
+        eprintln!("note: {}", unacknowledged(&r.unacknowledged));
     }
     println!(
         "replayed {} messages from {} ({} pass{}), last message {:.1} ms behind the recorded timing",

@@ -81,11 +81,25 @@ pub fn create_node(
 pub const LINGER: Duration = Duration::from_secs(2);
 
 /// Waits, at most [`LINGER`], until every reliable subscriber has acknowledged what the
-/// participant's writers wrote; returns whether all did. Deleting a writer drops what is still
-/// unacknowledged: a subscriber waiting for repair (on a lossy link, or behind on a busy
-/// machine) would lose the end of the stream. One that died without a goodbye never answers.
-pub fn linger(participant: &Participant) -> bool {
-    participant.wait_for_acknowledgments(LINGER)
+/// participant's writers wrote; returns, for each writer that was not, its topic and how far it
+/// got (empty when all were). Deleting a writer drops what is still unacknowledged: a
+/// subscriber waiting for repair (on a lossy link, or behind on a busy machine) would lose the
+/// end of the stream. One that died without a goodbye never answers.
+pub fn linger(participant: &Participant) -> Vec<String> {
+    participant
+        .wait_for_acknowledgments(LINGER)
+        .into_iter()
+        .map(|w| {
+            format!(
+                "{}: wrote through {}, sent through {}, acknowledged through {} (furthest behind: {})",
+                w.topic_name,
+                w.written,
+                w.sent,
+                w.acknowledged,
+                w.laggard.as_deref().unwrap_or("no reader")
+            )
+        })
+        .collect()
 }
 
 /// A ROS 2 type name as bags write it (`geometry_msgs/msg/WrenchStamped`), as DDS needs it.

@@ -58,6 +58,8 @@ pub struct ReplayReport {
     /// Whether every reliable subscriber acknowledged the last samples before the node ended
     /// (it waits up to [`crate::ros::node::LINGER`]).
     pub acknowledged: bool,
+    /// The writers that were not acknowledged in time, each with how far it got.
+    pub unacknowledged: Vec<String>,
 }
 
 /// Replays until the bag ends (or, looping, until `stop`).
@@ -167,7 +169,8 @@ pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayRe
             break;
         }
     }
-    report.acknowledged = crate::ros::node::linger(&participant);
+    report.unacknowledged = crate::ros::node::linger(&participant);
+    report.acknowledged = report.unacknowledged.is_empty();
     drop(node);
     Ok(report)
 }

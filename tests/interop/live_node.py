@@ -103,8 +103,10 @@ def figures(out: str) -> dict:
         "undelivered": number(r"(\d+) undelivered"),
         "publish_max_us": number(r"handed to DDS p99 \d+ µs, max (\d+) µs"),
         "lateness_max_us": number(r"lateness p50 .*?max (\d+) µs"),
-        # The node waits up to 2 s at the end for its reliable subscribers' acknowledgements.
+        # The node waits up to 2 s at the end for its reliable subscribers' acknowledgements,
+        # and names the writers that did not get them.
         "acknowledged": "not every reliable subscriber acknowledged" not in out,
+        "unacknowledged": re.findall(r"(\S+: wrote through \d+, sent through \d+, acknowledged through -?\d+ \(furthest behind: [^)]*\)*)", out),
     }
 
 

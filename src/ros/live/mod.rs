@@ -138,6 +138,8 @@ pub struct LiveReport {
     /// Whether every reliable subscriber acknowledged the last samples before the node ended
     /// (it waits up to [`crate::ros::node::LINGER`]).
     pub acknowledged: bool,
+    /// The writers that were not acknowledged in time, each with how far it got.
+    pub unacknowledged: Vec<String>,
     /// Each body's largest motion from its unloaded pose.
     pub motion: Vec<crate::engine::BodyMotion>,
 }
@@ -417,11 +419,14 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
         .join()
         .map_err(|_| LiveError::Invalid("the tick thread panicked".into()))?;
     stop.store(true, Ordering::Relaxed);
-    let (publisher_realtime, (recording_error, recorded)) = publisher_thread
+    let (publisher_realtime, end) = publisher_thread
         .join()
         .map_err(|_| LiveError::Invalid("the publisher thread panicked".into()))?;
-    // Only now, with every sample sent and acknowledged (or the wait over), may DDS shut down.
-    let acknowledged = crate::ros::node::linger(&participant);
+    // Only now, with every sample sent and acknowledged (or the wait over), may DDS shut down;
+    // the writers live until then.
+    let unacknowledged = crate::ros::node::linger(&participant);
+    drop(end.outputs);
+    let (recording_error, recorded) = (end.recording_error, end.recorded);
     drop(input_thread.join());
     let mut report = tick_result.map_err(|e| match e {
         TickError::Engine(e) => LiveError::Engine(e),
@@ -429,7 +434,8 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     })?;
     let load = |c: &AtomicU64| c.load(Ordering::Relaxed);
     report.publishing_rt = publisher_realtime;
-    report.acknowledged = acknowledged;
+    report.acknowledged = unacknowledged.is_empty();
+    report.unacknowledged = unacknowledged;
     report.published = load(&counters.published);
     report.undelivered = load(&counters.undelivered);
     report.inputs_accepted = load(&counters.accepted);

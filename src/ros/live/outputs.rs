@@ -227,8 +227,15 @@ pub(super) struct PublisherContext {
     pub period_ns: u64,
 }
 
-/// How the publisher thread ended: the recording's error, and how many messages it recorded.
-pub(super) type PublisherEnd = (Option<String>, Option<Result<u64, String>>);
+/// How the publisher thread ended: the recording's error, how many messages it recorded, and the
+/// writers, handed back so that they outlive the node's wait for acknowledgements (a dropped
+/// DataWriter takes its RTPS writer with it: nothing more is repaired or acknowledged, and a
+/// reader still owed the last samples never gets them).
+pub(super) struct PublisherEnd {
+    pub recording_error: Option<String>,
+    pub recorded: Option<Result<u64, String>>,
+    pub outputs: Outputs,
+}
 
 /// Publishes each sample, records it, returns its buffer to the pool; once a second publishes
 /// `/diagnostics` and, on a terminal, the status line.
@@ -377,5 +384,9 @@ pub(super) fn publish_samples(
             .map(|info| info.message_count)
             .map_err(|e| e.to_string())
     });
-    (recording_error, recorded)
+    PublisherEnd {
+        recording_error,
+        recorded,
+        outputs: cx.outputs,
+    }
 }
