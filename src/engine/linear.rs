@@ -110,24 +110,82 @@ impl DiscreteModel {
         sensor: &Sensor,
         frequencies_hz: &[f64],
     ) -> Result<Vec<Complex<f64>>, LinearError> {
-        let row = self.sensor_row(sensor)?.map(|v| Complex::new(v, 0.0));
-        let b = (&self.bd * unit_wrench(&self.model, input)?).map(|v| Complex::new(v, 0.0));
+        let row = self.sensor_row(sensor)?;
+        let b = &self.bd * unit_wrench(&self.model, input)?;
         let direct = Complex::new(feedthrough(&self.model, input, sensor)?, 0.0);
-        let a = self.ad.map(|v| Complex::new(v, 0.0));
-        let n2 = a.nrows();
+        // A_d = Q H Qᵀ with H upper Hessenberg, once: each frequency is then an O(N²) solve
+        // instead of an O(N³) LU (N = 264 with b0h's rubber: 50 s for 2 049 bins became < 1 s).
+        let (q, h) = self.ad.clone().hessenberg().unpack();
+        let qb = q.transpose() * b;
+        let row_q = row * &q;
+        use rayon::prelude::*;
         frequencies_hz
-            .iter()
+            .par_iter()
             .map(|&f| {
                 let z = Complex::from_polar(1.0, 2.0 * std::f64::consts::PI * f * self.period);
-                let m = DMatrix::<Complex<f64>>::identity(n2, n2) * z - &a;
-                let x = m
-                    .lu()
-                    .solve(&b)
+                let x = shifted_hessenberg_solve(&h, z, &qb)
                     .ok_or(LinearError::Singular { frequency_hz: f })?;
-                Ok((&row * x)[(0, 0)] + direct)
+                Ok(row_q
+                    .iter()
+                    .zip(x.iter())
+                    .map(|(r, x)| x * *r)
+                    .sum::<Complex<f64>>()
+                    + direct)
             })
             .collect()
     }
+}
+
+/// x solving (z I − H) x = b for an upper Hessenberg H (zero below the first subdiagonal), by
+/// Gaussian elimination with partial pivoting between neighbouring rows: O(N²). `None` when
+/// z is an eigenvalue of H to working precision.
+fn shifted_hessenberg_solve(
+    h: &DMatrix<f64>,
+    z: Complex<f64>,
+    b: &DVector<f64>,
+) -> Option<DVector<Complex<f64>>> {
+    let n = h.nrows();
+    let mut m = DMatrix::<Complex<f64>>::from_fn(n, n, |i, j| {
+        let v = Complex::new(-h[(i, j)], 0.0);
+        if i == j {
+            v + z
+        } else {
+            v
+        }
+    });
+    let mut x: DVector<Complex<f64>> = b.map(|v| Complex::new(v, 0.0));
+    let scale = h.amax().max(1.0);
+    for k in 0..n.saturating_sub(1) {
+        if m[(k + 1, k)].norm() > m[(k, k)].norm() {
+            m.swap_rows(k, k + 1);
+            x.swap_rows(k, k + 1);
+        }
+        let pivot = m[(k, k)];
+        if pivot.norm() <= f64::EPSILON * scale {
+            return None;
+        }
+        let l = m[(k + 1, k)] / pivot;
+        if l != Complex::new(0.0, 0.0) {
+            for j in k..n {
+                let v = m[(k, j)];
+                m[(k + 1, j)] -= l * v;
+            }
+            let v = x[k];
+            x[k + 1] -= l * v;
+        }
+    }
+    for k in (0..n).rev() {
+        let pivot = m[(k, k)];
+        if pivot.norm() <= f64::EPSILON * scale {
+            return None;
+        }
+        let mut v = x[k];
+        for j in k + 1..n {
+            v -= m[(k, j)] * x[j];
+        }
+        x[k] = v / pivot;
+    }
+    Some(x)
 }
 
 /// How the engine steps the discrete model.
@@ -493,6 +551,40 @@ impl Engine for LinearEngine {
         match &mut self.form {
             StateForm::Modal(modal) => modal.form.set_physical_state(state),
             StateForm::Dense(_) => self.x.copy_from(state),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The O(N²) Hessenberg solve against a dense LU of the same shifted matrix, on a matrix
+    /// whose rows need pivoting (a small diagonal under large subdiagonal entries).
+    #[test]
+    fn the_hessenberg_solve_is_the_dense_solve() {
+        let n = 40;
+        let mut seed = 7u64;
+        let mut next = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let a = DMatrix::from_fn(n, n, |i, j| if i == j { 1e-3 * next() } else { next() });
+        let b = DVector::from_fn(n, |_, _| next());
+        let (q, h) = a.clone().hessenberg().unpack();
+        for z in [
+            Complex::from_polar(1.0, 0.3),
+            Complex::from_polar(1.0, 2.9),
+            Complex::new(0.0, 0.0),
+        ] {
+            let x = q.clone().map(|v| Complex::new(v, 0.0))
+                * shifted_hessenberg_solve(&h, z, &(q.transpose() * &b)).unwrap();
+            let m = DMatrix::<Complex<f64>>::identity(n, n) * z - a.map(|v| Complex::new(v, 0.0));
+            let dense = m.lu().solve(&b.map(|v| Complex::new(v, 0.0))).unwrap();
+            let error = (&x - &dense).norm() / dense.norm();
+            assert!(error < 1e-10, "z = {z}: relative error {error:e}");
         }
     }
 }
