@@ -93,19 +93,87 @@ fn paper_summary_from_shortened_runs() {
         "C0's F_z must sit far below B0's in the runs too"
     );
 
+    // The hysteretic runs: the same mount modes and bands as their exact model.
+    for key in ["a0_mount_modes", "a1_mount_modes", "b0_peak"] {
+        let q = quantity(&summary, key);
+        let (exact, sim) = (
+            values(q, "exact_hysteresis"),
+            values(q, "simulated_hysteresis"),
+        );
+        assert!(!sim.is_empty() && !exact.is_empty(), "{key}: {q}");
+        for s in &sim {
+            let nearest = exact
+                .iter()
+                .map(|e| (s - e).abs() / e)
+                .fold(f64::INFINITY, f64::min);
+            assert!(nearest < 0.01, "{key}: {sim:?} vs {exact:?}");
+        }
+    }
+    for key in ["a1_band", "b1_band", "c1_band"] {
+        let q = quantity(&summary, key);
+        let (exact, sim) = (
+            values(q, "exact_hysteresis"),
+            values(q, "simulated_hysteresis"),
+        );
+        assert!(
+            sim.len() == 3 && (sim[0] - exact[0]).abs() < 5.0 && (sim[1] - exact[1]).abs() < 5.0,
+            "{key}: {sim:?} vs {exact:?}"
+        );
+    }
+
+    // Peaks under the three dampings: viscous dashpots leave the rigid-body modes 20 dB or more
+    // too sharp; the causal hysteresis matches the ideal η's heights within 1 dB, its frequencies
+    // lower by the Kramers–Kronig shift (η/π)·|ln(f/650 Hz)| + 0.5 %; the runs' mount peaks meet
+    // their exact models within 1 dB and 1 %.
+    let rows = summary["peaks"].as_array().unwrap();
+    assert_eq!(rows.len(), 14, "two peaks for each of seven models");
+    let pair = |row: &serde_json::Value, column: &str| -> (f64, f64) {
+        let v = values(row, column);
+        assert_eq!(v.len(), 2, "{column}: {row}");
+        (v[0], v[1])
+    };
+    for row in rows {
+        let (fs, ds) = pair(row, "structural");
+        let (_, dv) = pair(row, "viscous");
+        let (fh, dh) = pair(row, "hysteresis");
+        assert!((dh - ds).abs() < 1.0, "hysteresis against ideal η: {row}");
+        let shift = 0.05 / std::f64::consts::PI * (fs / 650.0).ln().abs() + 0.005;
+        assert!((fh - fs).abs() <= shift * fs, "{row}");
+        if row["kind"] == "rigid-body" {
+            assert!(
+                dv - ds > 20.0,
+                "viscous rigid-body peak not 20 dB too sharp: {row}"
+            );
+            assert!(values(row, "simulated_hysteresis").is_empty(), "{row}");
+        } else {
+            for (exact, sim) in [
+                ("viscous", "simulated_viscous"),
+                ("hysteresis", "simulated_hysteresis"),
+            ] {
+                let ((fe, de), (f, d)) = (pair(row, exact), pair(row, sim));
+                assert!(
+                    (d - de).abs() < 1.0 && (f - fe).abs() < 0.01 * fe,
+                    "{sim}: {row}"
+                );
+            }
+        }
+    }
+
     // What a reader gets.
     let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
     assert!(md.contains("| A1 below A0 in transmitted force"), "{md}");
-    // The header row and one row per quantity.
+    assert!(md.contains("| B0 | total.force.z | rigid-body |"), "{md}");
+    // Two header rows, one row per quantity and one per peak.
     assert_eq!(
         md.lines().filter(|l| l.starts_with("| ")).count(),
-        1 + summary["quantities"].as_array().unwrap().len()
+        2 + summary["quantities"].as_array().unwrap().len() + rows.len()
     );
     for figure in [
         "fig4_a0_vs_a1",
         "fig8_b0_b1_b2_fz",
         "fig9_b0_vs_c0_fz",
         "fig10_c0_vs_c1_fy",
+        "damping_b0_fz",
     ] {
         for ext in ["png", "svg", "csv"] {
             let path = out.join(format!("{figure}.{ext}"));
@@ -128,7 +196,9 @@ fn paper_summary_from_shortened_runs() {
         );
     }
     for model in ["a0", "a1", "b0", "b1", "b2", "c0", "c1"] {
-        assert!(out.join("bags").join(model).join("metadata.yaml").exists());
+        for bag in [model.to_string(), format!("{model}_hysteresis")] {
+            assert!(out.join("bags").join(bag).join("metadata.yaml").exists());
+        }
     }
     output_folder_is_checked_before_anything_is_written(&out);
 }

@@ -37,7 +37,7 @@ pub fn paper(args: &PaperArgs) -> anyhow::Result<()> {
         overwrite: args.force,
         ..PaperOptions::new(&args.out)
     };
-    let bar = indicatif::ProgressBar::new(MODELS.len() as u64);
+    let bar = indicatif::ProgressBar::new(2 * MODELS.len() as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template(
             "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} runs {msg}",
@@ -45,7 +45,8 @@ pub fn paper(args: &PaperArgs) -> anyhow::Result<()> {
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     bar.set_message(format!("{} engine", args.engine.name()));
-    let summary = reproduce(&options, |model, done, _| {
+    let summary = reproduce(&options, |model, done, total| {
+        bar.set_length(total as u64);
         bar.set_position(done as u64);
         bar.set_message(format!("{model} done"));
     });

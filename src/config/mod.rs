@@ -89,6 +89,24 @@ impl Config {
         config
     }
 
+    /// The same configuration with rubber's loss factor in the time domain (what `mountsim paper`
+    /// sets beside the paper's viscous runs): every viscous bushing with a `loss_factor` takes
+    /// `hysteresis` (that η held over `hysteresis.band_hz`, its `stiffness` the storage at
+    /// `reference_hz`) instead of its dashpots. Bushings already fitted are left as they are.
+    pub fn hysteretic(&self, hysteresis: Hysteresis) -> Config {
+        let mut config = self.clone();
+        for mount in &mut config.mounts {
+            for (_, bushing) in mount.bushings_mut() {
+                if bushing.is_viscoelastic() || bushing.loss_factor <= 0.0 {
+                    continue;
+                }
+                bushing.hysteresis = Some(hysteresis);
+                bushing.damping = Axes6::default();
+            }
+        }
+        config
+    }
+
     /// Whether some mount has a load-cell model (so measured and ideal forces differ).
     pub fn has_load_cells(&self) -> bool {
         self.mounts.iter().any(|m| m.sensor.is_some())

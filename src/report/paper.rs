@@ -11,7 +11,7 @@ use serde::Serialize;
 
 use super::plot::{Curve, Figure};
 use crate::bag::Bag;
-use crate::config::{builtin, Component, Config, Signal};
+use crate::config::{builtin, Component, Config, Hysteresis, Signal};
 use crate::msg::topic::{EXCITATION_APPLIED, TOTAL_FORCE};
 
 use crate::engine::EngineKind;
@@ -149,9 +149,32 @@ pub struct Quantity {
     pub exact_structural: Vec<f64>,
     /// The exact model with the simulation's viscous damping, on a 0.05 Hz grid.
     pub exact_viscous: Vec<f64>,
-    /// From the recorded runs (Welch H1).
+    /// From the recorded runs with viscous damping (Welch H1).
     pub simulated: Vec<f64>,
+    /// The exact model with the causal hysteresis ([`HYSTERESIS`]: the fitted rubber the
+    /// hysteretic runs step), on a 0.05 Hz grid; modes are its damped modes.
+    pub exact_hysteresis: Vec<f64>,
+    /// From the recorded runs with the causal hysteresis.
+    pub simulated_hysteresis: Vec<f64>,
     pub unit: String,
+}
+
+/// One resonance peak of a model's transmitted force under each damping: the ideal structural
+/// η (non-causal, frequency domain only), viscous dashpots (the paper's multibody setting) and
+/// the causal hysteresis, exact and simulated. Each entry is `[frequency Hz, height dB]`, empty
+/// where no peak was found.
+#[derive(Debug, Clone, Serialize)]
+pub struct PeakRow {
+    pub model: String,
+    /// `total.force.z` and the like.
+    pub output: String,
+    /// `rigid-body` or `mount`.
+    pub kind: String,
+    pub structural: Vec<f64>,
+    pub viscous: Vec<f64>,
+    pub simulated_viscous: Vec<f64>,
+    pub hysteresis: Vec<f64>,
+    pub simulated_hysteresis: Vec<f64>,
 }
 
 /// Everything `paper` produced.
@@ -162,8 +185,42 @@ pub struct PaperSummary {
     pub nperseg: usize,
     pub resolution_hz: f64,
     pub quantities: Vec<Quantity>,
+    /// Rigid-body and mount peaks under the three dampings, side by side.
+    pub peaks: Vec<PeakRow>,
     pub figures: Vec<String>,
 }
+
+/// The damping a time-domain run steps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+enum Setting {
+    /// The launch configs' dashpots, as the paper's multibody software had to.
+    Viscous,
+    /// [`HYSTERESIS`] on every bushing.
+    Hysteresis,
+}
+
+impl Setting {
+    const BOTH: [Setting; 2] = [Setting::Viscous, Setting::Hysteresis];
+
+    /// The bag folder of `model`'s run.
+    fn bag(self, model: &str) -> String {
+        match self {
+            Setting::Viscous => model.to_string(),
+            Setting::Hysteresis => format!("{model}_hysteresis"),
+        }
+    }
+}
+
+/// The causal hysteresis of the hysteretic runs: each bushing's η held over 5–2000 Hz, its
+/// stiffness the storage at 650 Hz (the mount resonances), as in the `b0h` launch config.
+pub const HYSTERESIS: Hysteresis = Hysteresis {
+    band_hz: [5.0, 2000.0],
+    reference_hz: Some(650.0),
+};
+
+/// Where a model's rigid-body and mount peaks are looked for, Hz.
+const RIGID_BODY_BAND: [f64; 2] = [5.0, 150.0];
+const MOUNT_BAND: [f64; 2] = [300.0, 1000.0];
 
 fn config_for(name: &str, chirp_s: f64) -> Result<Config, PaperError> {
     let mut config = builtin(name)
@@ -255,72 +312,85 @@ pub fn reproduce(
     let stop = AtomicBool::new(false);
     let fine = frequency_grid(1.0, 1000.0, 0.05).expect("a fixed, valid grid");
 
-    // Measured and exact responses per (model, output).
-    let mut responses: BTreeMap<(String, String), Response> = BTreeMap::new();
+    // Measured and exact responses per (model, output, damping of the run).
+    let mut responses: BTreeMap<(String, String, Setting), Response> = BTreeMap::new();
     let mut analytic: BTreeMap<(String, String, &'static str), Vec<f64>> = BTreeMap::new();
-    let mut linear_models: BTreeMap<String, LinearModel> = BTreeMap::new();
+    let mut linear_models: BTreeMap<(String, Setting), LinearModel> = BTreeMap::new();
+    let runs = MODELS.len() * Setting::BOTH.len();
     for (i, (name, input)) in MODELS.iter().enumerate() {
-        let config = config_for(name, options.chirp_s)?;
-        let bag_dir = out.join("bags").join(name);
-        OfflineRun {
-            config: &config,
-            engine: options.engine,
-            substeps: Some(config.simulation.substeps),
-            duration_s: options.chirp_s + options.tail_s,
-            record: Some(&bag_dir),
-            overwrite: options.overwrite,
-        }
-        .run(&stop, |_, _| {})
-        .map_err(|e| model_error(name, e))?;
-        progress(name, i + 1, MODELS.len());
-
+        let viscous = config_for(name, options.chirp_s)?;
+        let hysteretic = viscous.hysteretic(HYSTERESIS);
         let input: Component = input.parse().map_err(|e| model_error(name, e))?;
-        let linear = LinearModel::new(&config);
-        let bag = Bag::open(&bag_dir).map_err(|e| model_error(name, e))?;
+        for (j, (setting, config)) in Setting::BOTH
+            .into_iter()
+            .zip([&viscous, &hysteretic])
+            .enumerate()
+        {
+            let bag_dir = out.join("bags").join(setting.bag(name));
+            OfflineRun {
+                config,
+                engine: options.engine,
+                substeps: Some(config.simulation.substeps),
+                duration_s: options.chirp_s + options.tail_s,
+                record: Some(&bag_dir),
+                overwrite: options.overwrite,
+            }
+            .run(&stop, |_, _| {})
+            .map_err(|e| model_error(name, e))?;
+            progress(name, 2 * i + j + 1, runs);
+            let bag = Bag::open(&bag_dir).map_err(|e| model_error(name, e))?;
+            for output in ["force.z", "force.y"] {
+                let component: Component = output.parse().map_err(|e| model_error(name, e))?;
+                let sensor: Sensor = format!("total.{output}")
+                    .parse()
+                    .map_err(|e| model_error(name, e))?;
+                let result = welch_from_bag(
+                    &bag,
+                    Some(&BagSignal {
+                        topic: EXCITATION_APPLIED.into(),
+                        frame_id: None,
+                        component: input,
+                    }),
+                    &BagSignal {
+                        topic: TOTAL_FORCE.into(),
+                        frame_id: None,
+                        component,
+                    },
+                    options.nperseg,
+                    crate::bag::ReadMode::Strict,
+                )
+                .map_err(|e| model_error(name, e))?;
+                let s = result.spectra;
+                let (exact, _) = exact_response(
+                    config,
+                    config.simulation.rate_hz,
+                    &input.into(),
+                    &sensor,
+                    TOTAL_FORCE,
+                    &s.frequencies_hz,
+                )
+                .map_err(|e| model_error(name, e))?;
+                responses.insert(
+                    (name.to_string(), output.to_string(), setting),
+                    Response {
+                        measured: s.h1.iter().map(|h| h.norm()).collect(),
+                        exact,
+                        frequencies_hz: s.frequencies_hz,
+                    },
+                );
+            }
+            linear_models.insert((name.to_string(), setting), LinearModel::new(config));
+        }
         for output in ["force.z", "force.y"] {
-            let component: Component = output.parse().map_err(|e| model_error(name, e))?;
             let sensor: Sensor = format!("total.{output}")
                 .parse()
                 .map_err(|e| model_error(name, e))?;
-            let result = welch_from_bag(
-                &bag,
-                Some(&BagSignal {
-                    topic: EXCITATION_APPLIED.into(),
-                    frame_id: None,
-                    component: input,
-                }),
-                &BagSignal {
-                    topic: TOTAL_FORCE.into(),
-                    frame_id: None,
-                    component,
-                },
-                options.nperseg,
-                crate::bag::ReadMode::Strict,
-            )
-            .map_err(|e| model_error(name, e))?;
-            let s = result.spectra;
-            let (exact, _) = exact_response(
-                &config,
-                config.simulation.rate_hz,
-                &input.into(),
-                &sensor,
-                TOTAL_FORCE,
-                &s.frequencies_hz,
-            )
-            .map_err(|e| model_error(name, e))?;
-            responses.insert(
-                (name.to_string(), output.to_string()),
-                Response {
-                    measured: s.h1.iter().map(|h| h.norm()).collect(),
-                    exact,
-                    frequencies_hz: s.frequencies_hz,
-                },
-            );
-            for (damping, label) in [
-                (Damping::Structural, "structural"),
-                (Damping::Viscous, "viscous"),
+            for (setting, damping, label) in [
+                (Setting::Viscous, Damping::Structural, "structural"),
+                (Setting::Viscous, Damping::Viscous, "viscous"),
+                (Setting::Hysteresis, Damping::Model, "hysteresis"),
             ] {
-                let frf = linear
+                let frf = linear_models[&(name.to_string(), setting)]
                     .frf(&input.into(), &sensor, &fine, damping)
                     .map_err(|e| model_error(name, e))?;
                 analytic.insert(
@@ -329,14 +399,21 @@ pub fn reproduce(
                 );
             }
         }
-        linear_models.insert(name.to_string(), linear);
     }
 
-    let measured = |m: &str, o: &str| &responses[&(m.to_string(), o.to_string())];
+    let run =
+        |m: &str, o: &str, setting: Setting| &responses[&(m.to_string(), o.to_string(), setting)];
+    let measured = |m: &str, o: &str| run(m, o, Setting::Viscous);
     let exact = |m: &str, o: &str, d: &'static str| &analytic[&(m.to_string(), o.to_string(), d)];
     let modes = |m: &str| -> Vec<f64> {
-        linear_models[m]
+        linear_models[&(m.to_string(), Setting::Viscous)]
             .modes()
+            .map(|v| v.iter().map(|x| x.frequency_hz).collect())
+            .unwrap_or_default()
+    };
+    let damped_modes = |m: &str| -> Vec<f64> {
+        linear_models[&(m.to_string(), Setting::Hysteresis)]
+            .damped_modes()
             .map(|v| v.iter().map(|x| x.frequency_hz).collect())
             .unwrap_or_default()
     };
@@ -348,9 +425,10 @@ pub fn reproduce(
                    description: &str,
                    paper: &str,
                    unit: &str,
-                   exact: [Vec<f64>; 2],
-                   simulated: Vec<f64>| {
-        let [exact_structural, exact_viscous] = exact;
+                   exact: [Vec<f64>; 3],
+                   simulated: [Vec<f64>; 2]| {
+        let [exact_structural, exact_viscous, exact_hysteresis] = exact;
+        let [simulated, simulated_hysteresis] = simulated;
         quantities.push(Quantity {
             key: key.into(),
             description: description.into(),
@@ -358,14 +436,19 @@ pub fn reproduce(
             exact_structural,
             exact_viscous,
             simulated,
+            exact_hysteresis,
+            simulated_hysteresis,
             unit: unit.into(),
         })
     };
-    // A quantity of the exact model, with the paper's structural and with the simulation's viscous damping.
-    let both = |f: &dyn Fn(&'static str) -> Vec<f64>| [f("structural"), f("viscous")];
-    // The widest band of `a` below `b` (exact, on the fine grid) within [lo, hi].
+    // A quantity of the exact model under each damping (structural, viscous, hysteresis), and of
+    // the runs under each of theirs (viscous, hysteresis).
+    let all =
+        |f: &dyn Fn(&'static str) -> Vec<f64>| [f("structural"), f("viscous"), f("hysteresis")];
+    let runs = |f: &dyn Fn(Setting) -> Vec<f64>| [f(Setting::Viscous), f(Setting::Hysteresis)];
+    // The widest band of `a` below `b` within [lo, hi]: exact on the fine grid, and in the runs.
     let exact_band = |a: &str, b: &str, output: &str, lo: f64, hi: f64| {
-        both(&|d| {
+        all(&|d| {
             widest(&bands_in(
                 &fine,
                 exact(a, output, d),
@@ -375,86 +458,119 @@ pub fn reproduce(
             ))
         })
     };
+    let run_band = |a: &str, b: &str, output: &str, lo: f64, hi: f64| {
+        runs(&|setting| {
+            widest(&bands_in(
+                &grid,
+                &run(a, output, setting).measured,
+                &run(b, output, setting).measured,
+                lo,
+                hi,
+            ))
+        })
+    };
 
-    // A0: drive-unit and mount modes (the same with either damping: modes are undamped).
-    let a0m = modes("a0");
-    let a0 = measured("a0", "force.z");
+    // A0: drive-unit and mount modes (undamped with structural or viscous damping; the damped
+    // modes of the hysteretic system, which the Kramers–Kronig storage drop moves down).
+    let (a0m, a0d) = (modes("a0"), damped_modes("a0"));
+    let tail = |v: &[f64]| v.get(1..).unwrap_or_default().to_vec();
     add(
         "a0_drive_unit_mode",
         "A0 drive-unit mode",
         "29.7",
         "Hz",
-        [vec![a0m[0]], vec![a0m[0]]],
-        peak_in(&a0.frequencies_hz, &a0.measured, 10.0, 60.0)
-            .into_iter()
-            .collect(),
+        [
+            vec![a0m[0]],
+            vec![a0m[0]],
+            a0d.first().copied().into_iter().collect(),
+        ],
+        runs(&|setting| {
+            let r = run("a0", "force.z", setting);
+            peak_in(&r.frequencies_hz, &r.measured, 10.0, 60.0)
+                .into_iter()
+                .collect()
+        }),
     );
     add(
         "a0_mount_modes",
         "A0 mount modes (one peak in F_T)",
         "≈653",
         "Hz",
-        [a0m[1..].to_vec(), a0m[1..].to_vec()],
-        peak_in(&a0.frequencies_hz, &a0.measured, 500.0, 800.0)
-            .into_iter()
-            .collect(),
+        [tail(&a0m), tail(&a0m), tail(&a0d)],
+        runs(&|setting| {
+            let r = run("a0", "force.z", setting);
+            peak_in(&r.frequencies_hz, &r.measured, 500.0, 800.0)
+                .into_iter()
+                .collect()
+        }),
     );
-    let a1m = modes("a1");
-    let a1 = measured("a1", "force.z");
+    let (a1m, a1d) = (modes("a1"), damped_modes("a1"));
     add(
         "a1_mount_modes",
         "A1 mount modes after retuning",
         "533 / 923",
         "Hz",
-        [a1m[1..].to_vec(), a1m[1..].to_vec()],
-        top_peaks(&a1.frequencies_hz, &a1.measured, 400.0, 1000.0, 2),
+        [tail(&a1m), tail(&a1m), tail(&a1d)],
+        runs(&|setting| {
+            let r = run("a1", "force.z", setting);
+            top_peaks(&r.frequencies_hz, &r.measured, 400.0, 1000.0, 2)
+        }),
     );
     add(
         "a1_band",
         "A1 below A0 in transmitted force (from, to, width)",
         "561–812",
         "Hz",
-        both(&|d| {
+        all(&|d| {
             band_around(
                 &bands_below(&fine, exact("a1", "force.z", d), exact("a0", "force.z", d)),
                 700.0,
             )
         }),
-        band_around(&bands_below(&grid, &a1.measured, &a0.measured), 700.0),
+        runs(&|setting| {
+            band_around(
+                &bands_below(
+                    &grid,
+                    &run("a1", "force.z", setting).measured,
+                    &run("a0", "force.z", setting).measured,
+                ),
+                700.0,
+            )
+        }),
     );
 
     // B: 3-point.
-    let b0 = measured("b0", "force.z");
     add(
         "b0_peak",
         "B0 mount resonance in total F_z",
         "≈650",
         "Hz",
-        both(&|d| {
+        all(&|d| {
             peak_in(&fine, exact("b0", "force.z", d), 300.0, 1000.0)
                 .into_iter()
                 .collect()
         }),
-        peak_in(&b0.frequencies_hz, &b0.measured, 300.0, 1000.0)
-            .into_iter()
-            .collect(),
+        runs(&|setting| {
+            let r = run("b0", "force.z", setting);
+            peak_in(&r.frequencies_hz, &r.measured, 300.0, 1000.0)
+                .into_iter()
+                .collect()
+        }),
     );
-    let b1 = measured("b1", "force.z");
-    let b2 = measured("b2", "force.z");
     add(
         "b1_band",
         "B1 below B0 in total F_z within 300–650 Hz (from, to, width)",
         "~300–630",
         "Hz",
         exact_band("b1", "b0", "force.z", 300.0, 650.0),
-        widest(&bands_in(&grid, &b1.measured, &b0.measured, 300.0, 650.0)),
+        run_band("b1", "b0", "force.z", 300.0, 650.0),
     );
     add(
         "b2_band_width",
         "B2 below B0 in total F_z within 300–650 Hz (total width)",
         "none (worse)",
         "Hz",
-        both(&|d| {
+        all(&|d| {
             vec![total_width(&bands_in(
                 &fine,
                 exact("b2", "force.z", d),
@@ -463,42 +579,92 @@ pub fn reproduce(
                 650.0,
             ))]
         }),
-        vec![total_width(&bands_in(
-            &grid,
-            &b2.measured,
-            &b0.measured,
-            300.0,
-            650.0,
-        ))],
+        runs(&|setting| {
+            vec![total_width(&bands_in(
+                &grid,
+                &run("b2", "force.z", setting).measured,
+                &run("b0", "force.z", setting).measured,
+                300.0,
+                650.0,
+            ))]
+        }),
     );
 
     // C: 4-point.
-    let c0z = measured("c0", "force.z");
-    let pick = |r: &Response, lo: f64, hi: f64| in_band(&r.frequencies_hz, &r.measured, lo, hi);
     let fine_pick = |v: &[f64], lo: f64, hi: f64| in_band(&fine, v, lo, hi);
     add(
         "c0_fz_below_b0",
         "C0 total F_z below B0's (peaks over 300–1000 Hz)",
         "noise floor",
         "dB",
-        both(&|d| {
+        all(&|d| {
             vec![
                 max_db(&fine_pick(exact("b0", "force.z", d), 300.0, 1000.0))
                     - max_db(&fine_pick(exact("c0", "force.z", d), 300.0, 1000.0)),
             ]
         }),
-        vec![max_db(&pick(b0, 300.0, 1000.0)) - max_db(&pick(c0z, 300.0, 1000.0))],
+        runs(&|setting| {
+            let pick = |m: &str| {
+                let r = run(m, "force.z", setting);
+                in_band(&r.frequencies_hz, &r.measured, 300.0, 1000.0)
+            };
+            vec![max_db(&pick("b0")) - max_db(&pick("c0"))]
+        }),
     );
-    let c0 = measured("c0", "force.y");
-    let c1 = measured("c1", "force.y");
     add(
         "c1_band",
         "C1 below C0 in total F_y within 300–1000 Hz (from, to, width)",
         "~250 wide",
         "Hz",
         exact_band("c1", "c0", "force.y", 300.0, 1000.0),
-        widest(&bands_in(&grid, &c1.measured, &c0.measured, 300.0, 1000.0)),
+        run_band("c1", "c0", "force.y", 300.0, 1000.0),
     );
+
+    // Rigid-body and mount peaks under each damping, side by side.
+    let mut peak_rows = Vec::new();
+    for (model, output) in [
+        ("a0", "force.z"),
+        ("a1", "force.z"),
+        ("b0", "force.z"),
+        ("b1", "force.z"),
+        ("b2", "force.z"),
+        ("c0", "force.y"),
+        ("c1", "force.y"),
+    ] {
+        for (kind, [lo, hi]) in [("rigid-body", RIGID_BODY_BAND), ("mount", MOUNT_BAND)] {
+            let highest = |f: &[f64], v: &[f64]| -> Vec<f64> {
+                peaks(f, v, 1.0)
+                    .into_iter()
+                    .filter(|p| p.frequency_hz >= lo && p.frequency_hz <= hi)
+                    .max_by(|a, b| a.magnitude.total_cmp(&b.magnitude))
+                    .map(|p| vec![p.frequency_hz, to_db(p.magnitude)])
+                    .unwrap_or_default()
+            };
+            let exact_peak = |d| highest(&fine, exact(model, output, d));
+            // Not for the rigid-body peaks: the chirp sweeps past them within the first Welch
+            // segment's rising taper while their ring-down fills the segment, so H1 reads them
+            // high (A0 with hysteresis: 39.5 dB against the model's 26.1; a 28 Hz sine run gives
+            // the model's 25.4). The engines meet the model there in tests/engines.rs.
+            let run_peak = |setting| {
+                let r = run(model, output, setting);
+                if kind == "mount" {
+                    highest(&r.frequencies_hz, &r.measured)
+                } else {
+                    Vec::new()
+                }
+            };
+            peak_rows.push(PeakRow {
+                model: model.to_string(),
+                output: format!("total.{output}"),
+                kind: kind.to_string(),
+                structural: exact_peak("structural"),
+                viscous: exact_peak("viscous"),
+                simulated_viscous: run_peak(Setting::Viscous),
+                hysteresis: exact_peak("hysteresis"),
+                simulated_hysteresis: run_peak(Setting::Hysteresis),
+            });
+        }
+    }
 
     // Figures and the CSVs behind them.
     let mut figures = Vec::new();
@@ -569,12 +735,96 @@ pub fn reproduce(
         figures.push(file.to_string());
     }
 
+    // B0 under the three dampings: the exact model on the fine grid (the largest value of each
+    // 0.5 Hz, so a viscous rigid-body peak 0.08 Hz wide is drawn at its height), and the runs
+    // above the rigid-body band.
+    {
+        let (model, output) = ("b0", "force.z");
+        let envelope = |v: &[f64]| -> (Vec<f64>, Vec<f64>) {
+            fine.chunks(10)
+                .zip(v.chunks(10))
+                .filter(|(f, _)| f[0] >= RIGID_BODY_BAND[0])
+                .map(|(f, v)| {
+                    let (k, x) = v
+                        .iter()
+                        .enumerate()
+                        .max_by(|a, b| a.1.total_cmp(b.1))
+                        .expect("chunks are not empty");
+                    (f[k], to_db(*x))
+                })
+                .unzip()
+        };
+        let mut curves = Vec::new();
+        let mut csv =
+            String::from("frequency_hz,structural_exact,viscous_exact,hysteresis_exact\n");
+        for (k, f) in fine.iter().enumerate() {
+            let _ = writeln!(
+                csv,
+                "{f},{:e},{:e},{:e}",
+                exact(model, output, "structural")[k],
+                exact(model, output, "viscous")[k],
+                exact(model, output, "hysteresis")[k]
+            );
+        }
+        for (color, (label, d)) in [
+            ("ideal structural η (non-causal), exact", "structural"),
+            ("viscous, exact", "viscous"),
+            ("causal hysteresis, exact", "hysteresis"),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let (f, db) = envelope(exact(model, output, d));
+            curves.push(Curve::new(label, f, db).dashed().color(color));
+        }
+        for (color, (label, setting)) in [
+            ("viscous", Setting::Viscous),
+            ("causal hysteresis", Setting::Hysteresis),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let r = run(model, output, setting);
+            let (f, db): (Vec<f64>, Vec<f64>) = r
+                .frequencies_hz
+                .iter()
+                .zip(&r.measured)
+                // Above the rigid-body band only: below it a chirp's H1 is biased (see the peaks).
+                .filter(|(f, _)| **f >= RIGID_BODY_BAND[1] && **f <= 1000.0)
+                .map(|(f, m)| (*f, to_db(*m)))
+                .unzip();
+            curves.push(
+                Curve::new(
+                    format!("{label}, simulated ({})", options.engine.name()),
+                    f,
+                    db,
+                )
+                .color(color + 1),
+            );
+        }
+        let figure = Figure {
+            x_label: None,
+            title:
+                "B0 total F_z under three dampings: ideal structural, viscous, causal hysteresis"
+                    .to_string(),
+            y_label: "|total.force.z / T_x| (dB re 1 N/N·m)".to_string(),
+            curves,
+        };
+        for ext in ["png", "svg"] {
+            figure.write(&out.join(format!("{DAMPING_FIGURE}.{ext}")))?;
+        }
+        let path = out.join(format!("{DAMPING_FIGURE}.csv"));
+        std::fs::write(&path, csv).map_err(io(&path))?;
+        figures.push(DAMPING_FIGURE.to_string());
+    }
+
     let summary = PaperSummary {
         engine: options.engine.name().to_string(),
         chirp_s: options.chirp_s,
         nperseg: options.nperseg,
         resolution_hz: resolution,
         quantities,
+        peaks: peak_rows,
         figures,
     };
     let path = out.join("summary.md");
@@ -607,14 +857,21 @@ fn summaries_are_ours(out: &Path) -> bool {
     markdown && json
 }
 
+/// The figure of B0 under the three dampings.
+const DAMPING_FIGURE: &str = "damping_b0_fz";
+
 /// What [`reproduce`] writes in its output folder.
 fn written_here(name: &str) -> bool {
     matches!(name, "bags" | "summary.md" | "summary.json")
-        || FIGURES.iter().any(|f| {
-            ["png", "svg", "csv"]
-                .iter()
-                .any(|ext| name == format!("{}.{ext}", f.file))
-        })
+        || FIGURES
+            .iter()
+            .map(|f| f.file)
+            .chain([DAMPING_FIGURE])
+            .any(|file| {
+                ["png", "svg", "csv"]
+                    .iter()
+                    .any(|ext| name == format!("{file}.{ext}"))
+            })
 }
 
 /// `out` may be missing, empty, or hold only an earlier run's files (replaced when `overwrite`):
@@ -695,26 +952,71 @@ impl PaperSummary {
         let _ = writeln!(md, "{SUMMARY_HEADING}\n");
         let _ = writeln!(
             md,
-            "Each model driven by a {} s 1–1000 Hz chirp through the **{}** engine at 4 kHz, recorded as a bag, \
-             its H1 taken from the bag (Welch, {} samples per segment, {:.3} Hz resolution). \"Exact\" is the \
-             linear reference on a 0.05 Hz grid, with the paper's structural damping (η = 0.05) and with the \
-             viscous damping the simulation uses (c = 112 N·s/m ≈ η k / ω at 600 Hz).\n",
-            self.chirp_s, self.engine, self.nperseg, self.resolution_hz
+            "Each model driven by a {} s 1–1000 Hz chirp through the **{}** engine at 4 kHz, twice: with the \
+             launch configs' viscous dashpots (c = 112 N·s/m ≈ η k / ω at 600 Hz: the setting the paper's \
+             multibody software was limited to) and with the causal hysteresis (η = 0.05 held over {}–{} Hz \
+             by a fitted Prony model, k' = k at {} Hz). Each run is recorded as a bag and its H1 taken from the \
+             bag (Welch, {} samples per segment, {:.3} Hz resolution). \"Exact\" is the linear reference on a \
+             0.05 Hz grid: with the paper's ideal structural damping (η = 0.05, non-causal: frequency domain \
+             only), with the viscous dashpots, and with the fitted hysteresis the runs step.\n",
+            self.chirp_s,
+            self.engine,
+            HYSTERESIS.band_hz[0],
+            HYSTERESIS.band_hz[1],
+            HYSTERESIS.reference(),
+            self.nperseg,
+            self.resolution_hz
         );
         let _ = writeln!(
             md,
-            "| quantity | paper | exact (η) | exact (viscous) | simulated |"
+            "| quantity | paper | exact (η) | exact (viscous) | simulated (viscous) | exact (hysteresis) | simulated (hysteresis) |"
         );
-        let _ = writeln!(md, "|---|---|---|---|---|");
+        let _ = writeln!(md, "|---|---|---|---|---|---|---|");
         for q in &self.quantities {
             let _ = writeln!(
                 md,
-                "| {} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {} | {} | {} | {} |",
                 q.description,
                 q.paper,
                 cell(&q.exact_structural, &q.unit),
                 cell(&q.exact_viscous, &q.unit),
-                cell(&q.simulated, &q.unit)
+                cell(&q.simulated, &q.unit),
+                cell(&q.exact_hysteresis, &q.unit),
+                cell(&q.simulated_hysteresis, &q.unit)
+            );
+        }
+        let _ = writeln!(
+            md,
+            "\n## Peaks under the three dampings\n\nThe highest peak of each model's transmitted force \
+             in {}–{} Hz (rigid-body) and {}–{} Hz (mount), as frequency and height (dB re 1 N per unit \
+             input). Viscous dashpots tuned near the mount resonance leave the rigid-body modes almost \
+             undamped; the causal hysteresis holds the loss factor at both, its peaks a few per cent \
+             lower in frequency than the ideal η's (the storage stiffness a causal constant loss factor \
+             must lose below `reference_hz`). The runs' rigid-body peaks are not measured: a chirp \
+             passes them inside the first Welch segment's taper, which biases H1 there.\n",
+            RIGID_BODY_BAND[0], RIGID_BODY_BAND[1], MOUNT_BAND[0], MOUNT_BAND[1]
+        );
+        let _ = writeln!(
+            md,
+            "| model | output | peak | ideal η (exact) | viscous (exact) | viscous (simulated) | hysteresis (exact) | hysteresis (simulated) |"
+        );
+        let _ = writeln!(md, "|---|---|---|---|---|---|---|---|");
+        let peak = |v: &[f64]| match v {
+            [f, db] => format!("{f:.1} Hz, {db:.1} dB"),
+            _ => "—".to_string(),
+        };
+        for p in &self.peaks {
+            let _ = writeln!(
+                md,
+                "| {} | {} | {} | {} | {} | {} | {} | {} |",
+                p.model.to_uppercase(),
+                p.output,
+                p.kind,
+                peak(&p.structural),
+                peak(&p.viscous),
+                peak(&p.simulated_viscous),
+                peak(&p.hysteresis),
+                peak(&p.simulated_hysteresis)
             );
         }
         let _ = writeln!(
