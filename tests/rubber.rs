@@ -341,6 +341,8 @@ fn the_bushing_command_writes_target_and_fit_side_by_side() {
             "--csv",
         ])
         .arg(&csv)
+        .arg("--plot")
+        .arg(dir.path().join("fit.svg"))
         .output()
         .unwrap();
     assert!(
@@ -360,6 +362,17 @@ fn the_bushing_command_writes_target_and_fit_side_by_side() {
             (r[3] / r[1] - 1.0).abs() < 0.005 && (r[4] / r[2] - 1.0).abs() < 0.05,
             "{r:?}"
         );
+    }
+    // The plot: storage and loss factor over a log frequency axis, every DOF's target and fit.
+    let svg = std::fs::read_to_string(dir.path().join("fit.svg")).unwrap();
+    for text in [
+        "storage stiffness, target and fit",
+        "loss factor, target and fit",
+        "Frequency (Hz)",
+        "rz fit",
+        "\n1000\n", // a log axis labels its decades
+    ] {
+        assert!(svg.contains(text), "`{text}` not in the plot");
     }
     let viscous = std::process::Command::new(env!("CARGO_BIN_EXE_mountsim"))
         .args(["bushing", "b0", "--mount", "mount_2", "--bushing", "base"])

@@ -72,8 +72,10 @@ pub fn bushing(
     mount: &str,
     side: &str,
     csv: Option<&std::path::Path>,
+    plot: Option<&std::path::Path>,
 ) -> anyhow::Result<()> {
     use mountsim::model::viscoelastic::{fits, log_grid};
+    use mountsim::report::plot::{Curve, Figure, Panels};
     let known: Vec<&str> = config.mounts.iter().map(|m| m.name.as_str()).collect();
     anyhow::ensure!(
         config.mount(mount).is_some(),
@@ -130,6 +132,70 @@ pub fn bushing(
     }
     if let Some(path) = csv {
         std::fs::write(path, rows).with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(path) = plot {
+        // Storage relative to the target's at the band's geometric middle, so that translations
+        // (N/m) and rotations (N·m/rad) share an axis.
+        let (mut storage, mut loss) = (Vec::new(), Vec::new());
+        for (color, f) in fitted.iter().enumerate() {
+            let grid = log_grid(f.band, 50.0);
+            let middle = f.target.at((f.band[0] * f.band[1]).sqrt()).0;
+            let target: Vec<(f64, f64)> = grid.iter().map(|&x| f.target.at(x)).collect();
+            let fit: Vec<_> = grid.iter().map(|&x| f.fit.at(x)).collect();
+            let percent = |k: f64| 100.0 * k / middle;
+            let dof = f.dof.name();
+            storage.push(
+                Curve::new(
+                    format!("{dof} target"),
+                    grid.clone(),
+                    target.iter().map(|t| percent(t.0)).collect(),
+                )
+                .color(color),
+            );
+            storage.push(
+                Curve::new(
+                    format!("{dof} fit ({} branches)", f.fit.branches.len()),
+                    grid.clone(),
+                    fit.iter().map(|k| percent(k.re)).collect(),
+                )
+                .dashed()
+                .color(color),
+            );
+            loss.push(
+                Curve::new(
+                    format!("{dof} target"),
+                    grid.clone(),
+                    target.iter().map(|t| t.1).collect(),
+                )
+                .color(color),
+            );
+            loss.push(
+                Curve::new(
+                    format!("{dof} fit"),
+                    grid,
+                    fit.iter().map(|k| k.im / k.re).collect(),
+                )
+                .dashed()
+                .color(color),
+            );
+        }
+        Panels(vec![
+            Figure {
+                title: format!("{name}: storage stiffness, target and fit"),
+                x_label: None,
+                y_label: "k' (% of the target's at the band's middle)".into(),
+                curves: storage,
+                log_x: true,
+            },
+            Figure {
+                title: format!("{name}: loss factor, target and fit"),
+                x_label: None,
+                y_label: "η".into(),
+                curves: loss,
+                log_x: true,
+            },
+        ])
+        .write(path)?;
     }
     Ok(())
 }
@@ -318,6 +384,7 @@ pub fn frf(args: &FrfArgs) -> anyhow::Result<()> {
             ),
             y_label: format!("|{} / {}| (dB re 1 {})", args.output, args.input, frf.unit),
             curves,
+            log_x: false,
         }
         .write(path)?;
     }

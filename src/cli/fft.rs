@@ -226,6 +226,7 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
             title,
             y_label,
             curves,
+            log_x: false,
         }
         .write(path)?;
     }

@@ -53,6 +53,10 @@ enum Command {
         /// Write `dof,frequency_hz,target_storage,target_loss_factor,fit_storage,fit_loss_factor`.
         #[arg(long)]
         csv: Option<std::path::PathBuf>,
+        /// Plot storage and loss factor against log frequency, target solid and fit dashed, to
+        /// .png or .svg.
+        #[arg(long)]
+        plot: Option<std::path::PathBuf>,
     },
     /// Simulate in time (`--offline`: as fast as possible) and record a rosbag2 bag.
     Run(simulate::RunArgs),
@@ -199,10 +203,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             mount,
             bushing,
             csv,
+            plot,
         }) => {
             let inputs: Vec<std::path::PathBuf> = config.iter().map(Into::into).collect();
-            check_outputs(&[&csv], &inputs)?;
-            analysis::bushing(&load(config.as_deref())?, &mount, &bushing, csv.as_deref())
+            check_outputs(&[&csv, &plot], &inputs)?;
+            analysis::bushing(
+                &load(config.as_deref())?,
+                &mount,
+                &bushing,
+                csv.as_deref(),
+                plot.as_deref(),
+            )
         }
         Some(Command::Modes { config, json }) => analysis::modes(&load(config.as_deref())?, json),
         Some(Command::Frf(frf)) => analysis::frf(&frf),

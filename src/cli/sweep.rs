@@ -178,6 +178,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
                 }),
                 y_label: format!("{label} ({unit})"),
                 curves: vec![Curve::new(label, x, y)],
+                log_x: false,
             }
             .write(path)?;
         }

@@ -726,6 +726,7 @@ pub fn reproduce(
                 if input == "F" { "N" } else { "N·m" }
             ),
             curves,
+            log_x: false,
         };
         for ext in ["png", "svg"] {
             figure.write(&out.join(format!("{file}.{ext}")))?;
@@ -809,6 +810,7 @@ pub fn reproduce(
                     .to_string(),
             y_label: "|total.force.z / T_x| (dB re 1 N/N·m)".to_string(),
             curves,
+            log_x: false,
         };
         for ext in ["png", "svg"] {
             figure.write(&out.join(format!("{DAMPING_FIGURE}.{ext}")))?;

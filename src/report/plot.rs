@@ -55,6 +55,38 @@ pub struct Figure {
     /// E.g. `|F_z / T_x| (dB re 1 N/N·m)`.
     pub y_label: String,
     pub curves: Vec<Curve>,
+    /// Frequency on a logarithmic axis (values ≤ 0 are left out).
+    pub log_x: bool,
+}
+
+/// Figures stacked top to bottom in one file (e.g. storage and loss factor over one axis).
+#[derive(Debug, Clone)]
+pub struct Panels(pub Vec<Figure>);
+
+impl Panels {
+    /// Writes the panels to `path` (`.png` or `.svg`), 1200 px wide, 500 px per panel.
+    pub fn write(&self, path: &Path) -> Result<(), PlotError> {
+        write_drawing_sized(self, path, (1200, 500 * self.0.len().max(1) as u32))
+    }
+}
+
+impl Drawing for Panels {
+    fn draw<DB: DrawingBackend>(
+        &self,
+        root: DrawingArea<DB, plotters::coord::Shift>,
+        name: &str,
+    ) -> Result<(), String>
+    where
+        DB::ErrorType: 'static,
+    {
+        let err = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+        root.fill(&WHITE).map_err(err)?;
+        for (figure, area) in self.0.iter().zip(root.split_evenly((self.0.len(), 1))) {
+            figure.draw_on(&area, name)?;
+        }
+        root.present().map_err(err)?;
+        Ok(())
+    }
 }
 
 /// Why a plot could not be written.
@@ -101,12 +133,20 @@ trait Drawing {
 
 /// Writes a drawing to `path`, PNG or SVG by its extension, 1200 × 700 px.
 fn write_drawing(drawing: &impl Drawing, path: &Path) -> Result<(), PlotError> {
+    write_drawing_sized(drawing, path, (1200, 700))
+}
+
+/// Writes a drawing to `path`, PNG or SVG by its extension, `size` px.
+fn write_drawing_sized(
+    drawing: &impl Drawing,
+    path: &Path,
+    size: (u32, u32),
+) -> Result<(), PlotError> {
     let name = path.display().to_string();
     let extension = path
         .extension()
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase);
-    let size = (1200, 700);
     register_font();
     let result = match extension.as_deref() {
         Some("png") => drawing.draw(BitMapBackend::new(path, size).into_drawing_area(), &name),
@@ -135,12 +175,45 @@ impl Drawing for Figure {
     where
         DB::ErrorType: 'static,
     {
-        let points = self
-            .curves
-            .iter()
-            .flat_map(|c| c.frequencies_hz.iter().zip(&c.magnitude_db));
+        let err = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+        root.fill(&WHITE).map_err(err)?;
+        self.draw_on(&root, name)?;
+        root.present().map_err(err)?;
+        Ok(())
+    }
+}
+
+impl Figure {
+    /// The x coordinate a frequency is drawn at: itself, or its log10 on a log axis.
+    fn x_of(&self, f: f64) -> f64 {
+        if self.log_x {
+            if f > 0.0 {
+                f.log10()
+            } else {
+                f64::NAN
+            }
+        } else {
+            f
+        }
+    }
+
+    /// Draws the chart on `root` (already filled; presented by the caller).
+    fn draw_on<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, plotters::coord::Shift>,
+        name: &str,
+    ) -> Result<(), String>
+    where
+        DB::ErrorType: 'static,
+    {
+        let points = self.curves.iter().flat_map(|c| {
+            c.frequencies_hz
+                .iter()
+                .map(|f| self.x_of(*f))
+                .zip(c.magnitude_db.iter().copied())
+        });
         let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-        for (&x, &y) in points {
+        for (x, y) in points {
             if x.is_finite() && y.is_finite() {
                 x0 = x0.min(x);
                 x1 = x1.max(x);
@@ -157,20 +230,36 @@ impl Drawing for Figure {
         if x1 - x0 < 1e-9 {
             x1 = x0 + 1.0;
         }
-        let margin = ((y1 - y0) * 0.05).max(1.0);
+        // 5 % of the span, and something around a flat curve (a loss factor of 0.05 needs less
+        // than a decibel curve's 1 dB).
+        let margin = ((y1 - y0) * 0.05)
+            .max(0.01 * y0.abs().max(y1.abs()))
+            .max(1e-12);
         let (y0, y1) = (y0 - margin, y1 + margin);
 
         let err = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
-        root.fill(&WHITE).map_err(err)?;
-        let mut chart = ChartBuilder::on(&root)
+        let mut chart = ChartBuilder::on(root)
             .caption(&self.title, ("sans-serif", 26))
             .margin(15)
             .x_label_area_size(50)
             .y_label_area_size(80)
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(err)?;
+        // On a log axis the coordinate is log10 f; its labels name the frequency.
+        let hz = |x: &f64| {
+            let f = 10f64.powf(*x);
+            if f >= 100.0 {
+                format!("{f:.0}")
+            } else if f >= 10.0 {
+                format!("{f:.1}")
+            } else {
+                format!("{f:.2}")
+            }
+        };
+        let plain = |x: &f64| format!("{x:.1}");
         chart
             .configure_mesh()
+            .x_label_formatter(if self.log_x { &hz } else { &plain })
             .x_desc(self.x_label.as_deref().unwrap_or("Frequency (Hz)"))
             .y_desc(&self.y_label)
             .label_style(("sans-serif", 16))
@@ -182,7 +271,7 @@ impl Drawing for Figure {
             let data: Vec<(f64, f64)> = curve
                 .frequencies_hz
                 .iter()
-                .copied()
+                .map(|f| self.x_of(*f))
                 .zip(curve.magnitude_db.iter().copied())
                 .filter(|(x, y)| x.is_finite() && y.is_finite())
                 .collect();
@@ -214,7 +303,6 @@ impl Drawing for Figure {
             .border_style(BLACK)
             .draw()
             .map_err(err)?;
-        root.present().map_err(err)?;
         Ok(())
     }
 }
