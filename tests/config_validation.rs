@@ -104,13 +104,21 @@ fn zero_mount_mass() {
 
 #[test]
 fn nan_stiffness() {
-    // The first mount's bushing is an anchor shared by every mount: each reports it.
+    // Refused while parsing (a `stiffness` entry may be left out, never NaN), at the first
+    // bushing that has it.
     let e = reject(
         "{x: 8.4e6, y: 8.4e6, z: 8.4e6,",
         "{x: 8.4e6, y: 8.4e6, z: .nan,",
     );
-    assert_names(&e, "mounts[0].base_bushing.stiffness.z", "finite");
-    assert_names(&e, "mounts[2].unit_bushing.stiffness.z", "finite");
+    assert_names(&e, "mounts[0].base_bushing.stiffness", "`z` is not a number");
+}
+
+#[test]
+fn missing_stiffness_entry() {
+    // Only a DOF with a `dynamic_stiffness` table may leave its entry out.
+    let e = reject("{x: 8.4e6, y: 8.4e6, z: 8.4e6,", "{x: 8.4e6, y: 8.4e6,");
+    assert_names(&e, "mounts[0].base_bushing.stiffness.z", "is missing");
+    assert_names(&e, "mounts[2].unit_bushing.stiffness.z", "is missing");
 }
 
 #[test]

@@ -220,6 +220,39 @@ fn bad_rubber_input_is_refused_naming_the_field() {
     }
 }
 
+/// A DOF with a table may leave its `stiffness` entry out (it becomes the table's storage at the
+/// geometric middle of the table's frequencies); any other may not, and a NaN is refused.
+#[test]
+fn a_table_dof_may_leave_its_stiffness_out() {
+    let stiffness =
+        "      stiffness: {x: 8.4e6, y: 8.4e6, z: 8.4e6, rx: 200.0, ry: 200.0, rz: 200.0}";
+    let without_z = "      stiffness: {x: 8.4e6, y: 8.4e6, rx: 200.0, ry: 200.0, rz: 200.0}";
+    let rows = [[10.0, 7.0e6, 0.05], [1000.0, 9.0e6, 0.07]];
+    let table = "      dynamic_stiffness: {z: {table: [[10, 7.0e6, 0.05], [1000, 9.0e6, 0.07]]}}";
+    let text = with_base_bushing(table).replacen(stiffness, without_z, 1);
+    let config = Config::from_yaml_str(&text, "test").unwrap();
+    let k = config.mounts[0].base_bushing.stiffness.z;
+    let expected = mountsim::model::viscoelastic::Target::Table(rows.to_vec())
+        .at(100.0)
+        .0;
+    assert!(k == expected && 7.0e6 < k && k < 9.0e6, "{k} vs {expected}");
+    // What a bag embeds is complete: the filled-in entry is written out.
+    let again = Config::from_yaml_str(&config.to_yaml(), "again").unwrap();
+    assert_eq!(
+        again.mounts[0].base_bushing.stiffness,
+        config.mounts[0].base_bushing.stiffness
+    );
+
+    let e = error_of(&with_base_bushing("").replacen(stiffness, without_z, 1));
+    assert!(
+        e.contains("mounts[0].base_bushing.stiffness.z") && e.contains("is missing"),
+        "{e}"
+    );
+    let nan = "      stiffness: {x: 8.4e6, y: 8.4e6, z: .nan, rx: 200.0, ry: 200.0, rz: 200.0}";
+    let e = error_of(&with_base_bushing(table).replacen(stiffness, nan, 1));
+    assert!(e.contains("`z` is not a number"), "{e}");
+}
+
 #[test]
 fn a_table_read_from_csv_equals_the_same_table_inline_and_bad_csv_names_its_line() {
     let dir = tempfile::tempdir().unwrap();

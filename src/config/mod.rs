@@ -289,7 +289,10 @@ pub struct ForceTorque<T> {
 #[serde(deny_unknown_fields)]
 pub struct Bushing {
     /// Translational N/m (`x y z`) and rotational N·m/rad (`rx ry rz`); with `hysteresis`, the
-    /// storage stiffness at its `reference_hz`.
+    /// storage stiffness at its `reference_hz`. A DOF with a `dynamic_stiffness` table may leave
+    /// its entry out: loading sets it to the table's storage at the geometric middle of the
+    /// table's frequencies (what the undamped modes and `--damping structural` use).
+    #[serde(deserialize_with = "stiffness_entries")]
     pub stiffness: Axes6,
     /// Translational N·s/m and rotational N·m·s/rad; zero when omitted.
     #[serde(default)]
@@ -388,6 +391,30 @@ impl Bushing {
     pub fn is_viscoelastic(&self) -> bool {
         self.hysteresis.is_some() || !self.dynamic_stiffness.is_empty()
     }
+}
+
+/// A bushing's `stiffness` as written: entries may be left out (NaN until loading fills them
+/// from their table, or refuses), but a NaN written is refused here.
+fn stiffness_entries<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Axes6, D::Error> {
+    #[derive(Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct Entries {
+        x: Option<f64>,
+        y: Option<f64>,
+        z: Option<f64>,
+        rx: Option<f64>,
+        ry: Option<f64>,
+        rz: Option<f64>,
+    }
+    let e = Entries::deserialize(d)?;
+    let entries = [e.x, e.y, e.z, e.rx, e.ry, e.rz];
+    if let Some(i) = entries.iter().position(|v| v.is_some_and(f64::is_nan)) {
+        return Err(serde::de::Error::custom(format!(
+            "`{}` is not a number",
+            Dof::ALL[i].name()
+        )));
+    }
+    Ok(Axes6::from_array(entries.map(|v| v.unwrap_or(f64::NAN))))
 }
 
 /// Six per-axis values: three translations then three rotations, in the mount frame.

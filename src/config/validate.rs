@@ -189,12 +189,19 @@ impl Checker {
     }
 
     fn bushing(&mut self, field: &str, bushing: &Bushing) {
-        self.axes6(
-            &format!("{field}.stiffness"),
-            &bushing.stiffness,
-            MAX_STIFFNESS,
-            "N/m or N·m/rad",
-        );
+        for (dof, k) in Dof::ALL.iter().zip(bushing.stiffness.to_array()) {
+            let at = format!("{field}.stiffness.{dof}");
+            if k.is_nan() {
+                // Left out (a NaN written is refused when parsing) and not taken from a table.
+                self.fail(
+                    at,
+                    "is missing: only a DOF with a `dynamic_stiffness` table may leave its \
+                     stiffness out",
+                );
+            } else {
+                self.within(&at, k, 0.0, MAX_STIFFNESS, "N/m or N·m/rad");
+            }
+        }
         self.axes6(
             &format!("{field}.damping"),
             &bushing.damping,
@@ -412,6 +419,22 @@ pub(super) fn read_stiffness_tables(
                     (None, false) => {}
                 }
             }
+            // A table DOF whose `stiffness` entry was left out takes the table's storage at the
+            // geometric middle of its frequencies.
+            let mut stiffness = bushing.stiffness.to_array();
+            for (dof, table) in &bushing.dynamic_stiffness {
+                let (Some(first), Some(last)) = (table.table.first(), table.table.last()) else {
+                    continue;
+                };
+                let k = &mut stiffness[dof.index()];
+                if k.is_nan() {
+                    let middle = (first[0] * last[0]).sqrt();
+                    *k = crate::model::viscoelastic::Target::Table(table.table.clone())
+                        .at(middle)
+                        .0;
+                }
+            }
+            bushing.stiffness = super::Axes6::from_array(stiffness);
         }
     }
     errors
