@@ -228,12 +228,15 @@ fn rapier_chirp_worst_db(
         y.iter_mut().for_each(|v| *v -= offset);
         let (su, sy) = (fft(&u), fft(&y));
         let df = RATE / ticks as f64;
-        let resonances: Vec<f64> = linear
-            .modes()
-            .unwrap()
-            .iter()
-            .map(|m| m.frequency_hz)
-            .collect();
+        // Where the response peaks: with rubber, the damped modes (b0h's rigid-body ones sit
+        // 5 % below the undamped frequencies at `stiffness`).
+        let resonances: Vec<f64> = if config.has_rubber() {
+            let modes = linear.damped_modes().unwrap();
+            modes.iter().map(|m| m.frequency_hz).collect()
+        } else {
+            let modes = linear.modes().unwrap();
+            modes.iter().map(|m| m.frequency_hz).collect()
+        };
         let bins: Vec<usize> = ((20.0 / df) as usize..=(1000.0 / df) as usize)
             .filter(|b| {
                 resonances
@@ -241,10 +244,6 @@ fn rapier_chirp_worst_db(
                     .all(|r| (*b as f64 * df - r).abs() > 0.01 * r)
             })
             .collect();
-        // A large state (b0h's 264) costs a dense solve per bin; its well-damped response is
-        // smooth, so every 8th bin of the 0.07 Hz grid checks it as well.
-        let stride = if preload.ad.nrows() > 100 { 8 } else { 1 };
-        let bins: Vec<usize> = bins.into_iter().step_by(stride).collect();
         let freqs: Vec<f64> = bins.iter().map(|&b| b as f64 * df).collect();
         let exact = preload.frf(&input.into(), &sensor, &freqs).unwrap();
         let mut worst = (0.0, 0.0);
