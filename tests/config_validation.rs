@@ -110,7 +110,11 @@ fn nan_stiffness() {
         "{x: 8.4e6, y: 8.4e6, z: 8.4e6,",
         "{x: 8.4e6, y: 8.4e6, z: .nan,",
     );
-    assert_names(&e, "mounts[0].base_bushing.stiffness", "`z` is not a number");
+    assert_names(
+        &e,
+        "mounts[0].base_bushing.stiffness",
+        "`z` is not a number",
+    );
 }
 
 #[test]
