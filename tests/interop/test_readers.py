@@ -327,9 +327,9 @@ def test_on_a_lossy_link_reliable_readers_lose_nothing_and_the_tick_keeps_time(t
     # the start of the drops) wait unrepaired until the writer's 5.5 s history has moved past
     # them, and Fast DDS then gives them up as lost (13 052 of 22 247 per mount in one run; or
     # the reader, holding everything behind the holes, delivers nothing for 3 s and ends). It
-    # hit the keep-all Fast DDS reader in one fresh-clone CI run of about four, and 2 of 3 runs
-    # with a build beside the suite; the keep-all Cyclone reader beside it is repaired every
-    # time and stays asserted.
+    # hit the keep-all Fast DDS reader in 3 of the 5 whole DDS suite runs of 17 Dec 2026 (CI
+    # and local), and 2 of 3 runs of this test with a build beside it; the keep-all Cyclone
+    # reader beside it is repaired every time and stays asserted.
     fastdds_defect = None
     for impl, r in results:
         try:
