@@ -319,30 +319,35 @@ def test_on_a_lossy_link_reliable_readers_lose_nothing_and_the_tick_keeps_time(t
     others = {"reliable depth 10": result(echo), "best effort depth 5": result(sensor),
               "reliable depth 10000": deep_result}
     n = assert_node_kept_its_schedule(out, floor)
-    print(f"lossy link: node {n}; healthy {[(i, lost(r), r['max_arrival_gap_ms']) for i, r in results]}; "
+    print(f"lossy link: node {n}; healthy (lost, largest gap ms, socket drops) "
+          f"{[(i, lost(r), r['max_arrival_gap_ms'], r.get('socket_drops')) for i, r in results]}; "
           + "; ".join(f"{k}: {lost(r)} of {lost(r) + received(r)} lost"
                       for k, r in others.items()))
     # A known defect (#19), reported as an expected failure rather than asserted: sometimes a Fast
-    # DDS reader is not repaired once the drops begin. Its first small holes (2-37 samples, at
-    # the start of the drops) wait unrepaired until the writer's 5.5 s history has moved past
-    # them, and Fast DDS then gives them up as lost (13 052 of 22 247 per mount in one run; or
-    # the reader, holding everything behind the holes, delivers nothing for 3 s and ends). It
-    # hit the keep-all Fast DDS reader in 3 of the 5 whole DDS suite runs of 17 Dec 2026 (CI
-    # and local), and 2 of 3 runs of this test with a build beside it; the keep-all Cyclone
-    # reader beside it is repaired every time and stays asserted.
+    # DDS reader is not repaired once it has fallen behind. Its first small holes (2-37 samples)
+    # wait unrepaired until the writer's 5.5 s history has moved past them, and Fast DDS then
+    # gives them up as lost (or, holding everything behind the holes, delivers nothing for 3 s
+    # and ends). Its signature: the kernel dropped datagrams at that reader's own socket for a
+    # full receive buffer (`socket_drops`; Fast DDS keeps the OS default, 212 992 bytes, about
+    # 23 ms of this stream): 3 900-31 900 in each of the 9 failures measured, 0-101 in readers
+    # that passed. It hit the keep-all Fast DDS reader in 3 of the 5 whole DDS suite runs of
+    # 17 Dec 2026 and in 3 of 21 runs of this test alone on an otherwise idle machine; the
+    # keep-all Cyclone reader beside it (which asks for a 1 MiB buffer) is repaired every time
+    # and stays asserted. A loss without a socket drop is not this defect and fails.
     fastdds_defect = None
     for impl, r in results:
         try:
             assert_received_everything(f"keep-all {impl} reader", r, n, reading_by)
         except AssertionError as e:
-            if impl != "fastdds":
+            if impl != "fastdds" or not r.get("socket_drops"):
                 raise
             fastdds_defect = e
     # The keep-last 10 000 Fast DDS reader shows the same defect (about one run in three: 20 378
     # of 33 735 lost in one), with the HEARTBEAT change of #19 and without it: printed.
     deep_short = min(n["last_stamp_ns"] - f["last_ns"] for f in deep_result["frames"].values())
     print(f"reliable depth 10000: {lost(deep_result)} missing, its last sample {deep_short / 1e6:.0f} ms "
-          "before the node's last tick (a stall for good when large)")
+          f"before the node's last tick (a stall for good when large), {deep_result['socket_drops']} datagrams "
+          "dropped at its socket")
     # CI measured 52-73 ms here on a SCHED_FIFO tick, while a bare real-time sleeper beside it on
     # this machine sees 6-120 ms: the bound is the machine's stall plus #10's 50 ms.
     assert n["lateness_max_us"] < STALL_US + n["floor_max_us"], f"the tick woke late: {n} {out}"

@@ -26,13 +26,19 @@
 #include <fastdds/dds/subscriber/Subscriber.hpp>
 #include <fastdds/dds/topic/TypeSupport.hpp>
 
+#include <dirent.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
+#include <fstream>
 #include <map>
 #include <mutex>
+#include <set>
+#include <sstream>
 #include <string>
 #include <thread>
 
@@ -153,6 +159,36 @@ private:
     std::vector<std::string> events_;
 };
 
+// Datagrams the kernel dropped because one of this process's UDP sockets had a full receive
+// buffer (the `drops` column of /proc/net/udp for the sockets among our file descriptors): what
+// a reader that did not keep up with its own socket lost before DDS saw it.
+long long socket_drops() {
+    std::set<std::string> inodes;
+    if (DIR* fds = opendir("/proc/self/fd")) {
+        while (dirent* e = readdir(fds)) {
+            char link[64] = {0};
+            std::string path = std::string("/proc/self/fd/") + e->d_name;
+            ssize_t n = readlink(path.c_str(), link, sizeof link - 1);
+            std::string target(link, n > 0 ? static_cast<size_t>(n) : 0);
+            if (target.rfind("socket:[", 0) == 0) inodes.insert(target.substr(8, target.size() - 9));
+        }
+        closedir(fds);
+    }
+    long long drops = 0;
+    for (const char* table : {"/proc/net/udp", "/proc/net/udp6"}) {
+        std::ifstream in(table);
+        std::string line;
+        std::getline(in, line);  // the header
+        while (std::getline(in, line)) {
+            std::istringstream fields(line);
+            std::vector<std::string> f;
+            for (std::string w; fields >> w;) f.push_back(w);
+            if (f.size() >= 13 && inodes.count(f[9])) drops += std::stoll(f[12]);
+        }
+    }
+    return drops;
+}
+
 int subscribe(const Options& o, DomainParticipant* participant) {
     TypeSupport type(o.type == "Wrench_" ? static_cast<TopicDataType*>(new gm::Wrench_PubSubType())
                                           : static_cast<TopicDataType*>(new gm::WrenchStamped_PubSubType()));
@@ -253,8 +289,8 @@ int subscribe(const Options& o, DomainParticipant* participant) {
     SampleRejectedStatus rejected_status;
     reader->get_sample_lost_status(lost_status);
     reader->get_sample_rejected_status(rejected_status);
-    std::printf("}, \"dds_lost\": %d, \"dds_rejected\": %u, \"events\": %s}\n", lost_status.total_count,
-                rejected_status.total_count, events.json().c_str());
+    std::printf("}, \"dds_lost\": %d, \"dds_rejected\": %u, \"socket_drops\": %lld, \"events\": %s}\n",
+                lost_status.total_count, rejected_status.total_count, socket_drops(), events.json().c_str());
     std::fflush(stdout);
     return 0;
 }
