@@ -18,6 +18,7 @@ pub mod design;
 pub mod engine;
 pub mod excitation;
 pub mod file;
+mod histogram;
 pub mod linear;
 pub mod measure;
 pub mod model;

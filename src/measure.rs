@@ -12,6 +12,8 @@ use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
+use crate::histogram::{Histogram, LATENESS_EXACT_US};
+
 /// A network namespace with only loopback, multicast on: DDS traffic started in it never leaves
 /// the machine. Deleted when dropped (processes still in it lose their network, not their life).
 pub struct PrivateNetwork {
@@ -265,7 +267,7 @@ pub fn timer_floor(
         }
         let realtime = crate::rig::clock::prepare_for_deadlines(rt_priority);
         // Counted, not kept: 600 s at a 10 µs period would be 240 MB of wake-ups.
-        let mut late = Lateness::new();
+        let late = Histogram::new(LATENESS_EXACT_US);
         let start = Instant::now();
         for k in 0..ticks as u32 {
             let deadline = start + period * k;
@@ -273,11 +275,13 @@ pub fn timer_floor(
             if now < deadline {
                 std::thread::sleep(deadline - now);
             }
-            late.add(deadline.elapsed().as_micros().min(u32::MAX as u128) as u32);
+            late.add(deadline.elapsed().as_secs_f64() * 1e6);
         }
         (realtime, late)
     });
-    let (realtime, late) = sleeper.join().unwrap_or_default();
+    let (realtime, late) = sleeper
+        .join()
+        .unwrap_or_else(|_| (Default::default(), Histogram::new(LATENESS_EXACT_US)));
     let period_us = period.as_micros().min(u32::MAX as u128) as u32;
     let n = late.count();
     TimerFloor {
@@ -285,74 +289,11 @@ pub fn timer_floor(
         realtime,
         wake_ups: n,
         period_us,
-        overrun_share: late.above(period_us) as f64 / n.max(1) as f64,
-        p99_us: late.quantile(0.99),
-        p999_us: late.quantile(0.999),
-        max_us: late.max.map_or(f64::NAN, f64::from),
-        stalls_over_10ms: late.above(10_000),
-    }
-}
-
-/// Wake-up lateness in whole µs, counted per µs up to [`Lateness::COUNTED_US`]; the rare ones
-/// beyond are kept as they are. Quantiles are exactly those of the sorted list.
-#[derive(Debug, Default)]
-struct Lateness {
-    counts: Vec<u32>,
-    beyond: Vec<u32>,
-    max: Option<u32>,
-}
-
-impl Lateness {
-    /// 1 s: 4 MB of counts.
-    const COUNTED_US: usize = 1_000_000;
-
-    fn new() -> Lateness {
-        Lateness {
-            counts: vec![0; Self::COUNTED_US],
-            ..Lateness::default()
-        }
-    }
-
-    fn add(&mut self, late_us: u32) {
-        match self.counts.get_mut(late_us as usize) {
-            Some(c) => *c += 1,
-            None => self.beyond.push(late_us),
-        }
-        self.max = self.max.max(Some(late_us));
-    }
-
-    fn count(&self) -> u64 {
-        self.counts.iter().map(|&c| u64::from(c)).sum::<u64>() + self.beyond.len() as u64
-    }
-
-    /// Wake-ups later than `us`.
-    fn above(&self, us: u32) -> u64 {
-        let counted: u64 = self
-            .counts
-            .iter()
-            .skip(us as usize + 1)
-            .map(|&c| u64::from(c))
-            .sum();
-        counted + self.beyond.iter().filter(|&&l| l > us).count() as u64
-    }
-
-    /// The `p` quantile as the sorted list's entry at index ⌊p·n⌋ (NaN without wake-ups).
-    fn quantile(&self, p: f64) -> f64 {
-        let n = self.count();
-        if n == 0 {
-            return f64::NAN;
-        }
-        let index = ((p * n as f64) as u64).min(n - 1);
-        let mut seen = 0u64;
-        for (us, &c) in self.counts.iter().enumerate() {
-            seen += u64::from(c);
-            if seen > index {
-                return us as f64;
-            }
-        }
-        let mut beyond = self.beyond.clone();
-        beyond.sort_unstable();
-        f64::from(beyond[(index - seen) as usize])
+        overrun_share: late.above(f64::from(period_us)) as f64 / n.max(1) as f64,
+        p99_us: late.percentile(0.99),
+        p999_us: late.percentile(0.999),
+        max_us: late.max(),
+        stalls_over_10ms: late.above(10_000.0),
     }
 }
 
@@ -385,43 +326,6 @@ pub fn timer_floor_per_cpu(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// Counting gives the quantiles, counts and maximum of keeping every wake-up and sorting,
-    /// including wake-ups beyond the counted range.
-    #[test]
-    fn lateness_counts_give_what_sorting_every_wake_up_gives() {
-        let mut late = Lateness::new();
-        let mut kept = Vec::new();
-        let mut x = 0x9e37_79b9_7f4a_7c15u64;
-        for k in 0..100_000u32 {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            // Mostly tens of µs, some ms, a few stalls beyond a second.
-            let l = match k % 1000 {
-                0 => 1_000_000 + (x % 3_000_000) as u32,
-                1..=20 => (x % 50_000) as u32,
-                _ => (x % 80) as u32,
-            };
-            late.add(l);
-            kept.push(l);
-        }
-        kept.sort_unstable();
-        let n = kept.len();
-        assert_eq!(late.count(), n as u64);
-        assert_eq!(late.max, kept.last().copied());
-        for p in [0.0, 0.5, 0.99, 0.999, 0.9995, 1.0] {
-            let sorted = f64::from(kept[((p * n as f64) as usize).min(n - 1)]);
-            assert_eq!(late.quantile(p), sorted, "p = {p}");
-        }
-        for us in [0, 79, 250, 10_000, 1_000_000, 2_000_000] {
-            assert_eq!(
-                late.above(us),
-                kept.iter().filter(|&&l| l > us).count() as u64
-            );
-        }
-        assert!(Lateness::new().quantile(0.99).is_nan());
-    }
 
     #[test]
     fn peak_rss_is_the_childs_own() {

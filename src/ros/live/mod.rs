@@ -6,7 +6,6 @@
 
 mod inputs;
 mod outputs;
-mod stats;
 mod tick;
 
 use std::path::Path;
@@ -19,11 +18,11 @@ use ros2_client::Node;
 
 use self::inputs::Source;
 use self::outputs::{publish_samples, publish_static_frames, Outgoing, Outputs, PublisherContext};
-use self::stats::Histogram;
 use self::tick::{run_ticks, Lockstep, TickError, TickShared};
 use crate::bag::recorder::{Recorder, RecorderThread};
 use crate::config::Config;
 use crate::engine::{EngineKind, Sample};
+use crate::histogram::{Histogram, LATENESS_EXACT_US};
 use crate::model::{BASE_FRAME, DRIVE_UNIT_FRAME};
 use crate::rig::clock::{prepare_for_deadlines, set_realtime, Clock, VirtualClock, WallClock};
 use crate::rig::schedule::{Command, Target};
@@ -285,7 +284,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
 
     let counters = Arc::new(Counters::default());
     let loop_latency = Arc::new(Histogram::new(4001));
-    let publish_lateness = Arc::new(Histogram::new(20_001));
+    let publish_lateness = Arc::new(Histogram::new(LATENESS_EXACT_US));
 
     // Inputs: validated as they arrive, queued for the tick.
     let (to_tick, from_inputs) = sync_channel::<Command>(4096);

@@ -10,12 +10,12 @@ use std::time::{Duration, Instant};
 use ros2_client::qos::{Durability, History, WhenFull};
 use ros2_client::{Node, Publisher, QosProfile};
 
-use super::stats::Histogram;
 use super::{Counters, LiveOptions};
 use crate::bag::recorder::RecorderThread;
 use crate::config::Config;
 use crate::engine::Sample;
 use crate::excitation::Wrench;
+use crate::histogram::{Histogram, LATENESS_EXACT_US};
 use crate::model::{BASE_FRAME, DRIVE_UNIT_FRAME};
 use crate::msg::topic::{self, EXCITATION_APPLIED, MOUNT_FORCE, MOUNT_FORCE_IDEAL, TOTAL_FORCE};
 use crate::msg::{
@@ -252,7 +252,7 @@ pub(super) fn publish_samples(
     let mut peaks = vec![0.0f64; names.len()];
     let mut last_status = Instant::now();
     let mut seen = 0u64;
-    let second = Histogram::new(20_001);
+    let second = Histogram::new(LATENESS_EXACT_US);
     let (mut last_seen, mut last_overruns) = (0u64, 0u64);
     loop {
         // Polled, never a blocking `recv`: see `TickShared::publisher` (the tick unparks us).

@@ -7,9 +7,9 @@ use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
 use std::time::Duration;
 
 use super::outputs::Outgoing;
-use super::stats::Histogram;
 use super::Counters;
 use crate::engine::{EngineError, Sample};
+use crate::histogram::{Histogram, LATENESS_EXACT_US};
 use crate::rig::clock::Clock;
 use crate::rig::schedule::{Command, Refusal, Target};
 use crate::rig::Rig;
@@ -90,7 +90,7 @@ pub(super) fn run_ticks(
     total_ticks: Option<u64>,
     shared: &TickShared<'_>,
 ) -> Result<TickReport, TickError> {
-    let lateness = Histogram::new(20_001);
+    let lateness = Histogram::new(LATENESS_EXACT_US);
     let period_ns = rig.period_ns();
     let (mut overruns, mut dropped) = (0u64, 0u64);
     let counters = shared.counters;
