@@ -309,3 +309,33 @@ fn floor_measures_every_cpu_and_refuses_absurd_durations() {
         );
     }
 }
+
+/// A `--plot` name that cannot be written is refused before any work, naming the flag: every
+/// command that plots used to finish its work (and print its tables) first.
+#[test]
+fn every_plot_path_is_checked_before_the_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("no_such_dir").join("plot.png");
+    let missing = missing.to_str().unwrap();
+    for plot in ["plot.jpg", "plot", missing] {
+        for command in [
+            &["frf", "b0"][..],
+            &["bushing", "b0h", "--mount", "mount_2", "--bushing", "unit"],
+            &["fft", "bags/b0_chirp_3s"],
+            &["sweep", "b0", "--vary", "mounts.mount_2.mass=0.5..1.5:3"],
+        ] {
+            let out = mountsim(&[command, &["--plot", plot]].concat());
+            let stderr = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(
+                out.status.code(),
+                Some(2),
+                "{command:?} --plot {plot}: {stderr}"
+            );
+            assert!(
+                stderr.contains("--plot") && stderr.contains(plot),
+                "{command:?}: {stderr}"
+            );
+            assert!(out.stdout.is_empty(), "{command:?} worked first");
+        }
+    }
+}

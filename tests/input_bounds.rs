@@ -573,7 +573,15 @@ fn no_output_is_written_over_an_input() {
         before(&config),
         before(&bag.join("metadata.yaml")),
     );
-    let (b, c) = (bag.to_str().unwrap(), config.to_str().unwrap());
+    // A plot must be named .png or .svg: a configuration named so, to reach the input guard.
+    let svg_config = dir.path().join("mine.svg");
+    std::fs::copy("launch_configs/b0.yaml", &svg_config).unwrap();
+    let svg_yaml = before(&svg_config);
+    let (b, c, s) = (
+        bag.to_str().unwrap(),
+        config.to_str().unwrap(),
+        svg_config.to_str().unwrap(),
+    );
     let inside = format!("{b}/../bag/bag_0.mcap");
     let metadata_path = format!("{b}/metadata.yaml");
     for (args, input) in [
@@ -592,12 +600,8 @@ fn no_output_is_written_over_an_input() {
             ],
             "bag_0.mcap",
         ),
-        (
-            vec!["fft", b, "--nperseg", "1024", "--plot", &metadata_path],
-            "metadata.yaml",
-        ),
         (vec!["frf", c, "--csv", c], "mine.yaml"),
-        (vec!["frf", "b0", "--compare", c, "--plot", c], "mine.yaml"),
+        (vec!["frf", "b0", "--compare", s, "--plot", s], "mine.svg"),
         (
             vec![
                 "sweep",
@@ -612,12 +616,17 @@ fn no_output_is_written_over_an_input() {
     ] {
         refused(&args, &["an input of this command", input]);
     }
+    refused(
+        &["fft", b, "--nperseg", "1024", "--plot", &metadata_path],
+        &["--plot", "metadata.yaml", "must be .png or .svg"],
+    );
     assert!(
         before(&bag.join("bag_0.mcap")) == mcap,
         "the recording was written over"
     );
     assert!(before(&bag.join("metadata.yaml")) == metadata);
     assert!(before(&config) == yaml);
+    assert!(before(&svg_config) == svg_yaml);
 }
 
 /// A stamp that builtin_interfaces/Time cannot hold is refused by the bag writer, naming the bag,

@@ -47,7 +47,7 @@ pub struct FftArgs {
     #[arg(long)]
     csv: Option<PathBuf>,
     /// Plot to .png or .svg, with the analytic response of the bag's configuration overlaid.
-    #[arg(long)]
+    #[arg(long, value_parser = super::plot_path)]
     plot: Option<PathBuf>,
     #[arg(long)]
     json: bool,

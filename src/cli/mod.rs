@@ -55,7 +55,7 @@ enum Command {
         csv: Option<std::path::PathBuf>,
         /// Plot storage and loss factor against log frequency, target solid and fit dashed, to
         /// .png or .svg.
-        #[arg(long)]
+        #[arg(long, value_parser = plot_path)]
         plot: Option<std::path::PathBuf>,
     },
     /// Simulate in time (`--offline`: as fast as possible) and record a rosbag2 bag.
@@ -147,7 +147,7 @@ pub struct FrfArgs {
     #[arg(long)]
     csv: Option<std::path::PathBuf>,
     /// Plot the magnitude in dB to this .png or .svg file.
-    #[arg(long)]
+    #[arg(long, value_parser = plot_path)]
     plot: Option<std::path::PathBuf>,
     /// Overlay a second model (file or built-in name) and report where it isolates better.
     #[arg(long)]
@@ -177,6 +177,13 @@ pub struct DesignArgs {
     target_hz: f64,
     #[arg(long)]
     json: bool,
+}
+
+/// `--plot`'s value: a `.png` or `.svg` name in a directory that exists, checked before any work.
+pub(crate) fn plot_path(value: &str) -> Result<std::path::PathBuf, String> {
+    let path = std::path::PathBuf::from(value);
+    mountsim::report::plot::check_path(&path).map_err(|e| e.to_string())?;
+    Ok(path)
 }
 
 /// Refuses any of `outputs` that is one of `inputs` (see [`mountsim::file::check_not_an_input`]).

@@ -43,7 +43,7 @@ pub struct SweepArgs {
     #[arg(long)]
     csv: Option<PathBuf>,
     /// Line plot (one parameter, or linked) or heat map (two), .png or .svg.
-    #[arg(long)]
+    #[arg(long, value_parser = super::plot_path)]
     plot: Option<PathBuf>,
     /// Also print the cylinder geometry (design-mount) for the best design's mount masses.
     #[arg(long)]

@@ -94,6 +94,8 @@ impl Drawing for Panels {
 pub enum PlotError {
     #[error("{path}: the plot format is taken from the extension, which must be .png or .svg")]
     Format { path: String },
+    #[error("{path}: no such directory to write the plot into")]
+    Directory { path: String },
     #[error("{path}: nothing to plot")]
     Empty { path: String },
     #[error("{path}: {message}")]
@@ -129,6 +131,25 @@ trait Drawing {
     ) -> Result<(), String>
     where
         DB::ErrorType: 'static;
+}
+
+/// Whether a plot can be written to `path`: a `.png` or `.svg` name in a directory that exists.
+/// A command checks before its work, so that a mistyped name fails at once.
+pub fn check_path(path: &Path) -> Result<(), PlotError> {
+    let name = path.display().to_string();
+    let extension = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    if !matches!(extension.as_deref(), Some("png" | "svg")) {
+        return Err(PlotError::Format { path: name });
+    }
+    match path.parent() {
+        Some(dir) if !dir.as_os_str().is_empty() && !dir.is_dir() => {
+            Err(PlotError::Directory { path: name })
+        }
+        _ => Ok(()),
+    }
 }
 
 /// Writes a drawing to `path`, PNG or SVG by its extension, 1200 × 700 px.
