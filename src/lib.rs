@@ -1,16 +1,16 @@
 //! mountsim: an EV drive unit on rubber mounts that have their own mass.
 //!
-//! Data flows through the modules in this order:
-//! [`config`] (the run as YAML) → [`model`] (bodies and bushings in the base frame) →
-//! [`linear`] (the exact small-motion reference: modes, frequency response, statics) and
-//! [`engine`] (time-domain: exact ZOH or rapier, driven by [`excitation`]) → [`sensor`] (which
-//! transmitted wrench is read, and what a load cell would read of it; both use [`signal`]) →
-//! [`rig`] (the plant, one tick: engine, inputs, actuators, sensors; controllers in its loop) →
-//! [`run`] and [`ros`] (offline runs; the live ROS 2 node) → [`bag`] (rosbag2 MCAP recordings;
-//! both speak the ROS 2 messages and topics of [`msg`]) →
-//! [`spectrum`] and [`report`] (FFT, peaks, bands, CSV, plots,
-//! the paper reproduced). [`design`] retunes mounts and sweeps designs; [`measure`] watches a
-//! mountsim process from outside for the benchmarks; [`file`](mod@file) guards the files a user names.
+//! Data flows through the modules in this order, and each uses only those before it
+//! (`tests/layering.rs` holds them to it): [`config`] (the run as YAML) → [`model`] (bodies and
+//! bushings in the base frame) → [`sensor`] (which transmitted wrench is read) → [`linear`] (the
+//! exact small-motion reference: modes, frequency response, statics) → [`engine`] (time-domain:
+//! exact ZOH or rapier, driven by [`excitation`]) → [`rig`] (the plant, one tick: engine, inputs,
+//! actuators, load cells; controllers in its loop) → [`bag`] (rosbag2 recordings in the ROS 2
+//! messages of [`msg`]) → [`run`] (offline runs) → [`spectrum`] and [`report`] (FFT, peaks, bands,
+//! CSV, plots, the paper reproduced) → [`design`] (retuned mounts, design sweeps) → [`ros`] (the
+//! live ROS 2 node: nothing below it needs DDS). Beneath them all: [`signal`] (filters, noise,
+//! decibels) and [`file`](mod@file) (guards the files a user names); [`measure`] watches a
+//! mountsim process from outside for the benchmarks.
 
 pub mod bag;
 pub mod config;

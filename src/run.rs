@@ -16,8 +16,7 @@ use crate::engine::{BodyMotion, EngineError, EngineKind};
 use crate::rig::control::{ClosedLoop, Controller, LoopCounts};
 use crate::rig::Rig;
 
-/// Offline runs start at this stamp (2023-11-14T22:13:20Z) so that the same run gives the same bag.
-pub const OFFLINE_EPOCH_NS: u64 = 1_700_000_000_000_000_000;
+pub use crate::rig::OFFLINE_EPOCH_NS;
 
 /// Why a run failed.
 #[derive(Debug, thiserror::Error)]

@@ -1,7 +1,12 @@
-//! Signal primitives shared by the excitation generators and the virtual sensors: a seeded
-//! Gaussian source and Butterworth biquads. Both allocate nothing per sample.
+//! Signal primitives shared by the excitation generators, the load cells and the spectra: a
+//! seeded Gaussian source, Butterworth biquads (neither allocates per sample) and decibels.
 
 use std::f64::consts::PI;
+
+/// 20·log10 of a magnitude, floored at −400 dB so an exact zero stays finite.
+pub fn to_db(magnitude: f64) -> f64 {
+    20.0 * magnitude.max(1e-20).log10()
+}
 
 /// SplitMix64: a small, fast, well-mixed generator. Seeded runs must be reproducible on every
 /// machine, so we own the algorithm rather than depend on a crate's choice.

@@ -481,7 +481,7 @@ fn bag_info_summarises() {
 fn load_cells_publish_what_a_sensor_reads_and_the_bag_keeps_the_ideal_force() {
     use mountsim::config::{ForceTorque, LoadCell};
     use mountsim::msg::topic::MOUNT_FORCE_IDEAL;
-    use mountsim::sensor::LoadCells;
+    use mountsim::rig::LoadCells;
     use mountsim::spectrum::from_bag::{welch_from_bag, Signal};
 
     let mut config = config("b0");

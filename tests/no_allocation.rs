@@ -12,8 +12,8 @@ use mountsim::config::{builtin, Excitation, ForceTorque, LoadCell, Signal};
 use mountsim::engine::{build, EngineKind, Sample};
 use mountsim::rig::control::{ClosedLoop, Commands, Controller};
 use mountsim::rig::schedule::{Command, Target};
+use mountsim::rig::LoadCells;
 use mountsim::rig::Rig;
-use mountsim::sensor::LoadCells;
 
 struct Counting;
 

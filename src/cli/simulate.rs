@@ -306,7 +306,7 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
         per_mount_topics: args.per_mount_topics,
         sim_time: args.sim_time || args.lockstep,
         real_time_factor: args.real_time_factor,
-        lockstep: args.lockstep.then(|| mountsim::ros::live::LockstepOptions {
+        lockstep: args.lockstep.then(|| mountsim::ros::LockstepOptions {
             actuators: args.lockstep_actuators.clone(),
             delay_ticks: args.lockstep_delay,
             timeout_s: args.lockstep_timeout,

@@ -12,6 +12,7 @@
 //! `Config` you hold has passed every check.
 
 mod builtin;
+pub mod rubber;
 mod validate;
 pub mod yaml;
 
@@ -71,9 +72,7 @@ impl Config {
                         continue;
                     };
                     let f = match (&target, bushing.hysteresis) {
-                        (crate::model::viscoelastic::Target::ConstantQ { .. }, Some(h)) => {
-                            h.reference()
-                        }
+                        (rubber::Target::ConstantQ { .. }, Some(h)) => h.reference(),
                         _ => (band[0] * band[1]).sqrt(),
                     };
                     let (storage, eta) = target.at(f);
@@ -362,10 +361,8 @@ impl Mount {
 
 impl Bushing {
     /// Each DOF's dynamic-stiffness target and fit band, where it is not viscous.
-    pub fn viscoelastic_targets(
-        &self,
-    ) -> [Option<(crate::model::viscoelastic::Target, [f64; 2])>; 6] {
-        use crate::model::viscoelastic::Target;
+    pub fn viscoelastic_targets(&self) -> [Option<(rubber::Target, [f64; 2])>; 6] {
+        use rubber::Target;
         let stiffness = self.stiffness.to_array();
         std::array::from_fn(|i| {
             let dof = Dof::ALL[i];

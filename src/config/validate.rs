@@ -429,7 +429,7 @@ pub(super) fn read_stiffness_tables(
                 let k = &mut stiffness[dof.index()];
                 if k.is_nan() {
                     let middle = (first[0] * last[0]).sqrt();
-                    *k = crate::model::viscoelastic::Target::Table(table.table.clone())
+                    *k = super::rubber::Target::Table(table.table.clone())
                         .at(middle)
                         .0;
                 }

@@ -28,7 +28,7 @@ pub struct Sample {
     /// mount's position (N, N·m).
     pub mounts: Vec<Wrench>,
     /// Each mount's ideal transmitted wrench, kept here when a mount has a load cell and `mounts`
-    /// holds what the load cells read (see [`crate::sensor::LoadCells`]); engines do not write it.
+    /// holds what the load cells read (see [`crate::rig::LoadCells`]); engines do not write it.
     pub ideal: Vec<Wrench>,
     /// Sum over mounts of the ideal wrenches, moments about the base origin.
     pub total: Wrench,

@@ -7,7 +7,7 @@ use serde::Serialize;
 use super::{LinearError, LinearModel};
 use crate::config::Input;
 use crate::sensor::Sensor;
-use crate::spectrum::to_db;
+use crate::signal::to_db;
 
 /// How energy is lost in the frequency domain.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]

@@ -13,17 +13,21 @@
 
 pub mod clock;
 pub mod control;
+mod load_cell;
 pub mod schedule;
 
 use nalgebra::{Matrix6, Vector6};
 
+pub use self::load_cell::LoadCells;
 pub use self::schedule::Scheduled;
 use self::schedule::{Command, Held, Refusal, Target};
 use crate::config::{Config, Signal};
 use crate::engine::{self, BodyMotion, Engine, EngineError, EngineKind, Sample};
 use crate::excitation::Excitation;
 use crate::model::Model;
-use crate::sensor::LoadCells;
+
+/// Offline runs start at this stamp (2023-11-14T22:13:20Z) so that the same run gives the same bag.
+pub const OFFLINE_EPOCH_NS: u64 = 1_700_000_000_000_000_000;
 
 /// How a [`Rig`] is built: the engine, its external inputs and their scheduling rules.
 #[derive(Debug, Clone)]
@@ -71,7 +75,7 @@ impl<'a> RigBuilder<'a> {
         self
     }
 
-    /// The stamp of tick 0, ns (default [`crate::run::OFFLINE_EPOCH_NS`]).
+    /// The stamp of tick 0, ns (default [`OFFLINE_EPOCH_NS`]).
     pub fn start_ns(mut self, stamp: u64) -> Self {
         self.start_ns = stamp;
         self
@@ -193,7 +197,7 @@ impl Rig {
             stale_timeout_s: 0.5,
             schedule_horizon_s: 1.0,
             input_limit: 1e5,
-            start_ns: crate::run::OFFLINE_EPOCH_NS,
+            start_ns: OFFLINE_EPOCH_NS,
             repeat_excitation: false,
         }
     }

@@ -19,7 +19,9 @@ pub mod controller;
 pub mod echo;
 pub mod live;
 pub mod node;
+pub mod options;
 pub mod parameters;
 pub mod replay;
 
-pub use live::{LiveOptions, LiveReport};
+pub use live::LiveReport;
+pub use options::{LiveOptions, LockstepOptions};

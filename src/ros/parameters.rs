@@ -12,7 +12,7 @@ use std::sync::Arc;
 
 use ros2_client::{NodeOptions, ParameterValue};
 
-use super::live::LiveOptions;
+use super::options::LiveOptions;
 
 pub const EXCITATION_ENABLED: &str = "excitation.enabled";
 pub const EXCITATION_SCALE: &str = "excitation.scale";

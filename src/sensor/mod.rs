@@ -71,7 +71,3 @@ impl FromStr for Sensor {
         })
     }
 }
-
-mod load_cell;
-
-pub use load_cell::LoadCells;

@@ -313,7 +313,7 @@ pub fn exact_response(
             .position(|m| &m.name == name && m.sensor.is_some()),
         _ => None,
     };
-    let cells = crate::sensor::LoadCells::new(config);
+    let cells = crate::rig::LoadCells::new(config);
     let gain = |f: f64| cell.map_or(1.0, |i| cells.gain(i, f, rate_hz));
     let magnitude = exact
         .iter()

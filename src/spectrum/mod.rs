@@ -7,10 +7,7 @@ pub mod welch;
 
 use serde::Serialize;
 
-/// 20·log10 of a magnitude, floored at −400 dB so an exact zero stays finite.
-pub fn to_db(magnitude: f64) -> f64 {
-    20.0 * magnitude.max(1e-20).log10()
-}
+pub use crate::signal::to_db;
 
 /// A local extremum of a magnitude curve.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]

@@ -8,7 +8,6 @@ mod inputs;
 mod outputs;
 mod tick;
 
-use std::path::Path;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::sync_channel;
 use std::sync::Arc;
@@ -21,7 +20,7 @@ use self::outputs::{publish_samples, publish_static_frames, Outgoing, Outputs, P
 use self::tick::{run_ticks, Lockstep, TickError, TickShared};
 use crate::bag::recorder::{Recorder, RecorderThread};
 use crate::config::Config;
-use crate::engine::{EngineKind, Sample};
+use crate::engine::Sample;
 use crate::histogram::{Histogram, LATENESS_EXACT_US};
 use crate::model::{BASE_FRAME, DRIVE_UNIT_FRAME};
 use crate::rig::clock::{prepare_for_deadlines, set_realtime, Clock, VirtualClock, WallClock};
@@ -29,55 +28,8 @@ use crate::rig::schedule::{Command, Target};
 use crate::rig::Rig;
 pub use crate::ros::node::LiveError;
 use crate::ros::node::{dds, wait_for_matches, wrench_subscription};
+use crate::ros::options::{LiveOptions, LockstepOptions};
 use crate::ros::parameters::{self, RuntimeControls};
-
-/// Settings of a live run.
-#[derive(Debug, Clone)]
-pub struct LiveOptions<'a> {
-    pub config: &'a Config,
-    pub engine: EngineKind,
-    pub substeps: Option<u32>,
-    /// Stop after this long; `None` runs until SIGINT/SIGTERM.
-    pub duration_s: Option<f64>,
-    pub record: Option<&'a Path>,
-    pub overwrite: bool,
-    pub domain_id: u16,
-    /// Prefix of every topic, e.g. `/rig1` (empty: none).
-    pub namespace: String,
-    pub node_name: String,
-    /// Excitation input topics, summed (default `/excitation/torque`).
-    pub excitation_topics: Vec<String>,
-    /// An input not refreshed for this long is released to zero, s.
-    pub stale_timeout_s: f64,
-    /// Inputs with any component beyond this magnitude are rejected (N, N·m).
-    pub input_limit: f64,
-    /// Inputs stamped up to this far ahead of the current tick wait for their tick, s.
-    pub schedule_horizon_s: f64,
-    /// SCHED_FIFO priority for the tick thread (and locked memory), when permitted; the publisher
-    /// and the inputs run one below it.
-    pub rt_priority: Option<i32>,
-    /// Run the configured excitation as well as the input topics (repeating it).
-    pub builtin_excitation: bool,
-    /// Publish `/mount/<name>/force` per mount instead of one `/mount/force`.
-    pub per_mount_topics: bool,
-    /// Stamp with simulation time (from 0) and publish it on `/clock`.
-    pub sim_time: bool,
-    /// Simulated seconds per wall-clock second (only with `sim_time`; 1 otherwise).
-    pub real_time_factor: f64,
-    /// Step in lock-step with external controllers instead of on the clock (needs `sim_time`).
-    pub lockstep: Option<LockstepOptions>,
-}
-
-/// Lock-step with external controllers: after publishing tick k, wait for the command of every
-/// named actuator stamped for tick k + `delay_ticks`, then step on, as fast as the loop goes.
-#[derive(Debug, Clone)]
-pub struct LockstepOptions {
-    /// Mount names whose actuator commands are waited for.
-    pub actuators: Vec<String>,
-    pub delay_ticks: u32,
-    /// A controller silent this long stops the run with an error naming it, s.
-    pub timeout_s: f64,
-}
 
 /// With simulation time, a stall of up to this much is caught up (its ticks run back to back);
 /// a longer one moves the schedule on, so a controller answering 10 ms or more ahead keeps up.

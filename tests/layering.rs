@@ -1,0 +1,146 @@
+//! The library's modules in layers: each uses only those before it in [`LAYERS`], so that the
+//! physics builds without DDS and the crates of #22's workspace can be cut along these lines.
+//! Until they are crates, this reads the sources: every `crate::<module>` a module names (in
+//! paths and `use crate::{…}` lists, outside comments and its tests) must come earlier.
+
+use std::collections::BTreeMap;
+use std::fs;
+use std::path::Path;
+
+/// Bottom first. A module may use any module before it.
+const LAYERS: &[&str] = &[
+    "file",
+    "signal",
+    "histogram",
+    "config",
+    "model",
+    "sensor",
+    "linear",
+    "excitation",
+    "engine",
+    "rig",
+    "msg",
+    "bag",
+    "run",
+    "spectrum",
+    "report",
+    "design",
+    "measure",
+    "ros",
+];
+
+/// The source of a module (its file, or every file under its folder) without comments and
+/// without what follows its first `#[cfg(test)]` in each file.
+fn sources(module: &Path) -> Vec<(String, String)> {
+    let files = if module.is_dir() {
+        let mut files = Vec::new();
+        let mut dirs = vec![module.to_path_buf()];
+        while let Some(dir) = dirs.pop() {
+            for entry in fs::read_dir(&dir).unwrap() {
+                let path = entry.unwrap().path();
+                if path.is_dir() {
+                    dirs.push(path);
+                } else if path.extension().is_some_and(|e| e == "rs") {
+                    files.push(path);
+                }
+            }
+        }
+        files
+    } else {
+        vec![module.to_path_buf()]
+    };
+    files
+        .into_iter()
+        .map(|f| {
+            let text = fs::read_to_string(&f).unwrap();
+            let code = text.split("#[cfg(test)]").next().unwrap_or_default();
+            let code: String = code
+                .lines()
+                .map(|l| l.split("//").next().unwrap_or_default())
+                .collect::<Vec<_>>()
+                .join("\n");
+            (f.display().to_string(), code)
+        })
+        .collect()
+}
+
+/// The top-level modules `code` names through `crate::`.
+fn uses(code: &str) -> Vec<String> {
+    let mut found = Vec::new();
+    let mut rest = code;
+    while let Some(at) = rest.find("crate::") {
+        rest = &rest[at + "crate::".len()..];
+        if let Some(list) = rest.strip_prefix('{') {
+            // `use crate::{a, b::c, d::{e, f}}`: the first segment of each top-level item.
+            let (mut depth, mut item, mut items) = (0, String::new(), Vec::new());
+            for c in list.chars() {
+                match c {
+                    '{' => depth += 1,
+                    '}' if depth == 0 => break,
+                    '}' => depth -= 1,
+                    ',' if depth == 0 => items.push(std::mem::take(&mut item)),
+                    _ => item.push(c),
+                }
+            }
+            items.push(item);
+            found.extend(items.iter().map(|i| first_segment(i.trim())));
+        } else {
+            found.push(first_segment(rest));
+        }
+    }
+    found
+}
+
+fn first_segment(path: &str) -> String {
+    path.chars()
+        .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+        .collect()
+}
+
+#[test]
+fn every_module_uses_only_the_layers_below_it() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let rank: BTreeMap<&str, usize> = LAYERS.iter().enumerate().map(|(i, m)| (*m, i)).collect();
+    // Every library module is placed (the binary's `cli` and `main` are above them all).
+    for entry in fs::read_dir(&src).unwrap() {
+        let name = entry.unwrap().file_name().to_string_lossy().into_owned();
+        let module = name.trim_end_matches(".rs");
+        if !matches!(module, "lib" | "main" | "cli") {
+            assert!(
+                rank.contains_key(module),
+                "src/{name} is in no layer of LAYERS"
+            );
+        }
+    }
+    let mut upward = Vec::new();
+    for (i, module) in LAYERS.iter().enumerate() {
+        let dir = src.join(module);
+        let path = if dir.is_dir() {
+            dir
+        } else {
+            src.join(format!("{module}.rs"))
+        };
+        for (file, code) in sources(&path) {
+            for used in uses(&code) {
+                if let Some(&j) = rank.get(used.as_str()) {
+                    if j > i {
+                        upward.push(format!("{file}: {module} uses {used}"));
+                    }
+                }
+            }
+        }
+    }
+    upward.sort();
+    upward.dedup();
+    assert!(
+        upward.is_empty(),
+        "modules using a layer above their own:\n{}",
+        upward.join("\n")
+    );
+}
+
+#[test]
+fn the_scan_sees_paths_and_use_lists() {
+    let code = "use crate::config::Config;\nuse crate::{engine::{Sample, X}, rig};\nlet t = crate::ros::node::f();";
+    assert_eq!(uses(code), ["config", "engine", "rig", "ros"]);
+}
