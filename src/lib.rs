@@ -12,21 +12,17 @@
 //! decibels) and [`file`](mod@file) (guards the files a user names); [`measure`] watches a
 //! mountsim process from outside for the benchmarks.
 
+pub use mountsim_model::{config, file, linear, model, sensor, signal};
+
 pub mod bag;
-pub mod config;
 pub mod design;
 pub mod engine;
 pub mod excitation;
-pub mod file;
 mod histogram;
-pub mod linear;
 pub mod measure;
-pub mod model;
 pub mod msg;
 pub mod report;
 pub mod rig;
 pub mod ros;
 pub mod run;
-pub mod sensor;
-pub mod signal;
 pub mod spectrum;

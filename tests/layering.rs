@@ -1,11 +1,16 @@
 //! The library's modules in layers: each uses only those before it in [`LAYERS`], so that the
-//! physics builds without DDS and the crates of #22's workspace can be cut along these lines.
-//! Until they are crates, this reads the sources: every `crate::<module>` a module names (in
-//! paths and `use crate::{…}` lists, outside comments and its tests) must come earlier.
+//! physics builds without DDS and the workspace's crates are cut along these lines. Between
+//! crates the compiler holds the order (`crates/model` cannot name what is above it); within a
+//! crate this reads the sources: every `crate::<module>` a module names (in paths and
+//! `use crate::{…}` lists, outside comments and its tests) must come earlier.
 
 use std::collections::BTreeMap;
 use std::fs;
 use std::path::Path;
+
+/// The source folders of the library's crates: `crates/model` (from `file` to `linear`), then
+/// the `mountsim` crate.
+const ROOTS: &[&str] = &["crates/model/src", "src"];
 
 /// Bottom first. A module may use any module before it.
 const LAYERS: &[&str] = &[
@@ -99,28 +104,28 @@ fn first_segment(path: &str) -> String {
 
 #[test]
 fn every_module_uses_only_the_layers_below_it() {
-    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let here = Path::new(env!("CARGO_MANIFEST_DIR"));
     let rank: BTreeMap<&str, usize> = LAYERS.iter().enumerate().map(|(i, m)| (*m, i)).collect();
     // Every library module is placed (the binary's `cli` and `main` are above them all).
-    for entry in fs::read_dir(&src).unwrap() {
-        let name = entry.unwrap().file_name().to_string_lossy().into_owned();
-        let module = name.trim_end_matches(".rs");
-        if !matches!(module, "lib" | "main" | "cli") {
-            assert!(
-                rank.contains_key(module),
-                "src/{name} is in no layer of LAYERS"
-            );
+    let mut found = BTreeMap::new();
+    for root in ROOTS {
+        for entry in fs::read_dir(here.join(root)).unwrap() {
+            let path = entry.unwrap().path();
+            let name = path.file_name().unwrap().to_string_lossy().into_owned();
+            let module = name.trim_end_matches(".rs").to_string();
+            if !matches!(module.as_str(), "lib" | "main" | "cli") {
+                assert!(
+                    rank.contains_key(module.as_str()),
+                    "{root}/{name} is in no layer of LAYERS"
+                );
+                found.insert(module, path);
+            }
         }
     }
     let mut upward = Vec::new();
     for (i, module) in LAYERS.iter().enumerate() {
-        let dir = src.join(module);
-        let path = if dir.is_dir() {
-            dir
-        } else {
-            src.join(format!("{module}.rs"))
-        };
-        for (file, code) in sources(&path) {
+        let path = &found[*module];
+        for (file, code) in sources(path) {
             for used in uses(&code) {
                 if let Some(&j) = rank.get(used.as_str()) {
                     if j > i {

@@ -321,7 +321,7 @@ pub fn frf(args: &FrfArgs) -> anyhow::Result<()> {
         let mut unit = String::new();
         for part in grid.chunks((grid.len() / 100).max(256)) {
             let frf = linear
-                .frf(&args.input, &args.output, part, args.damping)
+                .frf(&args.input, &args.output, part, args.damping.into())
                 .with_context(|| format!("model {}", config.name))?;
             values.extend(frf.values);
             unit = frf.unit;

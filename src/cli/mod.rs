@@ -141,8 +141,8 @@ pub struct FrfArgs {
     /// Grid step, Hz.
     #[arg(long, default_value_t = 0.1)]
     step: f64,
-    #[arg(long, value_enum, default_value_t = Damping::Structural)]
-    damping: Damping,
+    #[arg(long, value_enum, default_value_t = DampingArg::Structural)]
+    damping: DampingArg,
     /// Write `frequency_hz,magnitude,phase_deg` to this file.
     #[arg(long)]
     csv: Option<std::path::PathBuf>,
@@ -177,6 +177,30 @@ pub struct DesignArgs {
     target_hz: f64,
     #[arg(long)]
     json: bool,
+}
+
+/// `--damping`: how the frequency response loses energy ([`Damping`], which the library keeps free
+/// of the command line).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub(crate) enum DampingArg {
+    /// Per-element loss factor: k̃ = k(1 + iη) (the paper's Model A).
+    Structural,
+    /// Per-element viscous damping: k + iωc (what the time-domain engines step where a bushing
+    /// is viscous).
+    Viscous,
+    /// The configuration's own model: viscous where a bushing is, each fitted dynamic stiffness
+    /// where it has one.
+    Model,
+}
+
+impl From<DampingArg> for Damping {
+    fn from(d: DampingArg) -> Damping {
+        match d {
+            DampingArg::Structural => Damping::Structural,
+            DampingArg::Viscous => Damping::Viscous,
+            DampingArg::Model => Damping::Model,
+        }
+    }
 }
 
 /// `--plot`'s value: a `.png` or `.svg` name in a directory that exists, checked before any work.

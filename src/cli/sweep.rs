@@ -5,10 +5,10 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
+use super::DampingArg;
 use mountsim::config::Input;
 use mountsim::design::sweep::{best, sweep, Design, Metric, Study, Variation};
 use mountsim::design::CylindricalMount;
-use mountsim::linear::Damping;
 use mountsim::report::plot::{Curve, Figure, HeatMap};
 use mountsim::sensor::Sensor;
 
@@ -37,8 +37,8 @@ pub struct SweepArgs {
     input: Option<Input>,
     #[arg(long, default_value = "total.force.z")]
     output: Sensor,
-    #[arg(long, value_enum, default_value_t = Damping::Structural)]
-    damping: Damping,
+    #[arg(long, value_enum, default_value_t = DampingArg::Structural)]
+    damping: DampingArg,
     /// Write every design as CSV.
     #[arg(long)]
     csv: Option<PathBuf>,
@@ -93,7 +93,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
         output: args.output.clone(),
         band: [args.band[0], args.band[1]],
         step_hz: args.step,
-        damping: args.damping,
+        damping: args.damping.into(),
         linked: args.link,
     };
     let designs = sweep(&baseline, &args.vary, &study)?;

@@ -6,15 +6,15 @@ use super::{Config, ConfigError};
 pub const DEFAULT_MODEL: &str = "b0";
 
 const BUILTIN: [(&str, &str); 9] = [
-    ("a0", include_str!("../../launch_configs/a0.yaml")),
-    ("a1", include_str!("../../launch_configs/a1.yaml")),
-    ("b0", include_str!("../../launch_configs/b0.yaml")),
-    ("b0h", include_str!("../../launch_configs/b0h.yaml")),
-    ("b0m", include_str!("../../launch_configs/b0m.yaml")),
-    ("b1", include_str!("../../launch_configs/b1.yaml")),
-    ("b2", include_str!("../../launch_configs/b2.yaml")),
-    ("c0", include_str!("../../launch_configs/c0.yaml")),
-    ("c1", include_str!("../../launch_configs/c1.yaml")),
+    ("a0", include_str!("../../../../launch_configs/a0.yaml")),
+    ("a1", include_str!("../../../../launch_configs/a1.yaml")),
+    ("b0", include_str!("../../../../launch_configs/b0.yaml")),
+    ("b0h", include_str!("../../../../launch_configs/b0h.yaml")),
+    ("b0m", include_str!("../../../../launch_configs/b0m.yaml")),
+    ("b1", include_str!("../../../../launch_configs/b1.yaml")),
+    ("b2", include_str!("../../../../launch_configs/b2.yaml")),
+    ("c0", include_str!("../../../../launch_configs/c0.yaml")),
+    ("c1", include_str!("../../../../launch_configs/c1.yaml")),
 ];
 
 /// Names of the built-in models, in the paper's order.

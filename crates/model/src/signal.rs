@@ -11,10 +11,10 @@ pub fn to_db(magnitude: f64) -> f64 {
 /// SplitMix64: a small, fast, well-mixed generator. Seeded runs must be reproducible on every
 /// machine, so we own the algorithm rather than depend on a crate's choice.
 #[derive(Debug, Clone)]
-pub(crate) struct SplitMix64(pub(crate) u64);
+pub struct SplitMix64(pub u64);
 
 impl SplitMix64 {
-    pub(crate) fn next_u64(&mut self) -> u64 {
+    pub fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
         let mut z = self.0;
         z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
@@ -56,7 +56,7 @@ impl Gaussian {
 
 /// A second-order IIR section (RBJ biquad), direct form I.
 #[derive(Debug, Clone, Copy)]
-pub(crate) struct Biquad {
+pub struct Biquad {
     b: [f64; 3],
     a: [f64; 2],
     x: [f64; 2],
@@ -65,7 +65,7 @@ pub(crate) struct Biquad {
 
 impl Biquad {
     /// Butterworth (Q = 1/√2) low- or high-pass at `f` Hz, sample rate `fs`.
-    pub(crate) fn butterworth(f: f64, fs: f64, high_pass: bool) -> Self {
+    pub fn butterworth(f: f64, fs: f64, high_pass: bool) -> Self {
         let w0 = 2.0 * PI * f / fs;
         let alpha = w0.sin() / (2.0 * std::f64::consts::FRAC_1_SQRT_2);
         let cos = w0.cos();
@@ -83,7 +83,7 @@ impl Biquad {
         }
     }
 
-    pub(crate) fn process(&mut self, x: f64) -> f64 {
+    pub fn process(&mut self, x: f64) -> f64 {
         let y = self.b[0] * x + self.b[1] * self.x[0] + self.b[2] * self.x[1]
             - self.a[0] * self.y[0]
             - self.a[1] * self.y[1];
@@ -96,14 +96,14 @@ impl Biquad {
 impl Biquad {
     /// Sets the state as if `x` had been the input forever (the output is `x` at DC gain 1), so a
     /// low-pass starts without the step transient of a preloaded signal.
-    pub(crate) fn settle(&mut self, x: f64) {
+    pub fn settle(&mut self, x: f64) {
         let dc = (self.b[0] + self.b[1] + self.b[2]) / (1.0 + self.a[0] + self.a[1]);
         self.x = [x; 2];
         self.y = [dc * x; 2];
     }
 
     /// The exact frequency response H(e^{jωh}) at `f` Hz for sample rate `fs`, as (re, im).
-    pub(crate) fn response(&self, f: f64, fs: f64) -> (f64, f64) {
+    pub fn response(&self, f: f64, fs: f64) -> (f64, f64) {
         let w = 2.0 * PI * f / fs;
         let (c1, s1, c2, s2) = (w.cos(), -w.sin(), (2.0 * w).cos(), -(2.0 * w).sin());
         let (nr, ni) = (

@@ -10,7 +10,7 @@ use crate::sensor::Sensor;
 use crate::signal::to_db;
 
 /// How energy is lost in the frequency domain.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Damping {
     /// Per-element loss factor: k̃ = k(1 + iη) (the paper's Model A).
     #[default]
