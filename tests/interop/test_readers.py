@@ -323,17 +323,21 @@ def test_on_a_lossy_link_reliable_readers_lose_nothing_and_the_tick_keeps_time(t
           f"{[(i, lost(r), r['max_arrival_gap_ms'], r.get('socket_drops')) for i, r in results]}; "
           + "; ".join(f"{k}: {lost(r)} of {lost(r) + received(r)} lost"
                       for k, r in others.items()))
-    # A known defect (#19), reported as an expected failure rather than asserted: sometimes a Fast
-    # DDS reader is not repaired once it has fallen behind. Its first small holes (2-37 samples)
-    # wait unrepaired until the writer's 5.5 s history has moved past them, and Fast DDS then
-    # gives them up as lost (or, holding everything behind the holes, delivers nothing for 3 s
-    # and ends). Its signature: the kernel dropped datagrams at that reader's own socket for a
-    # full receive buffer (`socket_drops`; Fast DDS keeps the OS default, 212 992 bytes, about
-    # 23 ms of this stream): 3 900-31 900 in each of the 9 failures measured, 0-101 in readers
-    # that passed. It hit the keep-all Fast DDS reader in 3 of the 5 whole DDS suite runs of
-    # 17 Dec 2026 and in 3 of 21 runs of this test alone on an otherwise idle machine; the
-    # keep-all Cyclone reader beside it (which asks for a 1 MiB buffer) is repaired every time
-    # and stays asserted. A loss without a socket drop is not this defect and fails.
+    # A known defect of the Fast DDS reader (#19), reported as an expected failure rather than
+    # asserted. Fast DDS 2.9's reliable reader counts, for every DATA it receives, the samples
+    # still missing before it by walking its set of samples received out of order
+    # (`WriterProxy::unknown_missing_changes_up_to`, called from `StatefulReader::processDataMsg`
+    # under the reader's mutex). Once a hole stays open while thousands of samples arrive behind
+    # it, each sample costs more than the stream's 83 µs: its receive thread falls behind (gdb
+    # caught it running in that function, the application thread waiting for the mutex), its
+    # socket overflows (Fast DDS keeps the OS default, 212 992 bytes, about 23 ms of this
+    # stream), the hole's repair is dropped with the rest, and the reader never catches up: it
+    # gives the holes up as lost once the writer's 5.5 s history has moved past them, or delivers
+    # nothing more. Its signature, `socket_drops`: 3 900-31 900 in each of the 12 failures
+    # measured, 0-101 in readers that passed. It hit the keep-all Fast DDS reader in 3 of the 5
+    # whole DDS suite runs of 17 Dec 2026 and in 5 of 56 runs of this test alone on an otherwise
+    # idle machine; the keep-all Cyclone reader beside it is repaired every time and stays
+    # asserted. A loss without a socket drop is not this defect and fails.
     fastdds_defect = None
     for impl, r in results:
         try:
@@ -352,4 +356,4 @@ def test_on_a_lossy_link_reliable_readers_lose_nothing_and_the_tick_keeps_time(t
     # this machine sees 6-120 ms: the bound is the machine's stall plus #10's 50 ms.
     assert n["lateness_max_us"] < STALL_US + n["floor_max_us"], f"the tick woke late: {n} {out}"
     if fastdds_defect is not None:
-        pytest.xfail(f"known defect #19, a Fast DDS reader not repaired on the lossy link: {fastdds_defect}")
+        pytest.xfail(f"known Fast DDS 2.9 defect (#19), its reader fell behind an open hole: {fastdds_defect}")
