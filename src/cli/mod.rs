@@ -10,6 +10,7 @@ mod sweep;
 use clap::{Parser, Subcommand};
 
 use mountsim::config::{builtin_names, Config, Input, DEFAULT_MODEL};
+use mountsim::engine::EngineKind;
 use mountsim::linear::{Damping, LinearModel};
 use mountsim::sensor::Sensor;
 
@@ -177,6 +178,25 @@ pub struct DesignArgs {
     target_hz: f64,
     #[arg(long)]
     json: bool,
+}
+
+/// `--engine`: which time-domain engine ([`EngineKind`], which the library keeps free of the
+/// command line).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub(crate) enum EngineArg {
+    /// Rigid bodies and joints stepped by rapier3d-f64.
+    Rapier,
+    /// The exact zero-order-hold discretisation of the linearised model.
+    Linear,
+}
+
+impl From<EngineArg> for EngineKind {
+    fn from(e: EngineArg) -> EngineKind {
+        match e {
+            EngineArg::Rapier => EngineKind::Rapier,
+            EngineArg::Linear => EngineKind::Linear,
+        }
+    }
 }
 
 /// `--damping`: how the frequency response loses energy ([`Damping`], which the library keeps free

@@ -11,8 +11,8 @@ pub struct PaperArgs {
     /// Where the bags, figures, CSVs and summary go.
     #[arg(long, default_value = "paper")]
     out: PathBuf,
-    #[arg(long, value_enum, default_value_t = EngineKind::Rapier)]
-    engine: EngineKind,
+    #[arg(long, value_enum, default_value_t = super::EngineArg::Rapier)]
+    engine: super::EngineArg,
     /// Length of each chirp, s (the paper's: 10).
     #[arg(long, default_value_t = 10.0)]
     chirp_seconds: f64,
@@ -31,7 +31,7 @@ pub fn paper(args: &PaperArgs) -> anyhow::Result<()> {
         args.chirp_seconds
     );
     let options = PaperOptions {
-        engine: args.engine,
+        engine: args.engine.into(),
         chirp_s: args.chirp_seconds,
         nperseg: args.nperseg,
         overwrite: args.force,
@@ -44,7 +44,7 @@ pub fn paper(args: &PaperArgs) -> anyhow::Result<()> {
         )
         .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    bar.set_message(format!("{} engine", args.engine.name()));
+    bar.set_message(format!("{} engine", EngineKind::from(args.engine).name()));
     let summary = reproduce(&options, |model, done, total| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);

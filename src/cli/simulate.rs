@@ -11,7 +11,6 @@ use mountsim::bag::summary::summarize;
 use mountsim::bag::{recover::recover, Bag, BagError, ReadMode, RUN_METADATA};
 use mountsim::config::{read_text_file, yaml, Config, Excitation};
 use mountsim::engine::BodyMotion;
-use mountsim::engine::EngineKind;
 use mountsim::linear::LinearModel;
 use mountsim::run::{peak_rss_mib, Ending, OfflineRun};
 
@@ -58,8 +57,8 @@ pub struct RunArgs {
     /// Replace an existing recording.
     #[arg(long)]
     force: bool,
-    #[arg(long, value_enum, default_value_t = EngineKind::Rapier)]
-    engine: EngineKind,
+    #[arg(long, value_enum, default_value_t = super::EngineArg::Rapier)]
+    engine: super::EngineArg,
     /// Rapier steps per tick: a number, or `auto` to choose enough for the highest mode.
     #[arg(long, value_parser = Substeps::parse)]
     substeps: Option<Substeps>,
@@ -192,7 +191,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     }
     let run = OfflineRun {
         config: &config,
-        engine: args.engine,
+        engine: args.engine.into(),
         substeps: Substeps::resolve(args.substeps, &config),
         duration_s: args.duration.unwrap_or(10.0),
         record: args.record.as_deref(),
@@ -289,7 +288,7 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
     }
     let options = mountsim::ros::LiveOptions {
         config,
-        engine: args.engine,
+        engine: args.engine.into(),
         substeps: Substeps::resolve(args.substeps, config),
         duration_s: args.duration,
         record: args.record.as_deref(),

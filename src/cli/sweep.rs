@@ -24,8 +24,8 @@ pub struct SweepArgs {
     #[arg(long)]
     link: bool,
     /// What makes a design best: the widest improved band, or the lowest worst peak.
-    #[arg(long, value_enum, default_value_t = Metric::Band)]
-    metric: Metric,
+    #[arg(long, value_enum, default_value_t = MetricArg::Band)]
+    metric: MetricArg,
     /// Study band, Hz.
     #[arg(long, num_args = 2, value_names = ["F0", "F1"], default_values_t = [300.0, 1000.0])]
     band: Vec<f64>,
@@ -67,6 +67,24 @@ fn show(v: f64) -> String {
         "0".to_string()
     } else {
         s.to_string()
+    }
+}
+
+/// `--metric`: what makes a design best ([`Metric`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub(crate) enum MetricArg {
+    /// The widest improved-isolation band.
+    Band,
+    /// The lowest worst peak.
+    Peak,
+}
+
+impl From<MetricArg> for Metric {
+    fn from(m: MetricArg) -> Metric {
+        match m {
+            MetricArg::Band => Metric::Band,
+            MetricArg::Peak => Metric::Peak,
+        }
     }
 }
 
@@ -124,7 +142,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
         out.flush()?;
     }
 
-    let (label, unit) = match args.metric {
+    let (label, unit) = match Metric::from(args.metric) {
         Metric::Band => ("widest improved band", "Hz"),
         Metric::Peak => ("worst peak", "dB"),
     };
@@ -145,7 +163,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
             let values = (0..ys.len())
                 .map(|iy| {
                     (0..xs.len())
-                        .map(|ix| metric_value(&designs[ix * ys.len() + iy], args.metric))
+                        .map(|ix| metric_value(&designs[ix * ys.len() + iy], args.metric.into()))
                         .collect()
                 })
                 .collect();
@@ -167,7 +185,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
             let x: Vec<f64> = designs.iter().map(|d| d.values[0]).collect();
             let y: Vec<f64> = designs
                 .iter()
-                .map(|d| metric_value(d, args.metric))
+                .map(|d| metric_value(d, args.metric.into()))
                 .collect();
             Figure {
                 title,
@@ -199,7 +217,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
             String::new()
         }
     );
-    let best = best(&designs, args.metric).context("no design could be evaluated")?;
+    let best = best(&designs, args.metric.into()).context("no design could be evaluated")?;
     println!("best by {label}:");
     for (name, value) in names.iter().zip(&best.values) {
         println!(

@@ -262,7 +262,7 @@ pub fn sweep(
 }
 
 /// Which number makes a design best.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Metric {
     /// The widest improved-isolation band.
     Band,

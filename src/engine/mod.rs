@@ -63,7 +63,7 @@ impl Sample {
 }
 
 /// Which engine.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum EngineKind {
     Rapier,
     Linear,
