@@ -73,18 +73,15 @@ impl Panels {
 impl Drawing for Panels {
     fn draw<DB: DrawingBackend>(
         &self,
-        root: DrawingArea<DB, plotters::coord::Shift>,
+        root: &DrawingArea<DB, plotters::coord::Shift>,
         name: &str,
     ) -> Result<(), String>
     where
         DB::ErrorType: 'static,
     {
-        let err = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
-        root.fill(&WHITE).map_err(err)?;
         for (figure, area) in self.0.iter().zip(root.split_evenly((self.0.len(), 1))) {
-            figure.draw_on(&area, name)?;
+            figure.draw(&area, name)?;
         }
-        root.present().map_err(err)?;
         Ok(())
     }
 }
@@ -124,24 +121,45 @@ const PALETTE: [RGBColor; 6] = [
 
 /// Something drawn on a plotters drawing area, whatever the backend.
 trait Drawing {
+    /// Draws on `root`, already filled white; [`render`] presents it.
     fn draw<DB: DrawingBackend>(
         &self,
-        root: DrawingArea<DB, plotters::coord::Shift>,
+        root: &DrawingArea<DB, plotters::coord::Shift>,
         name: &str,
     ) -> Result<(), String>
     where
         DB::ErrorType: 'static;
 }
 
+/// Fills `root` white, draws `drawing` on it and presents it.
+fn render<DB: DrawingBackend>(
+    drawing: &impl Drawing,
+    root: DrawingArea<DB, plotters::coord::Shift>,
+    name: &str,
+) -> Result<(), String>
+where
+    DB::ErrorType: 'static,
+{
+    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    root.fill(&WHITE).map_err(err)?;
+    drawing.draw(&root, name)?;
+    root.present().map_err(err)
+}
+
+/// The plot format `path` names by its extension: `png` or `svg`.
+fn format_of(path: &Path) -> Option<&'static str> {
+    match path.extension()?.to_str()?.to_ascii_lowercase().as_str() {
+        "png" => Some("png"),
+        "svg" => Some("svg"),
+        _ => None,
+    }
+}
+
 /// Whether a plot can be written to `path`: a `.png` or `.svg` name in a directory that exists.
 /// A command checks before its work, so that a mistyped name fails at once.
 pub fn check_path(path: &Path) -> Result<(), PlotError> {
     let name = path.display().to_string();
-    let extension = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase);
-    if !matches!(extension.as_deref(), Some("png" | "svg")) {
+    if format_of(path).is_none() {
         return Err(PlotError::Format { path: name });
     }
     match path.parent() {
@@ -164,14 +182,18 @@ fn write_drawing_sized(
     size: (u32, u32),
 ) -> Result<(), PlotError> {
     let name = path.display().to_string();
-    let extension = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase);
     register_font();
-    let result = match extension.as_deref() {
-        Some("png") => drawing.draw(BitMapBackend::new(path, size).into_drawing_area(), &name),
-        Some("svg") => drawing.draw(SVGBackend::new(path, size).into_drawing_area(), &name),
+    let result = match format_of(path) {
+        Some("png") => render(
+            drawing,
+            BitMapBackend::new(path, size).into_drawing_area(),
+            &name,
+        ),
+        Some("svg") => render(
+            drawing,
+            SVGBackend::new(path, size).into_drawing_area(),
+            &name,
+        ),
         _ => return Err(PlotError::Format { path: name }),
     };
     result.map_err(|message| PlotError::Draw {
@@ -184,23 +206,6 @@ impl Figure {
     /// Writes the figure to `path` (`.png` or `.svg`).
     pub fn write(&self, path: &Path) -> Result<(), PlotError> {
         write_drawing(self, path)
-    }
-}
-
-impl Drawing for Figure {
-    fn draw<DB: DrawingBackend>(
-        &self,
-        root: DrawingArea<DB, plotters::coord::Shift>,
-        name: &str,
-    ) -> Result<(), String>
-    where
-        DB::ErrorType: 'static,
-    {
-        let err = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
-        root.fill(&WHITE).map_err(err)?;
-        self.draw_on(&root, name)?;
-        root.present().map_err(err)?;
-        Ok(())
     }
 }
 
@@ -217,9 +222,10 @@ impl Figure {
             f
         }
     }
+}
 
-    /// Draws the chart on `root` (already filled; presented by the caller).
-    fn draw_on<DB: DrawingBackend>(
+impl Drawing for Figure {
+    fn draw<DB: DrawingBackend>(
         &self,
         root: &DrawingArea<DB, plotters::coord::Shift>,
         name: &str,
@@ -373,7 +379,7 @@ fn cell_edges(centres: &[f64]) -> Vec<f64> {
 impl Drawing for HeatMap {
     fn draw<DB: DrawingBackend>(
         &self,
-        root: DrawingArea<DB, plotters::coord::Shift>,
+        root: &DrawingArea<DB, plotters::coord::Shift>,
         name: &str,
     ) -> Result<(), String>
     where
@@ -397,7 +403,6 @@ impl Drawing for HeatMap {
         let hi = finite.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         let span = if hi > lo { hi - lo } else { 1.0 };
         let (xe, ye) = (cell_edges(&self.xs), cell_edges(&self.ys));
-        root.fill(&WHITE).map_err(err)?;
         let (plot, scale) = root.split_horizontally(1050);
         let mut chart = ChartBuilder::on(&plot)
             .caption(&self.title, ("sans-serif", 24))
@@ -455,7 +460,6 @@ impl Drawing for HeatMap {
             )
         }))
         .map_err(err)?;
-        root.present().map_err(err)?;
         Ok(())
     }
 }
