@@ -11,18 +11,20 @@
 //! live ROS 2 node: nothing below it needs DDS). Beneath them all: [`signal`] (filters, noise,
 //! decibels) and [`file`](mod@file) (guards the files a user names); [`measure`] watches a
 //! mountsim process from outside for the benchmarks.
+//!
+//! The modules from [`config`] to [`linear`] are the crate `mountsim-model`, those from
+//! [`excitation`] to [`rig`] the crate `mountsim-plant`: use those two for the physics without
+//! compiling DDS. This crate re-exports them under their own names.
 
 pub use mountsim_model::{config, file, linear, model, sensor, signal};
+use mountsim_plant::histogram;
+pub use mountsim_plant::{engine, excitation, rig};
 
 pub mod bag;
 pub mod design;
-pub mod engine;
-pub mod excitation;
-mod histogram;
 pub mod measure;
 pub mod msg;
 pub mod report;
-pub mod rig;
 pub mod ros;
 pub mod run;
 pub mod spectrum;

@@ -8,19 +8,34 @@ use std::collections::BTreeMap;
 use std::fs;
 use std::path::Path;
 
-/// The source folders of the library's crates: `crates/model` (from `file` to `linear`), then
-/// the `mountsim` crate.
-const ROOTS: &[&str] = &["crates/model/src", "src"];
+/// The source folders of the library's crates: `crates/model` (from `file` to `linear`),
+/// `crates/plant` (from `histogram` to `rig`), then the `mountsim` crate.
+const ROOTS: &[&str] = &["crates/model/src", "crates/plant/src", "src"];
+
+/// The workspace's crates, bottom first: each may depend only on those before it.
+const CRATES: &[&str] = &["mountsim-model", "mountsim-plant", "mountsim"];
+
+/// What the physics must build without: DDS, bags and the command line's own crates.
+const NOT_BELOW_THE_NODE: &[&str] = &[
+    "ros2-client",
+    "rustdds",
+    "mcap",
+    "rusqlite",
+    "clap",
+    "anyhow",
+    "indicatif",
+    "signal-hook",
+];
 
 /// Bottom first. A module may use any module before it.
 const LAYERS: &[&str] = &[
     "file",
     "signal",
-    "histogram",
     "config",
     "model",
     "sensor",
     "linear",
+    "histogram",
     "excitation",
     "engine",
     "rig",
@@ -148,4 +163,99 @@ fn every_module_uses_only_the_layers_below_it() {
 fn the_scan_sees_paths_and_use_lists() {
     let code = "use crate::config::Config;\nuse crate::{engine::{Sample, X}, rig};\nlet t = crate::ros::node::f();";
     assert_eq!(uses(code), ["config", "engine", "rig", "ros"]);
+}
+
+/// The crate graph as cargo resolves it: for each package name, the names of what it needs to
+/// build (normal and build dependencies, not dev).
+fn crate_graph() -> BTreeMap<String, Vec<String>> {
+    let here = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    // This machine's platform only: the others' dependencies may not be downloaded.
+    let rustc = std::process::Command::new("rustc")
+        .arg("-vV")
+        .output()
+        .unwrap();
+    let rustc = String::from_utf8(rustc.stdout).unwrap();
+    let host = rustc
+        .lines()
+        .find_map(|l| l.strip_prefix("host: "))
+        .expect("rustc -vV names the host");
+    let out = std::process::Command::new(cargo)
+        .args(["metadata", "--format-version", "1", "--offline"])
+        .args(["--filter-platform", host])
+        .current_dir(here)
+        .output()
+        .expect("cargo metadata runs");
+    assert!(
+        out.status.success(),
+        "cargo metadata: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let meta: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let name_of: BTreeMap<&str, &str> = meta["packages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| (p["id"].as_str().unwrap(), p["name"].as_str().unwrap()))
+        .collect();
+    let mut graph = BTreeMap::new();
+    for node in meta["resolve"]["nodes"].as_array().unwrap() {
+        let deps = node["deps"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|d| {
+                d["dep_kinds"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .any(|k| k["kind"].as_str() != Some("dev"))
+            })
+            .map(|d| name_of[d["pkg"].as_str().unwrap()].to_string())
+            .collect();
+        graph.insert(name_of[node["id"].as_str().unwrap()].to_string(), deps);
+    }
+    graph
+}
+
+#[test]
+fn every_crate_depends_only_on_the_crates_below_it_and_the_physics_builds_without_dds() {
+    let graph = crate_graph();
+    let rank: BTreeMap<&str, usize> = CRATES.iter().enumerate().map(|(i, c)| (*c, i)).collect();
+    let members = |name: &str| -> Vec<String> {
+        graph[name]
+            .iter()
+            .filter(|d| rank.contains_key(d.as_str()))
+            .cloned()
+            .collect()
+    };
+    let mut upward = Vec::new();
+    for (i, krate) in CRATES.iter().enumerate() {
+        for dep in members(krate) {
+            if rank[dep.as_str()] >= i {
+                upward.push(format!("{krate} -> {dep}"));
+            }
+        }
+    }
+    assert!(
+        upward.is_empty(),
+        "crates depending on their own layer or one above: {upward:?}"
+    );
+    // Everything the physics crates need, however deep.
+    for krate in &CRATES[..CRATES.len() - 1] {
+        let (mut seen, mut todo) = (std::collections::BTreeSet::new(), vec![krate.to_string()]);
+        while let Some(name) = todo.pop() {
+            if seen.insert(name.clone()) {
+                todo.extend(graph[&name].iter().cloned());
+            }
+        }
+        let forbidden: Vec<_> = NOT_BELOW_THE_NODE
+            .iter()
+            .filter(|c| seen.contains(**c))
+            .collect();
+        assert!(forbidden.is_empty(), "{krate} builds with {forbidden:?}");
+    }
+    // The scan above looked at the real graph: the top crate stands on both physics crates.
+    assert_eq!(members("mountsim"), ["mountsim-model", "mountsim-plant"]);
+    assert!(graph["mountsim"].iter().any(|d| d == "ros2-client"));
 }

@@ -15,7 +15,7 @@
 //! bodies of a rapier [`RigidBodySet`]. Finite rotations and gyroscopic terms stay: that is what
 //! this engine is for beside the linear one.
 //!
-//! A bushing with fitted rubber ([`crate::model::viscoelastic`]) has its relaxed springs k₀ here
+//! A bushing with fitted rubber ([`mountsim_model::model::viscoelastic`]) has its relaxed springs k₀ here
 //! and its Maxwell branches beside them ([`Rubber`]), one state per branch, each advanced exactly
 //! over each substep.
 
@@ -27,10 +27,10 @@ use rapier3d_f64::prelude::{
 };
 
 use super::{Engine, EngineError, EngineKind, Sample};
-use crate::config::Dof;
 use crate::excitation::Wrench;
-use crate::linear::LinearModel;
-use crate::model::{Anchor, DRIVE_UNIT};
+use mountsim_model::config::Dof;
+use mountsim_model::linear::LinearModel;
+use mountsim_model::model::{Anchor, DRIVE_UNIT};
 
 /// 3 × 3 in base axes, row-major, for allocation-free products with glam vectors.
 type Mat3 = [[f64; 3]; 3];
@@ -301,7 +301,7 @@ fn effective_inertia(inertia: &Matrix3<f64>, locked: &[bool; 6]) -> Matrix3<f64>
 }
 
 /// The branches of `bushing`'s fitted DOFs, relaxed, for substeps of `dt` s.
-fn rubber_of(bushing: &crate::model::Bushing, dt: f64) -> Rubber {
+fn rubber_of(bushing: &mountsim_model::model::Bushing, dt: f64) -> Rubber {
     let r = bushing.rotation.matrix();
     let (mut dofs, mut steps) = (Vec::new(), Vec::new());
     for dof in 0..6 {

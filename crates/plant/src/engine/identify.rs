@@ -39,7 +39,7 @@ pub fn step_map(engine: &mut dyn Engine, delta: f64) -> Result<DMatrix<f64>, Eng
 /// Oscillatory modes of a step map with period `h`, ascending in frequency (one per conjugate pair).
 pub fn modes(a: &DMatrix<f64>, h: f64) -> Vec<DiscreteMode> {
     // None (did not converge) leaves no modes, which `mode_error` reports as a mismatch.
-    let eigenvalues = crate::linear::eigen::eigenvalues(a).unwrap_or_default();
+    let eigenvalues = mountsim_model::linear::eigen::eigenvalues(a).unwrap_or_default();
     let mut modes: Vec<DiscreteMode> = eigenvalues
         .iter()
         .filter(|l| l.im > 0.0)
@@ -68,11 +68,11 @@ pub struct ModeError {
 /// ascending order; the engine must have been built from the same configuration).
 pub fn mode_error(
     engine: &mut dyn Engine,
-    linear: &crate::linear::LinearModel,
+    linear: &mountsim_model::linear::LinearModel,
 ) -> Result<ModeError, EngineError> {
     let h = engine.period();
     let identified = modes(&step_map(engine, 1e-7)?, h);
-    let model = |e: crate::linear::LinearError| EngineError::Model(e.to_string());
+    let model = |e: mountsim_model::linear::LinearError| EngineError::Model(e.to_string());
     let exact = linear.modes().map_err(model)?;
     // With rubber the engines step a damped system whose modes sit apart from the undamped ones:
     // its own modes are the reference, each labelled as the undamped mode of its rank.
@@ -82,7 +82,7 @@ pub fn mode_error(
         let damped = linear.damped_modes().map_err(model)?;
         damped.iter().map(|m| m.frequency_hz).collect()
     };
-    let unit = &linear.model.bodies[crate::model::DRIVE_UNIT].name;
+    let unit = &linear.model.bodies[mountsim_model::model::DRIVE_UNIT].name;
     let mut error = ModeError {
         mounts: 0.0,
         all: 0.0,

@@ -9,7 +9,7 @@
 //! An actuator acts between the drive unit and the base at its mount's position: on the unit as
 //! its wrench moved to the centre of mass, on the base as the reaction, which the mount's force
 //! sensor and the total read directly (the same maps the exact model uses, see
-//! [`crate::model::Model::actuator_on_unit`]).
+//! [`mountsim_model::model::Model::actuator_on_unit`]).
 
 pub mod clock;
 pub mod control;
@@ -21,10 +21,10 @@ use nalgebra::{Matrix6, Vector6};
 pub use self::load_cell::LoadCells;
 pub use self::schedule::Scheduled;
 use self::schedule::{Command, Held, Refusal, Target};
-use crate::config::{Config, Signal};
 use crate::engine::{self, BodyMotion, Engine, EngineError, EngineKind, Sample};
 use crate::excitation::Excitation;
-use crate::model::Model;
+use mountsim_model::config::{Config, Signal};
+use mountsim_model::model::Model;
 
 /// Offline runs start at this stamp (2023-11-14T22:13:20Z) so that the same run gives the same bag.
 pub const OFFLINE_EPOCH_NS: u64 = 1_700_000_000_000_000_000;

@@ -5,10 +5,10 @@
 //! draws from its own stream, seeded from `simulation.seed`, so a run is reproducible and adding a
 //! sensor to one mount does not change another's noise.
 
-use crate::config::{Config, LoadCell};
 use crate::engine::Sample;
 use crate::excitation::Wrench;
-use crate::signal::{Biquad, Gaussian, SplitMix64};
+use mountsim_model::config::{Config, LoadCell};
+use mountsim_model::signal::{Biquad, Gaussian, SplitMix64};
 
 /// One mount's sensor state.
 #[derive(Debug, Clone)]
@@ -128,7 +128,7 @@ mod tests {
     use super::*;
 
     fn config_with(cell: LoadCell, seed: u64) -> Config {
-        let mut config = crate::config::builtin("b0").unwrap().unwrap();
+        let mut config = mountsim_model::config::builtin("b0").unwrap().unwrap();
         config.mounts[0].sensor = Some(cell);
         config.simulation.seed = seed;
         config
@@ -150,11 +150,11 @@ mod tests {
     #[test]
     fn noise_and_bias_have_the_configured_statistics_and_are_seeded() {
         let cell = LoadCell {
-            noise_std: crate::config::ForceTorque {
+            noise_std: mountsim_model::config::ForceTorque {
                 force: 2.0,
                 torque: 0.05,
             },
-            bias: crate::config::ForceTorque {
+            bias: mountsim_model::config::ForceTorque {
                 force: [0.0, 0.0, 5.0],
                 torque: [0.0, -0.3, 0.0],
             },

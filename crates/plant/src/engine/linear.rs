@@ -10,12 +10,12 @@ use nalgebra::{Complex, DMatrix, DVector, Vector3};
 
 use super::modal::{AmplitudeBound, ModalForm, OutputMap};
 use super::{Engine, EngineError, EngineKind, Sample};
-use crate::config::Input;
 use crate::excitation::Wrench;
-use crate::linear::{feedthrough, unit_wrench, LinearError, LinearModel};
-use crate::model::wrench_shift;
-use crate::model::Model;
-use crate::sensor::{Location, Sensor};
+use mountsim_model::config::Input;
+use mountsim_model::linear::{feedthrough, unit_wrench, LinearError, LinearModel};
+use mountsim_model::model::wrench_shift;
+use mountsim_model::model::Model;
+use mountsim_model::sensor::{Location, Sensor};
 
 /// The discrete-time model: matrices only, no run state.
 #[derive(Debug, Clone)]
@@ -265,7 +265,7 @@ enum MotionReads {
 
 impl Motion {
     /// For `bodies` and each coordinate's (body, translation?) and static displacement.
-    fn new(bodies: &[crate::model::Body], coordinates: &[(usize, bool, f64)]) -> Motion {
+    fn new(bodies: &[mountsim_model::model::Body], coordinates: &[(usize, bool, f64)]) -> Motion {
         let group = |i: usize| 2 * coordinates[i].0 + usize::from(!coordinates[i].1);
         let mut order: Vec<usize> = (0..coordinates.len()).collect();
         order.sort_by_key(|&i| (group(i), i));

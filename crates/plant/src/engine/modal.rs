@@ -60,11 +60,11 @@ impl ModalForm {
     pub fn new(ad: &DMatrix<f64>, bd: &DMatrix<f64>) -> Result<ModalForm, String> {
         let n2 = ad.nrows();
         // Positions and velocities differ in scale by ω: decompose the balanced D⁻¹ A_d D.
-        let d = crate::linear::eigen::balance(ad);
+        let d = mountsim_model::linear::eigen::balance(ad);
         let balanced = DMatrix::from_fn(n2, n2, |i, j| ad[(i, j)] * d[j] / d[i]);
         let a = balanced.map(|v| Complex::new(v, 0.0));
         let scale = balanced.amax().max(f64::MIN_POSITIVE);
-        let schur = crate::linear::eigen::schur(a.clone())
+        let schur = mountsim_model::linear::eigen::schur(a.clone())
             .ok_or("the Schur decomposition did not converge")?;
         let (q, t) = schur.unpack();
 

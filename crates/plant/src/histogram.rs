@@ -5,7 +5,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Lateness is counted to the µs up to 20 ms (a 4 kHz tick's period 80 times over), to 1 %
 /// beyond.
-pub(crate) const LATENESS_EXACT_US: usize = 20_000;
+pub const LATENESS_EXACT_US: usize = 20_000;
 
 /// Each bin beyond the exact range is this much wider than the one before it.
 const GROWTH: f64 = 1.01;
@@ -17,7 +17,7 @@ const REACH: f64 = 1e6;
 /// latency), so that a quantile there is the value truncated to the unit; then bins 1 % wide up
 /// to a million times `exact`, so that a quantile beyond is found to 1 % instead of clipped at
 /// the top of the exact range. The bins are atomic: one thread adds while another reads.
-pub(crate) struct Histogram {
+pub struct Histogram {
     exact: usize,
     bins: Vec<AtomicU64>,
     max: AtomicU64,
@@ -26,7 +26,7 @@ pub(crate) struct Histogram {
 
 impl Histogram {
     /// A histogram exact to the unit below `exact` (at least 1).
-    pub(crate) fn new(exact: usize) -> Histogram {
+    pub fn new(exact: usize) -> Histogram {
         let exact = exact.max(1);
         let wide = (REACH.ln() / GROWTH.ln()).ceil() as usize + 1;
         Histogram {
@@ -57,20 +57,20 @@ impl Histogram {
     }
 
     /// Counts `value`; a negative one (or NaN) as 0.
-    pub(crate) fn add(&self, value: f64) {
+    pub fn add(&self, value: f64) {
         let v = value.max(0.0);
         self.bins[self.bin(v)].fetch_add(1, Ordering::Relaxed);
         self.max.fetch_max(v.to_bits(), Ordering::Relaxed);
         self.count.fetch_add(1, Ordering::Relaxed);
     }
 
-    pub(crate) fn count(&self) -> u64 {
+    pub fn count(&self) -> u64 {
         self.count.load(Ordering::Relaxed)
     }
 
     /// The largest value counted, exactly; NaN when none was (non-negative f64 bits order like
     /// the numbers).
-    pub(crate) fn max(&self) -> f64 {
+    pub fn max(&self) -> f64 {
         if self.count() == 0 {
             return f64::NAN;
         }
@@ -80,7 +80,7 @@ impl Histogram {
     /// The `p` quantile by nearest rank: the smallest value with at least ⌈p·n⌉ of the n values
     /// at or below it, to the bin (the unit below `exact`, 1 % above), never more than the
     /// maximum; NaN when nothing was counted.
-    pub(crate) fn percentile(&self, p: f64) -> f64 {
+    pub fn percentile(&self, p: f64) -> f64 {
         let n = self.count();
         if n == 0 {
             return f64::NAN;
@@ -98,7 +98,7 @@ impl Histogram {
 
     /// How many values exceeded `threshold`, to the bin: values in the bin of `threshold` count
     /// as not above it (exact for a whole `threshold` below `exact`).
-    pub(crate) fn above(&self, threshold: f64) -> u64 {
+    pub fn above(&self, threshold: f64) -> u64 {
         let first = self.bin(threshold.max(0.0)) + 1;
         self.bins[first.min(self.bins.len())..]
             .iter()
@@ -106,7 +106,7 @@ impl Histogram {
             .sum()
     }
 
-    pub(crate) fn clear(&self) {
+    pub fn clear(&self) {
         self.bins.iter().for_each(|b| b.store(0, Ordering::Relaxed));
         self.max.store(0, Ordering::Relaxed);
         self.count.store(0, Ordering::Relaxed);

@@ -6,8 +6,8 @@
 
 use std::f64::consts::PI;
 
-use crate::config::{self, Component, Signal};
-use crate::signal::{Biquad, Gaussian};
+use mountsim_model::config::{self, Component, Signal};
+use mountsim_model::signal::{Biquad, Gaussian};
 
 /// A wrench in (force N, torque N·m) order, base axes.
 pub type Wrench = [f64; 6];
@@ -238,7 +238,7 @@ impl Excitation {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::{Order, Tone};
+    use mountsim_model::config::{Order, Tone};
 
     #[test]
     fn noise_has_the_requested_rms_and_is_reproducible() {

@@ -18,7 +18,7 @@ pub mod rapier;
 use nalgebra::DVector;
 
 use crate::excitation::Wrench;
-use crate::linear::LinearModel;
+use mountsim_model::linear::LinearModel;
 
 /// What one tick produced. Allocated once, refilled every tick.
 #[derive(Debug, Clone, PartialEq)]
@@ -48,7 +48,7 @@ impl Sample {
     }
 
     /// Fills `total` from `mounts`, moving each moment to the base origin (τ + p × f: what
-    /// [`crate::model::wrench_shift`] does, without building its matrix every tick).
+    /// [`mountsim_model::model::wrench_shift`] does, without building its matrix every tick).
     fn sum_mounts(&mut self, positions: &[nalgebra::Vector3<f64>]) {
         let mut total = [0.0; 6];
         for (w, p) in self.mounts.iter().zip(positions) {
@@ -146,7 +146,7 @@ pub trait Engine: Send {
     fn step(&mut self, input: &Wrench, out: &mut Sample) -> Result<(), EngineError>;
 
     /// The state as deviation from static equilibrium, linear-model coordinates: q, then q̇, then
-    /// the rubber's branch states in [`crate::linear::LinearModel::branches`] order.
+    /// the rubber's branch states in [`mountsim_model::linear::LinearModel::branches`] order.
     fn state(&self) -> DVector<f64>;
 
     /// Sets the state (same layout as [`Engine::state`]); the tick counter is kept.
@@ -298,7 +298,7 @@ pub fn choose_substeps(
 /// Builds the engine of that kind for a configuration.
 pub fn build(
     kind: EngineKind,
-    config: &crate::config::Config,
+    config: &mountsim_model::config::Config,
     substeps: Option<u32>,
 ) -> Result<Box<dyn Engine>, EngineError> {
     let linear = LinearModel::new(config);
