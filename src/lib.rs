@@ -16,15 +16,13 @@
 //! [`excitation`] to [`rig`] the crate `mountsim-plant`: use those two for the physics without
 //! compiling DDS. This crate re-exports them under their own names.
 
+pub use mountsim_bag::{bag, msg, run};
 pub use mountsim_model::{config, file, linear, model, sensor, signal};
 use mountsim_plant::histogram;
 pub use mountsim_plant::{engine, excitation, rig};
 
-pub mod bag;
 pub mod design;
 pub mod measure;
-pub mod msg;
 pub mod report;
 pub mod ros;
-pub mod run;
 pub mod spectrum;

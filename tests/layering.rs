@@ -9,23 +9,38 @@ use std::fs;
 use std::path::Path;
 
 /// The source folders of the library's crates: `crates/model` (from `file` to `linear`),
-/// `crates/plant` (from `histogram` to `rig`), then the `mountsim` crate.
-const ROOTS: &[&str] = &["crates/model/src", "crates/plant/src", "src"];
+/// `crates/plant` (from `histogram` to `rig`), `crates/bag` (from `msg` to `run`), then the
+/// `mountsim` crate.
+const ROOTS: &[&str] = &[
+    "crates/model/src",
+    "crates/plant/src",
+    "crates/bag/src",
+    "src",
+];
 
 /// The workspace's crates, bottom first: each may depend only on those before it.
-const CRATES: &[&str] = &["mountsim-model", "mountsim-plant", "mountsim"];
+const CRATES: &[&str] = &[
+    "mountsim-model",
+    "mountsim-plant",
+    "mountsim-bag",
+    "mountsim",
+];
 
-/// What the physics must build without: DDS, bags and the command line's own crates.
+/// The crates that hold the physics: they must build without DDS or the command line.
+const PHYSICS: &[&str] = &["mountsim-model", "mountsim-plant"];
+
+/// What no crate below the node builds with: DDS and the command line's own crates.
 const NOT_BELOW_THE_NODE: &[&str] = &[
     "ros2-client",
     "rustdds",
-    "mcap",
-    "rusqlite",
     "clap",
     "anyhow",
     "indicatif",
     "signal-hook",
 ];
+
+/// What the physics builds without besides: the recordings' formats.
+const NOT_IN_THE_PHYSICS: &[&str] = &["mcap", "rusqlite"];
 
 /// Bottom first. A module may use any module before it.
 const LAYERS: &[&str] = &[
@@ -219,7 +234,7 @@ fn crate_graph() -> BTreeMap<String, Vec<String>> {
 }
 
 #[test]
-fn every_crate_depends_only_on_the_crates_below_it_and_the_physics_builds_without_dds() {
+fn every_crate_depends_only_on_the_crates_below_it_and_none_below_the_node_builds_dds() {
     let graph = crate_graph();
     let rank: BTreeMap<&str, usize> = CRATES.iter().enumerate().map(|(i, c)| (*c, i)).collect();
     let members = |name: &str| -> Vec<String> {
@@ -249,13 +264,17 @@ fn every_crate_depends_only_on_the_crates_below_it_and_the_physics_builds_withou
                 todo.extend(graph[&name].iter().cloned());
             }
         }
+        let physics = PHYSICS.contains(krate);
         let forbidden: Vec<_> = NOT_BELOW_THE_NODE
             .iter()
+            .chain(NOT_IN_THE_PHYSICS.iter().filter(|_| physics))
             .filter(|c| seen.contains(**c))
             .collect();
         assert!(forbidden.is_empty(), "{krate} builds with {forbidden:?}");
     }
-    // The scan above looked at the real graph: the top crate stands on both physics crates.
-    assert_eq!(members("mountsim"), ["mountsim-model", "mountsim-plant"]);
+    // The scan above looked at the real graph: the top crate stands on all the others.
+    let mut below = CRATES[..CRATES.len() - 1].to_vec();
+    below.sort();
+    assert_eq!(members("mountsim"), below);
     assert!(graph["mountsim"].iter().any(|d| d == "ros2-client"));
 }

@@ -158,7 +158,7 @@ impl Bag {
             });
         }
         if !path.is_dir() {
-            return Err(BagError::io(path, crate::file::not_a_bag(path)));
+            return Err(BagError::io(path, mountsim_model::file::not_a_bag(path)));
         }
         let metadata = path.join("metadata.yaml");
         if metadata.exists() {
@@ -252,14 +252,15 @@ pub(crate) fn storage_files_in(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
 
 /// Reads and decodes a metadata.yaml.
 pub(crate) fn read_metadata_yaml(path: &Path) -> Result<BagInfo, BagError> {
-    let text = crate::config::read_text_file(path, super::metadata::SIZE_LIMIT).map_err(|e| {
-        BagError::Metadata {
-            path: path.to_path_buf(),
-            message: e,
-        }
-    })?;
+    let text =
+        mountsim_model::config::read_text_file(path, super::metadata::SIZE_LIMIT).map_err(|e| {
+            BagError::Metadata {
+                path: path.to_path_buf(),
+                message: e,
+            }
+        })?;
     let file: MetadataFile =
-        crate::config::yaml::from_str(&text).map_err(|e| BagError::Metadata {
+        mountsim_model::config::yaml::from_str(&text).map_err(|e| BagError::Metadata {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
@@ -300,7 +301,8 @@ struct Source {
 
 impl Source {
     fn open(path: &Path) -> Result<Source, BagError> {
-        let (file, len) = crate::file::open_regular(path).map_err(|e| BagError::io(path, e))?;
+        let (file, len) =
+            mountsim_model::file::open_regular(path).map_err(|e| BagError::io(path, e))?;
         Ok(Source {
             path: path.to_path_buf(),
             file: BufReader::with_capacity(1 << 16, file),
@@ -796,7 +798,8 @@ fn verify_summary_crc(
             footer.summary_start
         ));
     }
-    let (mut file, _) = crate::file::open_regular(&source.path).map_err(|e| e.to_string())?;
+    let (mut file, _) =
+        mountsim_model::file::open_regular(&source.path).map_err(|e| e.to_string())?;
     file.seek(SeekFrom::Start(footer.summary_start))
         .map_err(|e| e.to_string())?;
     let mut crc = crc32fast::Hasher::new();
@@ -821,7 +824,7 @@ fn verify_summary_crc(
 
 /// The schemas and channels of a finished file's summary section (its CRC verified).
 fn summary_catalogue(path: &Path) -> Result<Catalogue, String> {
-    let (mut file, len) = crate::file::open_regular(path).map_err(|e| e.to_string())?;
+    let (mut file, len) = mountsim_model::file::open_regular(path).map_err(|e| e.to_string())?;
     let footer_at = len
         .checked_sub(MAGIC.len() as u64 + RECORD_HEADER + FOOTER_BODY)
         .ok_or("too short for a footer")?;
@@ -872,7 +875,8 @@ fn resync(
     len: u64,
     catalogue: &Catalogue,
 ) -> Result<Option<u64>, BagError> {
-    let (mut file, _) = crate::file::open_regular(path).map_err(|e| BagError::io(path, e))?;
+    let (mut file, _) =
+        mountsim_model::file::open_regular(path).map_err(|e| BagError::io(path, e))?;
     let mut window = vec![0u8; 1 << 20];
     let mut start = from;
     let mut scratch = Vec::new();

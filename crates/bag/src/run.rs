@@ -11,12 +11,12 @@ use std::time::{Duration, Instant};
 
 use crate::bag::recorder::{motion_record, Recorder, RecorderThread};
 use crate::bag::BagError;
-use crate::config::Config;
-use crate::engine::{BodyMotion, EngineError, EngineKind};
-use crate::rig::control::{ClosedLoop, Controller, LoopCounts};
-use crate::rig::Rig;
+use mountsim_model::config::Config;
+use mountsim_plant::engine::{BodyMotion, EngineError, EngineKind};
+use mountsim_plant::rig::control::{ClosedLoop, Controller, LoopCounts};
+use mountsim_plant::rig::Rig;
 
-pub use crate::rig::OFFLINE_EPOCH_NS;
+pub use mountsim_plant::rig::OFFLINE_EPOCH_NS;
 
 /// Why a run failed.
 #[derive(Debug, thiserror::Error)]
@@ -48,7 +48,7 @@ pub struct RunReport {
     pub messages: u64,
     pub engine: EngineKind,
     pub substeps: Option<u32>,
-    /// What the engine said about how it stepped this model ([`crate::engine::Engine::caveat`]).
+    /// What the engine said about how it stepped this model ([`mountsim_plant::engine::Engine::caveat`]).
     pub caveat: Option<String>,
     /// Each body's largest motion over the run.
     pub motion: Vec<BodyMotion>,
@@ -170,7 +170,7 @@ impl OfflineRun<'_> {
 
     /// [`OfflineRun::run`] with `controller` in the loop, `delay` ticks of transport away: it
     /// sees each tick's sample and its commands reach the rig `delay` ticks later, through the
-    /// live node's scheduling rule (see [`crate::rig::control`]).
+    /// live node's scheduling rule (see [`mountsim_plant::rig::control`]).
     pub fn run_controlled(
         &self,
         stop: &AtomicBool,

@@ -8,17 +8,23 @@ use std::collections::BTreeSet;
 const DEFINITIONS: [(&str, &str); 5] = [
     (
         "geometry_msgs/WrenchStamped",
-        include_str!("../../msg/WrenchStamped.msg"),
+        include_str!("../../../../msg/WrenchStamped.msg"),
     ),
-    ("geometry_msgs/Wrench", include_str!("../../msg/Wrench.msg")),
+    (
+        "geometry_msgs/Wrench",
+        include_str!("../../../../msg/Wrench.msg"),
+    ),
     (
         "geometry_msgs/Vector3",
-        include_str!("../../msg/Vector3.msg"),
+        include_str!("../../../../msg/Vector3.msg"),
     ),
-    ("std_msgs/Header", include_str!("../../msg/Header.msg")),
+    (
+        "std_msgs/Header",
+        include_str!("../../../../msg/Header.msg"),
+    ),
     (
         "builtin_interfaces/Time",
-        include_str!("../../msg/Time.msg"),
+        include_str!("../../../../msg/Time.msg"),
     ),
 ];
 

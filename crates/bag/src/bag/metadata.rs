@@ -4,7 +4,7 @@
 use serde::{Deserialize, Serialize};
 
 /// The largest metadata.yaml read, bytes (one of a bag with a thousand topics is ~1 MB).
-pub const SIZE_LIMIT: usize = crate::config::yaml::MAX_BYTES;
+pub const SIZE_LIMIT: usize = mountsim_model::config::yaml::MAX_BYTES;
 
 /// The offered QoS written for every topic, in Humble's integer enums (reliable, volatile, keep last
 /// 100, infinite durations). The same text goes into metadata.yaml and each channel's metadata:
@@ -51,7 +51,7 @@ fn yaml_text<'de, D: serde::Deserializer<'de>>(deserializer: D) -> Result<String
     match serde_json::Value::deserialize(deserializer)? {
         serde_json::Value::String(s) => Ok(s),
         serde_json::Value::Null => Ok(String::new()),
-        other => crate::config::yaml::to_string(&other).map_err(serde::de::Error::custom),
+        other => mountsim_model::config::yaml::to_string(&other).map_err(serde::de::Error::custom),
     }
 }
 
@@ -155,6 +155,6 @@ impl BagInfo {
         let file = MetadataFile {
             rosbag2_bagfile_information: self.clone(),
         };
-        crate::config::yaml::to_string(&file).unwrap_or_default()
+        mountsim_model::config::yaml::to_string(&file).unwrap_or_default()
     }
 }

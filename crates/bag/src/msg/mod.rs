@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 
 pub use cdr::CdrError;
 
-use crate::excitation::Wrench as WrenchArray;
+use mountsim_plant::excitation::Wrench as WrenchArray;
 
 /// `builtin_interfaces/msg/Time`: seconds and nanoseconds since the epoch.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]

@@ -25,7 +25,7 @@ const CHECK_LINES: usize = 3;
 
 /// Whether `path` is an SQLite 3 database (by its first bytes, whatever its name).
 pub fn is_sqlite(path: &Path) -> std::io::Result<bool> {
-    let (file, _) = crate::file::open_regular(path)?;
+    let (file, _) = mountsim_model::file::open_regular(path)?;
     let mut magic = [0u8; 16];
     let n = file.take(16).read(&mut magic)?;
     Ok(n == 16 && &magic == MAGIC)
@@ -40,7 +40,8 @@ pub fn read_file(
     visit: &mut dyn FnMut(MessageRef<'_>) -> Result<(), BagError>,
 ) -> Result<FileSummary, BagError> {
     // Refuse what is not a regular file before SQLite opens it (a FIFO would block).
-    let (mut file, len) = crate::file::open_regular(path).map_err(|e| BagError::io(path, e))?;
+    let (mut file, len) =
+        mountsim_model::file::open_regular(path).map_err(|e| BagError::io(path, e))?;
     let corrupt = |what: String| BagError::Corrupt {
         path: path.to_path_buf(),
         message: format!("SQLite3 bag: {what}"),

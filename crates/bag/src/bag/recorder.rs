@@ -6,10 +6,10 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use super::{BagError, BagWriter, TopicId, RUN_METADATA};
-use crate::config::Config;
-use crate::engine::{BodyMotion, EngineKind, Sample};
-use crate::model::{BASE_FRAME, DRIVE_UNIT_FRAME};
 use crate::msg::topic::{EXCITATION_APPLIED, MOUNT_FORCE, MOUNT_FORCE_IDEAL, TOTAL_FORCE};
+use mountsim_model::config::Config;
+use mountsim_model::model::{BASE_FRAME, DRIVE_UNIT_FRAME};
+use mountsim_plant::engine::{BodyMotion, EngineKind, Sample};
 
 /// The distribution this build speaks to (its `humble` or `jazzy` feature), as `ros2 bag record`
 /// notes it in the bag.

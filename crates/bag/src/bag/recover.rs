@@ -78,7 +78,7 @@ fn source_files(input: &Path) -> Result<Sources, BagError> {
         return Ok((vec![(input.to_path_buf(), None)], None));
     }
     if !input.is_dir() {
-        return Err(BagError::io(input, crate::file::not_a_bag(input)));
+        return Err(BagError::io(input, mountsim_model::file::not_a_bag(input)));
     }
     let mut files: Vec<(PathBuf, Option<String>)> = Vec::new();
     let metadata = input.join("metadata.yaml");
@@ -117,7 +117,7 @@ fn source_files(input: &Path) -> Result<Sources, BagError> {
 /// A regular file named `.mcap`, or one that starts with the MCAP or the SQLite magic; an error
 /// for anything but a regular file.
 fn is_storage_file(path: &Path) -> std::io::Result<bool> {
-    let (file, _) = crate::file::open_regular(path)?;
+    let (file, _) = mountsim_model::file::open_regular(path)?;
     if path.extension().is_some_and(|e| e == "mcap") {
         return Ok(true);
     }

@@ -10,9 +10,9 @@ use super::metadata::{BagInfo, TopicCount, TopicMetadata, OFFERED_QOS};
 use super::reader::read_metadata_yaml;
 use super::reserve::{Reserve, ReservedFile};
 use super::BagError;
-use crate::excitation::Wrench;
 use crate::msg::schema::{ros2msg, WRENCH_STAMPED};
 use crate::msg::WrenchStamped;
+use mountsim_plant::excitation::Wrench;
 
 /// What every bag we write names as its writer (fixed, so identical runs give identical files).
 pub const LIBRARY: &str = concat!("mountsim ", env!("CARGO_PKG_VERSION"));
