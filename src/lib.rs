@@ -16,13 +16,11 @@
 //! [`excitation`] to [`rig`] the crate `mountsim-plant`: use those two for the physics without
 //! compiling DDS. This crate re-exports them under their own names.
 
+pub use mountsim_analysis::{design, report, spectrum};
 pub use mountsim_bag::{bag, msg, run};
 pub use mountsim_model::{config, file, linear, model, sensor, signal};
 use mountsim_plant::histogram;
 pub use mountsim_plant::{engine, excitation, rig};
 
-pub mod design;
 pub mod measure;
-pub mod report;
 pub mod ros;
-pub mod spectrum;

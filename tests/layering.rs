@@ -9,12 +9,13 @@ use std::fs;
 use std::path::Path;
 
 /// The source folders of the library's crates: `crates/model` (from `file` to `linear`),
-/// `crates/plant` (from `histogram` to `rig`), `crates/bag` (from `msg` to `run`), then the
-/// `mountsim` crate.
+/// `crates/plant` (from `histogram` to `rig`), `crates/bag` (from `msg` to `run`), `crates/analysis`
+/// (from `spectrum` to `design`), then the `mountsim` crate.
 const ROOTS: &[&str] = &[
     "crates/model/src",
     "crates/plant/src",
     "crates/bag/src",
+    "crates/analysis/src",
     "src",
 ];
 

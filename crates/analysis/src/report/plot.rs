@@ -104,7 +104,7 @@ static FONT: Once = Once::new();
 /// Plotters renders text with a font we ship, so plots look the same on every machine.
 fn register_font() {
     FONT.call_once(|| {
-        let bytes = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+        let bytes = include_bytes!("../../../../assets/fonts/DejaVuSans.ttf");
         // A failure leaves text unrendered but the plot valid; the font is fixed at build time.
         let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, bytes);
     });

@@ -7,7 +7,7 @@ pub mod welch;
 
 use serde::Serialize;
 
-pub use crate::signal::to_db;
+pub use mountsim_model::signal::to_db;
 
 /// A local extremum of a magnitude curve.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]

@@ -6,7 +6,7 @@ pub mod plot;
 use std::io::Write;
 use std::path::Path;
 
-use crate::linear::Frf;
+use mountsim_model::linear::Frf;
 
 /// Writes `frequency_hz,magnitude,phase_deg` rows.
 pub fn write_frf_csv(path: &Path, frf: &Frf) -> std::io::Result<()> {

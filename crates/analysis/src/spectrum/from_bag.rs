@@ -4,11 +4,11 @@
 use std::collections::BTreeMap;
 
 use super::welch::{Spectra, Welch, MAX_NPERSEG};
-use crate::bag::{Bag, BagError, FileSummary, ReadMode, RUN_METADATA};
-use crate::config::{Component, Config, Signal as ExcitationSignal};
-use crate::linear::LinearModel;
-use crate::msg::schema::WRENCH_STAMPED;
-use crate::msg::WrenchStamped;
+use mountsim_bag::bag::{Bag, BagError, FileSummary, ReadMode, RUN_METADATA};
+use mountsim_bag::msg::schema::WRENCH_STAMPED;
+use mountsim_bag::msg::WrenchStamped;
+use mountsim_model::config::{Component, Config, Signal as ExcitationSignal};
+use mountsim_model::linear::LinearModel;
 
 /// One scalar signal in a bag: a component of the WrenchStamped messages on a topic, optionally only
 /// those with a given frame_id (the per-mount messages share `/mount/force`).
@@ -296,24 +296,28 @@ fn uncovered_sweeps(config: &Config, seconds: f64) -> Vec<String> {
 pub fn exact_response(
     config: &Config,
     rate_hz: f64,
-    input: &crate::config::Input,
-    sensor: &crate::sensor::Sensor,
+    input: &mountsim_model::config::Input,
+    sensor: &mountsim_model::sensor::Sensor,
     topic: &str,
     frequencies_hz: &[f64],
-) -> Result<(Vec<f64>, bool), crate::linear::LinearError> {
-    let exact = crate::engine::linear::DiscreteModel::new(
-        &crate::linear::LinearModel::new(config),
+) -> Result<(Vec<f64>, bool), mountsim_model::linear::LinearError> {
+    let exact = mountsim_plant::engine::linear::DiscreteModel::new(
+        &mountsim_model::linear::LinearModel::new(config),
         rate_hz,
     )?
     .frf(input, sensor, frequencies_hz)?;
     let cell = match &sensor.location {
-        crate::sensor::Location::Mount(name) if topic == crate::msg::topic::MOUNT_FORCE => config
-            .mounts
-            .iter()
-            .position(|m| &m.name == name && m.sensor.is_some()),
+        mountsim_model::sensor::Location::Mount(name)
+            if topic == mountsim_bag::msg::topic::MOUNT_FORCE =>
+        {
+            config
+                .mounts
+                .iter()
+                .position(|m| &m.name == name && m.sensor.is_some())
+        }
         _ => None,
     };
-    let cells = crate::rig::LoadCells::new(config);
+    let cells = mountsim_plant::rig::LoadCells::new(config);
     let gain = |f: f64| cell.map_or(1.0, |i| cells.gain(i, f, rate_hz));
     let magnitude = exact
         .iter()

@@ -10,16 +10,16 @@ use std::sync::atomic::AtomicBool;
 use serde::Serialize;
 
 use super::plot::{Curve, Figure};
-use crate::bag::Bag;
-use crate::config::{builtin, Component, Config, Hysteresis, Signal};
-use crate::msg::topic::{EXCITATION_APPLIED, TOTAL_FORCE};
+use mountsim_bag::bag::Bag;
+use mountsim_bag::msg::topic::{EXCITATION_APPLIED, TOTAL_FORCE};
+use mountsim_model::config::{builtin, Component, Config, Hysteresis, Signal};
 
-use crate::engine::EngineKind;
-use crate::linear::{frequency_grid, Damping, LinearModel};
-use crate::run::OfflineRun;
-use crate::sensor::Sensor;
 use crate::spectrum::from_bag::{exact_response, welch_from_bag, Signal as BagSignal};
 use crate::spectrum::{bands_below, peaks, to_db, Band};
+use mountsim_bag::run::OfflineRun;
+use mountsim_model::linear::{frequency_grid, Damping, LinearModel};
+use mountsim_model::sensor::Sensor;
+use mountsim_plant::engine::EngineKind;
 
 /// How to reproduce.
 #[derive(Debug, Clone)]
@@ -357,7 +357,7 @@ pub fn reproduce(
                         component,
                     },
                     options.nperseg,
-                    crate::bag::ReadMode::Strict,
+                    mountsim_bag::bag::ReadMode::Strict,
                 )
                 .map_err(|e| model_error(name, e))?;
                 let s = result.spectra;
@@ -845,7 +845,7 @@ const SUMMARY_HEADING: &str = "# The paper's numbers, reproduced from simulated 
 
 /// Whether `out`'s summary.md and summary.json, where present, are ones [`reproduce`] wrote.
 fn summaries_are_ours(out: &Path) -> bool {
-    let read = |name: &str| crate::config::read_text_file(&out.join(name), 1 << 22);
+    let read = |name: &str| mountsim_model::config::read_text_file(&out.join(name), 1 << 22);
     let markdown = !out.join("summary.md").exists()
         || read("summary.md").is_ok_and(|t| t.lines().next() == Some(SUMMARY_HEADING));
     let json = !out.join("summary.json").exists()

@@ -168,7 +168,7 @@ mod tests {
         // y[k] = 0.5 u[k] + 0.25 u[k-1] with white-ish u: H(f) = 0.5 + 0.25 e^{-iωh}.
         let rate = 1000.0;
         let mut welch = Welch::new(256);
-        let mut g = crate::signal::Gaussian::new(3);
+        let mut g = mountsim_model::signal::Gaussian::new(3);
         let mut last = 0.0;
         for _ in 0..100_000 {
             let u = g.sample();

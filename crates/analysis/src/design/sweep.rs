@@ -6,10 +6,10 @@ use rayon::prelude::*;
 use serde::Serialize;
 use serde_json::Value;
 
-use crate::config::{Config, Input};
-use crate::linear::{frequency_grid, Damping, LinearModel};
-use crate::sensor::Sensor;
 use crate::spectrum::{bands_below, to_db};
+use mountsim_model::config::{Config, Input};
+use mountsim_model::linear::{frequency_grid, Damping, LinearModel};
+use mountsim_model::sensor::Sensor;
 
 /// One varied value: a path into the configuration and the values it takes.
 #[derive(Debug, Clone, PartialEq)]
@@ -325,7 +325,7 @@ mod tests {
 
     #[test]
     fn applies_by_name_and_index() {
-        let base = crate::config::builtin("b0").unwrap().unwrap();
+        let base = mountsim_model::config::builtin("b0").unwrap().unwrap();
         let vars: Vec<Variation> = vec![
             "mounts.mount_2.mass=0.5".parse().unwrap(),
             "mounts.2.position.1=-0.3".parse().unwrap(),

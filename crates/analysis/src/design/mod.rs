@@ -139,7 +139,10 @@ impl MountGeometry {
 /// the x axis so no layout is mirror-symmetric): layouts of any size for scaling studies. The
 /// bushings' rotational stiffness is raised to at least 5 kN·m/rad, so that two mounts (a line)
 /// also hold the unit's rotation about it.
-pub fn ring_layout(base: &crate::config::Config, count: usize) -> crate::config::Config {
+pub fn ring_layout(
+    base: &mountsim_model::config::Config,
+    count: usize,
+) -> mountsim_model::config::Config {
     let mut config = base.clone();
     let mut template = base.mounts[0].clone();
     for bushing in [&mut template.base_bushing, &mut template.unit_bushing] {
