@@ -8,15 +8,16 @@ use std::collections::BTreeMap;
 use std::fs;
 use std::path::Path;
 
-/// The source folders of the library's crates: `crates/model` (from `file` to `linear`),
-/// `crates/plant` (from `histogram` to `rig`), `crates/bag` (from `msg` to `run`), `crates/analysis`
-/// (from `spectrum` to `design`), then the `mountsim` crate.
+/// The source folders of the library's crates, bottom first: `crates/model` (from `file` to
+/// `linear`), `crates/plant` (from `histogram` to `rig`), `crates/bag` (from `msg` to `run`),
+/// `crates/analysis` (from `spectrum` to `design`) and `crates/mountsim` (`ros`, and the
+/// re-exports). The binary (`src`: `main`, `cli`) stands above them all.
 const ROOTS: &[&str] = &[
     "crates/model/src",
     "crates/plant/src",
     "crates/bag/src",
     "crates/analysis/src",
-    "src",
+    "crates/mountsim/src",
 ];
 
 /// The workspace's crates, bottom first: each may depend only on those before it.
@@ -24,24 +25,30 @@ const CRATES: &[&str] = &[
     "mountsim-model",
     "mountsim-plant",
     "mountsim-bag",
+    "mountsim-analysis",
     "mountsim",
+    "mountsim-cli",
 ];
 
-/// The crates that hold the physics: they must build without DDS or the command line.
-const PHYSICS: &[&str] = &["mountsim-model", "mountsim-plant"];
+/// DDS: only the node's crate and the binary build with it.
+const DDS: &[&str] = &["ros2-client", "rustdds"];
+/// The command line's own crates: only the binary builds with them.
+const COMMAND_LINE: &[&str] = &["clap", "anyhow", "indicatif", "signal-hook"];
+/// The recordings' formats: the physics builds without them.
+const RECORDING: &[&str] = &["mcap", "rusqlite"];
 
-/// What no crate below the node builds with: DDS and the command line's own crates.
-const NOT_BELOW_THE_NODE: &[&str] = &[
-    "ros2-client",
-    "rustdds",
-    "clap",
-    "anyhow",
-    "indicatif",
-    "signal-hook",
-];
-
-/// What the physics builds without besides: the recordings' formats.
-const NOT_IN_THE_PHYSICS: &[&str] = &["mcap", "rusqlite"];
+/// What each crate must build without, however deep the dependency, and what it must not
+/// depend on itself.
+fn forbidden(krate: &str) -> (Vec<&'static str>, Vec<&'static str>) {
+    match krate {
+        "mountsim-model" | "mountsim-plant" => ([DDS, COMMAND_LINE, RECORDING].concat(), vec![]),
+        "mountsim-bag" | "mountsim-analysis" => ([DDS, COMMAND_LINE].concat(), vec![]),
+        // ros2-client itself depends on clap (for its examples): the node's crate only
+        // promises not to use the command line's crates itself.
+        "mountsim" => (vec![], COMMAND_LINE.to_vec()),
+        _ => (vec![], vec![]),
+    }
+}
 
 /// Bottom first. A module may use any module before it.
 const LAYERS: &[&str] = &[
@@ -61,7 +68,6 @@ const LAYERS: &[&str] = &[
     "spectrum",
     "report",
     "design",
-    "measure",
     "ros",
 ];
 
@@ -137,14 +143,14 @@ fn first_segment(path: &str) -> String {
 fn every_module_uses_only_the_layers_below_it() {
     let here = Path::new(env!("CARGO_MANIFEST_DIR"));
     let rank: BTreeMap<&str, usize> = LAYERS.iter().enumerate().map(|(i, m)| (*m, i)).collect();
-    // Every library module is placed (the binary's `cli` and `main` are above them all).
+    // Every library module is placed.
     let mut found = BTreeMap::new();
     for root in ROOTS {
         for entry in fs::read_dir(here.join(root)).unwrap() {
             let path = entry.unwrap().path();
             let name = path.file_name().unwrap().to_string_lossy().into_owned();
             let module = name.trim_end_matches(".rs").to_string();
-            if !matches!(module.as_str(), "lib" | "main" | "cli") {
+            if module != "lib" {
                 assert!(
                     rank.contains_key(module.as_str()),
                     "{root}/{name} is in no layer of LAYERS"
@@ -235,7 +241,7 @@ fn crate_graph() -> BTreeMap<String, Vec<String>> {
 }
 
 #[test]
-fn every_crate_depends_only_on_the_crates_below_it_and_none_below_the_node_builds_dds() {
+fn every_crate_depends_only_on_those_below_it_and_builds_without_what_is_above_it() {
     let graph = crate_graph();
     let rank: BTreeMap<&str, usize> = CRATES.iter().enumerate().map(|(i, c)| (*c, i)).collect();
     let members = |name: &str| -> Vec<String> {
@@ -257,25 +263,28 @@ fn every_crate_depends_only_on_the_crates_below_it_and_none_below_the_node_build
         upward.is_empty(),
         "crates depending on their own layer or one above: {upward:?}"
     );
-    // Everything the physics crates need, however deep.
-    for krate in &CRATES[..CRATES.len() - 1] {
+    for krate in CRATES {
         let (mut seen, mut todo) = (std::collections::BTreeSet::new(), vec![krate.to_string()]);
         while let Some(name) = todo.pop() {
             if seen.insert(name.clone()) {
                 todo.extend(graph[&name].iter().cloned());
             }
         }
-        let physics = PHYSICS.contains(krate);
-        let forbidden: Vec<_> = NOT_BELOW_THE_NODE
-            .iter()
-            .chain(NOT_IN_THE_PHYSICS.iter().filter(|_| physics))
-            .filter(|c| seen.contains(**c))
+        let (deep, direct) = forbidden(krate);
+        let built: Vec<_> = deep.into_iter().filter(|c| seen.contains(*c)).collect();
+        assert!(built.is_empty(), "{krate} builds with {built:?}");
+        let named: Vec<_> = direct
+            .into_iter()
+            .filter(|c| graph[*krate].iter().any(|d| d == c))
             .collect();
-        assert!(forbidden.is_empty(), "{krate} builds with {forbidden:?}");
+        assert!(named.is_empty(), "{krate} depends on {named:?}");
     }
-    // The scan above looked at the real graph: the top crate stands on all the others.
-    let mut below = CRATES[..CRATES.len() - 1].to_vec();
-    below.sort();
-    assert_eq!(members("mountsim"), below);
+    // The scan above looked at the real graph: the library stands on every layer, the binary
+    // on the library alone.
+    let mut layers = CRATES[..CRATES.len() - 2].to_vec();
+    layers.sort();
+    assert_eq!(members("mountsim"), layers);
+    assert_eq!(members("mountsim-cli"), ["mountsim"]);
     assert!(graph["mountsim"].iter().any(|d| d == "ros2-client"));
+    assert!(graph["mountsim-cli"].iter().any(|d| d == "clap"));
 }

@@ -8,9 +8,9 @@ use std::process::Command;
 use anyhow::Context;
 use std::sync::atomic::AtomicBool;
 
+use super::measure::{peak_rss, timer_floor, watch, PrivateNetwork, Watched};
 use mountsim::config::Config;
 use mountsim::engine::EngineKind;
-use mountsim::measure::{peak_rss, timer_floor, watch, PrivateNetwork, Watched};
 use mountsim::run::OfflineRun;
 
 #[derive(Debug, clap::Args)]

@@ -3,6 +3,7 @@
 mod analysis;
 mod bench;
 mod fft;
+mod measure;
 mod paper;
 mod simulate;
 mod sweep;
@@ -325,7 +326,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn floor(seconds: f64, period_us: u32, rt_priority: Option<i32>, json: bool) -> anyhow::Result<()> {
-    use mountsim::measure::{timer_floor_per_cpu, FLOOR_MAX_SECONDS};
+    use measure::{timer_floor_per_cpu, FLOOR_MAX_SECONDS};
     anyhow::ensure!(
         seconds.is_finite() && seconds > 0.0 && seconds <= FLOOR_MAX_SECONDS,
         "--seconds must be a number of seconds in (0, {FLOOR_MAX_SECONDS}], got {seconds:e}"

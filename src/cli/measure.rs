@@ -12,7 +12,7 @@ use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::histogram::{Histogram, LATENESS_EXACT_US};
+use mountsim::histogram::{Histogram, LATENESS_EXACT_US};
 
 /// A network namespace with only loopback, multicast on: DDS traffic started in it never leaves
 /// the machine. Deleted when dropped (processes still in it lose their network, not their life).
@@ -265,7 +265,7 @@ pub fn timer_floor(
                 libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set);
             }
         }
-        let realtime = crate::rig::clock::prepare_for_deadlines(rt_priority);
+        let realtime = mountsim::rig::clock::prepare_for_deadlines(rt_priority);
         // Counted, not kept: 600 s at a 10 µs period would be 240 MB of wake-ups.
         let late = Histogram::new(LATENESS_EXACT_US);
         let start = Instant::now();

@@ -9,18 +9,18 @@
 //! messages of [`msg`]) → [`run`] (offline runs) → [`spectrum`] and [`report`] (FFT, peaks, bands,
 //! CSV, plots, the paper reproduced) → [`design`] (retuned mounts, design sweeps) → [`ros`] (the
 //! live ROS 2 node: nothing below it needs DDS). Beneath them all: [`signal`] (filters, noise,
-//! decibels) and [`file`](mod@file) (guards the files a user names); [`measure`] watches a
-//! mountsim process from outside for the benchmarks.
+//! decibels) and [`file`](mod@file) (guards the files a user names); [`histogram`] counts
+//! lateness without allocating.
 //!
-//! The modules from [`config`] to [`linear`] are the crate `mountsim-model`, those from
-//! [`excitation`] to [`rig`] the crate `mountsim-plant`: use those two for the physics without
-//! compiling DDS. This crate re-exports them under their own names.
+//! Each layer is a crate of the workspace, re-exported here under its own name: the model
+//! (`mountsim-model`: [`config`] to [`linear`]), the plant (`mountsim-plant`: [`excitation`] to
+//! [`rig`]), the recordings (`mountsim-bag`: [`msg`] to [`run`]) and the analyses
+//! (`mountsim-analysis`: [`spectrum`] to [`design`]). Depend on those for the physics, bags or
+//! spectra without compiling DDS; this crate adds the node.
 
 pub use mountsim_analysis::{design, report, spectrum};
 pub use mountsim_bag::{bag, msg, run};
 pub use mountsim_model::{config, file, linear, model, sensor, signal};
-use mountsim_plant::histogram;
-pub use mountsim_plant::{engine, excitation, rig};
+pub use mountsim_plant::{engine, excitation, histogram, rig};
 
-pub mod measure;
 pub mod ros;
