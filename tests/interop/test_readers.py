@@ -120,8 +120,8 @@ def test_fastdds_readers_with_the_qos_ros2_topic_echo_chooses_match_and_read_the
     (`--qos-profile sensor_data`), counted from 1 s after their first sample. At 12 000 samples
     a second a keep-last 10 (5) reader must take each sample within 0.8 (0.4) ms or its own history
     replaces it, which on this shared 2-core machine costs it 2–5 % (5–15 %, varying from day to
-    day): a DDS rule of the reader's QoS, the same with the unpatched rustdds (measured, see the
-    README), never
+    day): a DDS rule of the reader's QoS, the same with the unpatched rustdds (measured, see
+    docs/dds-interop.md), never
     a sample the node failed to send (it counts none undelivered). A keep-all reader is lossless
     (the other tests)."""
     domain = 51
