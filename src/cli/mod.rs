@@ -237,7 +237,7 @@ fn check_outputs(
     inputs: &[std::path::PathBuf],
 ) -> anyhow::Result<()> {
     for output in outputs.iter().copied().flatten() {
-        mountsim::file::check_not_an_input(output, inputs).map_err(anyhow::Error::msg)?;
+        mountsim::file::check_not_an_input(output, inputs)?;
     }
     Ok(())
 }

@@ -239,8 +239,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
     }
 
     if args.retune {
-        let config = mountsim::design::sweep::apply(&baseline, &args.vary, &best.values)
-            .map_err(anyhow::Error::msg)?;
+        let config = mountsim::design::sweep::apply(&baseline, &args.vary, &best.values)?;
         println!(
             "cylinder geometry for the best masses (E = {} Pa, ρ = {} kg/m³, α = {}):",
             args.youngs_modulus, args.density, args.alpha

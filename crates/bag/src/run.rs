@@ -5,7 +5,7 @@
 //! tick's stamp: start + tick × period, exactly. When a mount has a load-cell model, `/mount/force`
 //! is what the load cells read and `/mount/force_ideal` (same layout) keeps the ideal wrench.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -13,7 +13,7 @@ use crate::bag::recorder::{motion_record, Recorder, RecorderThread};
 use crate::bag::BagError;
 use mountsim_model::config::Config;
 use mountsim_plant::engine::{BodyMotion, EngineError, EngineKind};
-use mountsim_plant::rig::control::{ClosedLoop, Controller, LoopCounts};
+use mountsim_plant::rig::control::{ClosedLoop, Controller, LoopCounts, ZeroDelay};
 use mountsim_plant::rig::Rig;
 
 pub use mountsim_plant::rig::OFFLINE_EPOCH_NS;
@@ -25,8 +25,25 @@ pub enum RunError {
     Engine(#[from] EngineError),
     #[error(transparent)]
     Bag(#[from] BagError),
-    #[error("{0}")]
-    Invalid(String),
+    #[error("the duration must be a positive number of seconds, got {0}")]
+    NotADuration(f64),
+    #[error("a duration of {0:e} s is beyond the limit of {limit} s", limit = MAX_DURATION_S)]
+    TooLong(f64),
+    #[error("a duration of {duration_s} s is less than one tick at {rate_hz} Hz")]
+    UnderOneTick { duration_s: f64, rate_hz: f64 },
+    /// The recording would not fit: bytes needed and free where it goes.
+    #[error(
+        "{}: the recording needs about {:.1} MB and the file system has {:.1} MB free; \
+         record a shorter run or elsewhere",
+        .dir.display(), *.needed as f64 / 1e6, *.free as f64 / 1e6
+    )]
+    NoSpace {
+        dir: PathBuf,
+        needed: u64,
+        free: u64,
+    },
+    #[error(transparent)]
+    Delay(#[from] ZeroDelay),
 }
 
 /// How a run ended.
@@ -95,13 +112,11 @@ pub fn check_free_space(dir: &Path, bytes: u64) -> Result<(), RunError> {
         return Ok(());
     };
     if bytes > free {
-        return Err(RunError::Invalid(format!(
-            "{}: the recording needs about {:.1} MB and the file system has {:.1} MB free; \
-             record a shorter run or elsewhere",
-            dir.display(),
-            bytes as f64 / 1e6,
-            free as f64 / 1e6
-        )));
+        return Err(RunError::NoSpace {
+            dir: dir.to_path_buf(),
+            needed: bytes,
+            free,
+        });
     }
     Ok(())
 }
@@ -122,20 +137,17 @@ fn free_bytes(path: &Path) -> Option<u64> {
 /// positive number of seconds of at least one tick and at most [`MAX_DURATION_S`].
 pub fn ticks_for(duration_s: f64, rate_hz: f64) -> Result<u64, RunError> {
     if !(duration_s.is_finite() && duration_s > 0.0) {
-        return Err(RunError::Invalid(format!(
-            "the duration must be a positive number of seconds, got {duration_s}"
-        )));
+        return Err(RunError::NotADuration(duration_s));
     }
     if duration_s > MAX_DURATION_S {
-        return Err(RunError::Invalid(format!(
-            "a duration of {duration_s:e} s is beyond the limit of {MAX_DURATION_S} s"
-        )));
+        return Err(RunError::TooLong(duration_s));
     }
     let ticks = (duration_s * rate_hz).round() as u64;
     if ticks == 0 {
-        return Err(RunError::Invalid(format!(
-            "a duration of {duration_s} s is less than one tick at {rate_hz} Hz"
-        )));
+        return Err(RunError::UnderOneTick {
+            duration_s,
+            rate_hz,
+        });
     }
     Ok(ticks)
 }
@@ -178,7 +190,7 @@ impl OfflineRun<'_> {
         controller: &mut dyn Controller,
         delay: u32,
     ) -> Result<RunReport, RunError> {
-        let closed = ClosedLoop::new(controller, delay).map_err(RunError::Invalid)?;
+        let closed = ClosedLoop::new(controller, delay)?;
         self.run_looped(stop, progress, Some(closed))
     }
 

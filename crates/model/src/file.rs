@@ -2,9 +2,26 @@
 //! no output that is one of the inputs.
 
 use std::fs::{File, OpenOptions};
-use std::io;
+use std::io::{self, Read};
 use std::os::unix::fs::OpenOptionsExt;
 use std::path::{Path, PathBuf};
+
+/// Why a file a user named was not read, or may not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum FileError {
+    /// It could not be opened or read, or it is not a regular file.
+    #[error("{0}")]
+    Io(#[from] io::Error),
+    /// It holds more than its reader takes.
+    #[error("{len} bytes, more than the {limit}-byte limit")]
+    TooLarge { len: u64, limit: usize },
+    /// It grew past the limit while it was read.
+    #[error("more than the {limit}-byte limit")]
+    GrewTooLarge { limit: usize },
+    /// The output to write is one of the command's inputs.
+    #[error("{}: is {}, an input of this command: choose another file to write", .output.display(), .input.display())]
+    IsAnInput { output: PathBuf, input: PathBuf },
+}
 
 /// Why a FIFO, device or directory is refused.
 pub const NOT_REGULAR: &str = "not a regular file (a FIFO, device or directory is not read)";
@@ -26,6 +43,20 @@ pub fn open_regular(path: &Path) -> io::Result<(File, u64)> {
     Ok((file, meta.len()))
 }
 
+/// Reads a text file of at most `limit` bytes; refuses anything but a regular file.
+pub fn read_text_file(path: &Path, limit: usize) -> Result<String, FileError> {
+    let (file, len) = open_regular(path)?;
+    if len > limit as u64 {
+        return Err(FileError::TooLarge { len, limit });
+    }
+    let mut text = String::new();
+    file.take(limit as u64 + 1).read_to_string(&mut text)?;
+    if text.len() > limit {
+        return Err(FileError::GrewTooLarge { limit });
+    }
+    Ok(text)
+}
+
 /// Why a path that is neither a bag folder nor a file is not a bag: it is missing, or it is a
 /// FIFO or device.
 pub fn not_a_bag(path: &Path) -> io::Error {
@@ -40,7 +71,7 @@ pub fn not_a_bag(path: &Path) -> io::Error {
 
 /// Refuses to write `output` when it is one of `inputs`: the same file, by device and inode,
 /// whatever the paths say. A slip of the keyboard must not turn a recording into a CSV.
-pub fn check_not_an_input(output: &Path, inputs: &[PathBuf]) -> Result<(), String> {
+pub fn check_not_an_input(output: &Path, inputs: &[PathBuf]) -> Result<(), FileError> {
     use std::os::unix::fs::MetadataExt;
     let Ok(target) = std::fs::metadata(output) else {
         return Ok(()); // a new file cannot be an input
@@ -48,11 +79,10 @@ pub fn check_not_an_input(output: &Path, inputs: &[PathBuf]) -> Result<(), Strin
     for input in inputs {
         if let Ok(m) = std::fs::metadata(input) {
             if (m.dev(), m.ino()) == (target.dev(), target.ino()) {
-                return Err(format!(
-                    "{}: is {}, an input of this command: choose another file to write",
-                    output.display(),
-                    input.display()
-                ));
+                return Err(FileError::IsAnInput {
+                    output: output.to_path_buf(),
+                    input: input.clone(),
+                });
             }
         }
     }

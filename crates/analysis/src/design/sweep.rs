@@ -7,8 +7,8 @@ use serde::Serialize;
 use serde_json::Value;
 
 use crate::spectrum::{bands_below, to_db};
-use mountsim_model::config::{Config, Input};
-use mountsim_model::linear::{frequency_grid, Damping, LinearModel};
+use mountsim_model::config::{Config, ConfigError, Input};
+use mountsim_model::linear::{frequency_grid, Damping, LinearError, LinearModel};
 use mountsim_model::sensor::Sensor;
 
 /// One varied value: a path into the configuration and the values it takes.
@@ -97,19 +97,39 @@ pub struct Design {
 #[derive(Debug, thiserror::Error)]
 pub enum SweepError {
     #[error("varying `{path}`: {reason}")]
-    Path { path: String, reason: String },
+    Path { path: String, reason: PathError },
+    /// A design's configuration is not one a file could hold.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error("the exact model: {0}")]
+    Model(#[from] LinearError),
     #[error("{0}")]
     Invalid(String),
 }
 
+/// Why a variation's path names no number in the configuration.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PathError {
+    #[error("no field `{0}`")]
+    NoField(String),
+    #[error("no list element `{0}`")]
+    NoElement(String),
+    #[error("`{0}` is below a number")]
+    BelowANumber(String),
+    #[error("does not name a number")]
+    NotANumber,
+    #[error("a non-finite value")]
+    NotFinite,
+}
+
 /// Sets `value` at a dotted path in the configuration's value tree.
-fn set_path(root: &mut Value, path: &str, value: f64) -> Result<(), String> {
+fn set_path(root: &mut Value, path: &str, value: f64) -> Result<(), PathError> {
     let mut node = root;
     for segment in path.split('.') {
         node = match node {
             Value::Object(map) => map
                 .get_mut(segment)
-                .ok_or_else(|| format!("no field `{segment}`"))?,
+                .ok_or_else(|| PathError::NoField(segment.into()))?,
             Value::Array(items) => {
                 let index = match segment.parse::<usize>() {
                     Ok(i) => Some(i),
@@ -119,18 +139,23 @@ fn set_path(root: &mut Value, path: &str, value: f64) -> Result<(), String> {
                 };
                 index
                     .and_then(|i| items.get_mut(i))
-                    .ok_or_else(|| format!("no list element `{segment}`"))?
+                    .ok_or_else(|| PathError::NoElement(segment.into()))?
             }
-            _ => return Err(format!("`{segment}` is below a number")),
+            _ => return Err(PathError::BelowANumber(segment.into())),
         };
     }
     if !node.is_number() {
-        return Err("does not name a number".to_string());
+        return Err(PathError::NotANumber);
     }
     *node = serde_json::Number::from_f64(value)
         .map(Value::Number)
-        .ok_or("a non-finite value")?;
+        .ok_or(PathError::NotFinite)?;
     Ok(())
+}
+
+/// The configuration as a value tree to edit.
+fn value_tree(config: &Config) -> Result<Value, SweepError> {
+    serde_json::to_value(config).map_err(|e| SweepError::Invalid(e.to_string()))
 }
 
 /// The baseline with the variations' values applied, validated like a file.
@@ -138,14 +163,17 @@ pub fn apply(
     baseline: &Config,
     variations: &[Variation],
     values: &[f64],
-) -> Result<Config, String> {
-    let mut tree = serde_json::to_value(baseline).map_err(|e| e.to_string())?;
+) -> Result<Config, SweepError> {
+    let mut tree = value_tree(baseline)?;
     for (v, x) in variations.iter().zip(values) {
-        set_path(&mut tree, &v.path, *x).map_err(|reason| format!("{}: {reason}", v.path))?;
+        set_path(&mut tree, &v.path, *x).map_err(|reason| SweepError::Path {
+            path: v.path.clone(),
+            reason,
+        })?;
     }
     // JSON is YAML: the edited tree is validated exactly as a file would be.
-    let text = serde_json::to_string(&tree).map_err(|e| e.to_string())?;
-    LinearModel::config_from_yaml(&text, "design").map_err(|e| e.to_string())
+    let text = serde_json::to_string(&tree).map_err(|e| SweepError::Invalid(e.to_string()))?;
+    Ok(LinearModel::config_from_yaml(&text, "design")?)
 }
 
 /// The most designs one study evaluates (each is an exact frequency response).
@@ -214,20 +242,18 @@ pub fn sweep(
     }
     // Paths are checked once on the baseline, so a typo is one clear error rather than N failures.
     for v in variations {
-        let mut tree =
-            serde_json::to_value(baseline).map_err(|e| SweepError::Invalid(e.to_string()))?;
+        let mut tree = value_tree(baseline)?;
         set_path(&mut tree, &v.path, v.values[0]).map_err(|reason| SweepError::Path {
             path: v.path.clone(),
             reason,
         })?;
     }
-    let response = |config: &Config| -> Result<Vec<f64>, String> {
-        LinearModel::new(config)
-            .frf(&study.input, &study.output, &grid, study.damping)
-            .map(|f| f.magnitude())
-            .map_err(|e| e.to_string())
+    let response = |config: &Config| -> Result<Vec<f64>, SweepError> {
+        Ok(LinearModel::new(config)
+            .frf(&study.input, &study.output, &grid, study.damping)?
+            .magnitude())
     };
-    let reference = response(baseline).map_err(SweepError::Invalid)?;
+    let reference = response(baseline)?;
     let points = design_points(variations, study.linked)?;
     Ok(points
         .into_par_iter()
@@ -254,7 +280,7 @@ pub fn sweep(
                     band_to_hz: f64::NAN,
                     band_width_hz: 0.0,
                     peak_db: f64::NAN,
-                    error: Some(error),
+                    error: Some(error.to_string()),
                 },
             }
         })
@@ -342,10 +368,16 @@ mod tests {
             "anchors are expanded: one bushing changes"
         );
         let bad: Vec<Variation> = vec!["mounts.mount_9.mass=1".parse().unwrap()];
-        assert!(apply(&base, &bad, &[1.0]).unwrap_err().contains("mount_9"));
+        assert!(matches!(
+            apply(&base, &bad, &[1.0]),
+            Err(SweepError::Path { reason: PathError::NoElement(e), .. }) if e == "mount_9"
+        ));
         let invalid: Vec<Variation> = vec!["mounts.mount_1.mass=-1".parse().unwrap()];
-        assert!(apply(&base, &invalid, &[-1.0])
-            .unwrap_err()
-            .contains("positive"));
+        let e = apply(&base, &invalid, &[-1.0]).unwrap_err();
+        assert!(
+            matches!(&e, SweepError::Config(c) if c.fields() == ["mounts[0].mass"]),
+            "{e}"
+        );
+        assert!(e.to_string().contains("positive"), "{e}");
     }
 }

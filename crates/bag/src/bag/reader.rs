@@ -256,7 +256,7 @@ pub(crate) fn read_metadata_yaml(path: &Path) -> Result<BagInfo, BagError> {
         mountsim_model::config::read_text_file(path, super::metadata::SIZE_LIMIT).map_err(|e| {
             BagError::Metadata {
                 path: path.to_path_buf(),
-                message: e,
+                message: e.to_string(),
             }
         })?;
     let file: MetadataFile =

@@ -21,10 +21,10 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+pub use crate::file::read_text_file;
 pub use builtin::{builtin, builtin_names, DEFAULT_MODEL};
-pub use validate::check_rate_hz;
 pub use validate::FieldError;
-pub use yaml::read_text_file;
+pub use validate::{check_rate_hz, RateError};
 
 /// A complete model of a drive unit on massive mounts plus the run's default excitation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -803,7 +803,7 @@ pub enum ConfigError {
     Io {
         origin: String,
         #[source]
-        source: std::io::Error,
+        source: crate::file::FileError,
     },
     #[error("{origin}: field `{field}`: {message}")]
     Parse {
@@ -862,9 +862,9 @@ impl Config {
     /// Reads, parses and validates a YAML file.
     pub fn load(path: &Path) -> Result<Config, ConfigError> {
         let origin = path.display().to_string();
-        let text = read_text_file(path, yaml::MAX_BYTES).map_err(|message| ConfigError::Io {
+        let text = read_text_file(path, yaml::MAX_BYTES).map_err(|source| ConfigError::Io {
             origin: origin.clone(),
-            source: std::io::Error::other(message),
+            source,
         })?;
         let folder = path.parent().filter(|p| !p.as_os_str().is_empty());
         Config::parse(&text, &origin, folder.unwrap_or(Path::new(".")))
@@ -886,7 +886,8 @@ impl Config {
                         "no such file, and not a built-in model (built-in: {})",
                         builtin_names().join(", ")
                     ),
-                ),
+                )
+                .into(),
             }),
         }
     }

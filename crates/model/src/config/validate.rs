@@ -467,8 +467,15 @@ fn read_stiffness_csv(path: &std::path::Path) -> Result<Vec<[f64; 3]>, String> {
     Ok(rows)
 }
 
+/// A tick rate the product cannot keep (see [`check_rate_hz`]), Hz.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error(
+    "must be between 1 Hz and 1 MHz with a whole-nanosecond period (4000 Hz → 250000 ns), got {0}"
+)]
+pub struct RateError(pub f64);
+
 /// A tick rate the product can keep: 1 Hz to 1 MHz with a whole-nanosecond period.
-pub fn check_rate_hz(rate_hz: f64) -> Result<(), String> {
+pub fn check_rate_hz(rate_hz: f64) -> Result<(), RateError> {
     let period = 1e9 / rate_hz;
     // 1 MHz is 250 times the product's rate; beyond it every tick's setup (e.g. 20 s of a
     // noise filter's impulse response) becomes billions of steps.
@@ -478,9 +485,7 @@ pub fn check_rate_hz(rate_hz: f64) -> Result<(), String> {
     {
         Ok(())
     } else {
-        Err(format!(
-            "must be between 1 Hz and 1 MHz with a whole-nanosecond period (4000 Hz → 250000 ns), got {rate_hz}"
-        ))
+        Err(RateError(rate_hz))
     }
 }
 
@@ -573,7 +578,7 @@ pub(super) fn validate(config: &Config) -> Vec<FieldError> {
     let sim = &config.simulation;
     if check.finite("simulation.rate_hz", sim.rate_hz) {
         if let Err(why) = check_rate_hz(sim.rate_hz) {
-            check.fail("simulation.rate_hz", why);
+            check.fail("simulation.rate_hz", why.to_string());
         }
     }
     if sim.substeps == 0 || sim.substeps > 1024 {

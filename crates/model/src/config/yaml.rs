@@ -2,9 +2,6 @@
 //! metadata.yaml), bounded in size and nesting, and the one file reader that feeds it: only
 //! regular files, only up to a size limit, so a FIFO or `/dev/zero` is refused, not read forever.
 
-use std::io::Read;
-use std::path::Path;
-
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 
@@ -95,24 +92,8 @@ fn describe(error: &serde_saphyr::Error, text: &str) -> String {
 }
 
 /// Serialises `value` as YAML.
-pub fn to_string<T: Serialize>(value: &T) -> Result<String, String> {
-    serde_saphyr::to_string(value).map_err(|e| e.to_string())
-}
-
-/// Reads a text file of at most `limit` bytes; refuses anything but a regular file.
-pub fn read_text_file(path: &Path, limit: usize) -> Result<String, String> {
-    let (file, len) = crate::file::open_regular(path).map_err(|e| e.to_string())?;
-    if len > limit as u64 {
-        return Err(format!("{len} bytes, more than the {limit}-byte limit"));
-    }
-    let mut text = String::new();
-    file.take(limit as u64 + 1)
-        .read_to_string(&mut text)
-        .map_err(|e| e.to_string())?;
-    if text.len() > limit {
-        return Err(format!("more than the {limit}-byte limit"));
-    }
-    Ok(text)
+pub fn to_string<T: Serialize>(value: &T) -> Result<String, serde_saphyr::SerializeError> {
+    serde_saphyr::to_string(value)
 }
 
 #[cfg(test)]

@@ -8,7 +8,7 @@
 
 use nalgebra::{Complex, DMatrix, DVector, Vector3};
 
-use super::modal::{AmplitudeBound, ModalForm, OutputMap};
+use super::modal::{AmplitudeBound, ModalForm, ModalRefusal, OutputMap};
 use super::{Engine, EngineError, EngineKind, Sample};
 use crate::excitation::Wrench;
 use mountsim_model::config::Input;
@@ -194,7 +194,7 @@ enum StateForm {
     /// O(n) per tick: see [`ModalForm`].
     Modal(Box<Modal>),
     /// x ← A_d x + B_d u, because the modal form would not be accurate (the reason).
-    Dense(String),
+    Dense(ModalRefusal),
 }
 
 /// The modal form and what a tick reads of it.

@@ -55,17 +55,38 @@ pub struct ModalForm {
     pub condition: f64,
 }
 
+/// Why the modal form of a matrix would not be accurate (the linear engine then keeps the dense
+/// update and says why).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ModalRefusal {
+    #[error("the Schur decomposition did not converge")]
+    NoSchur,
+    #[error("{above} eigenvalues above the real axis but {below} below")]
+    Unpaired { above: usize, below: usize },
+    #[error("the eigenvectors are linearly dependent")]
+    Dependent,
+    #[error(
+        "the eigenvectors are ill-conditioned (condition number {condition:.1e}, limit {limit:.0e})",
+        limit = MAX_CONDITION
+    )]
+    IllConditioned { condition: f64 },
+    #[error(
+        "V Λ V⁻¹ differs from A_d by {error:.1e} (relative; limit {limit:.0e})",
+        limit = MAX_RECONSTRUCTION_ERROR
+    )]
+    Inexact { error: f64 },
+}
+
 impl ModalForm {
     /// The modal form of x ← `ad` x + `bd` u, or why it would not be accurate.
-    pub fn new(ad: &DMatrix<f64>, bd: &DMatrix<f64>) -> Result<ModalForm, String> {
+    pub fn new(ad: &DMatrix<f64>, bd: &DMatrix<f64>) -> Result<ModalForm, ModalRefusal> {
         let n2 = ad.nrows();
         // Positions and velocities differ in scale by ω: decompose the balanced D⁻¹ A_d D.
         let d = mountsim_model::linear::eigen::balance(ad);
         let balanced = DMatrix::from_fn(n2, n2, |i, j| ad[(i, j)] * d[j] / d[i]);
         let a = balanced.map(|v| Complex::new(v, 0.0));
         let scale = balanced.amax().max(f64::MIN_POSITIVE);
-        let schur = mountsim_model::linear::eigen::schur(a.clone())
-            .ok_or("the Schur decomposition did not converge")?;
+        let schur = mountsim_model::linear::eigen::schur(a.clone()).ok_or(ModalRefusal::NoSchur)?;
         let (q, t) = schur.unpack();
 
         // Eigenvectors of the upper-triangular T, column k for T's k-th diagonal entry.
@@ -102,10 +123,10 @@ impl ModalForm {
             }
         }
         if conjugates != pairs.len() {
-            return Err(format!(
-                "{} eigenvalues above the real axis but {conjugates} below",
-                pairs.len()
-            ));
+            return Err(ModalRefusal::Unpaired {
+                above: pairs.len(),
+                below: conjugates,
+            });
         }
         // V with exact conjugate columns, so that x = 2 Re(v z) holds to round-off.
         let (p, r) = (pairs.len(), reals.len());
@@ -124,15 +145,10 @@ impl ModalForm {
             v.set_column(2 * p + slot, &column);
             lambdas.push(Complex::new(t[(k, k)].re, 0.0));
         }
-        let w = v
-            .clone()
-            .try_inverse()
-            .ok_or("the eigenvectors are linearly dependent")?;
+        let w = v.clone().try_inverse().ok_or(ModalRefusal::Dependent)?;
         let condition = v.norm() * w.norm();
         if condition.is_nan() || condition > MAX_CONDITION {
-            return Err(format!(
-                "the eigenvectors are ill-conditioned (condition number {condition:.1e}, limit {MAX_CONDITION:.0e})"
-            ));
+            return Err(ModalRefusal::IllConditioned { condition });
         }
         // Each eigenvalue once more as the two-sided Rayleigh quotient w A v / w v, accurate to
         // second order in the eigenvectors' errors: an eigenvalue's error turns into a phase
@@ -152,9 +168,7 @@ impl ModalForm {
         let rebuilt = &v * DMatrix::from_diagonal(&DVector::from_vec(lambdas.clone())) * &w;
         let error = (rebuilt - &a).map(|z| z.norm()).max() / scale;
         if error.is_nan() || error > MAX_RECONSTRUCTION_ERROR {
-            return Err(format!(
-                "V Λ V⁻¹ differs from A_d by {error:.1e} (relative; limit {MAX_RECONSTRUCTION_ERROR:.0e})"
-            ));
+            return Err(ModalRefusal::Inexact { error });
         }
 
         // Back from the balanced coordinates: A_d = (D V) Λ (W D⁻¹).
@@ -529,7 +543,10 @@ mod tests {
         let b = dense(&[&[0.0], &[1.0]]);
         let reason = ModalForm::new(&a, &b).unwrap_err();
         assert!(
-            reason.contains("ill-conditioned") || reason.contains("dependent"),
+            matches!(
+                reason,
+                ModalRefusal::IllConditioned { .. } | ModalRefusal::Dependent
+            ),
             "{reason}"
         );
     }

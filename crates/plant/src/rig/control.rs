@@ -75,15 +75,22 @@ pub struct ClosedLoop<'c> {
     pub counts: LoopCounts,
 }
 
+/// A closed loop asked for no transport delay.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "the transport delay must be at least 1 tick: an answer to a tick's sample cannot act in that \
+     tick"
+)]
+pub struct ZeroDelay;
+
 impl<'c> ClosedLoop<'c> {
     /// `delay` ≥ 1 ticks of transport.
-    pub fn new(controller: &'c mut dyn Controller, delay: u32) -> Result<ClosedLoop<'c>, String> {
+    pub fn new(
+        controller: &'c mut dyn Controller,
+        delay: u32,
+    ) -> Result<ClosedLoop<'c>, ZeroDelay> {
         if delay == 0 {
-            return Err(
-                "the transport delay must be at least 1 tick: an answer to a tick's sample \
-                 cannot act in that tick"
-                    .into(),
-            );
+            return Err(ZeroDelay);
         }
         Ok(ClosedLoop {
             controller,
