@@ -70,28 +70,42 @@ impl RuntimeControls {
     }
 }
 
-/// Whether `value` may be set for `name`, and if not, why (the reason a parameter client shows).
-pub fn check(name: &str, value: &ParameterValue) -> Result<(), String> {
+/// Why a parameter may not take a value (the reason a parameter client shows).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ParameterRefusal {
+    #[error("`{name}` is a boolean (true or false), not {value:?}")]
+    NotABoolean { name: String, value: ParameterValue },
+    #[error(
+        "`{name}` must be a number from 0 to {max}, got {0}",
+        name = EXCITATION_SCALE,
+        max = MAX_EXCITATION_SCALE
+    )]
+    ScaleOutOfRange(f64),
+    #[error("`{name}` is a floating-point number (e.g. 0.5), not {0:?}", name = EXCITATION_SCALE)]
+    ScaleNotANumber(ParameterValue),
+    #[error(
+        "`{0}` is read-only: it is fixed when the node starts (set it on the command line or in \
+         the configuration and start the node again)"
+    )]
+    ReadOnly(String),
+}
+
+/// Whether `value` may be set for `name`, and if not, why.
+pub fn check(name: &str, value: &ParameterValue) -> Result<(), ParameterRefusal> {
     match (name, value) {
         (EXCITATION_ENABLED | LOAD_CELL_NOISE, ParameterValue::Boolean(_)) => Ok(()),
-        (EXCITATION_ENABLED | LOAD_CELL_NOISE, other) => Err(format!(
-            "`{name}` is a boolean (true or false), not {other:?}"
-        )),
+        (EXCITATION_ENABLED | LOAD_CELL_NOISE, other) => Err(ParameterRefusal::NotABoolean {
+            name: name.into(),
+            value: other.clone(),
+        }),
         (EXCITATION_SCALE, ParameterValue::Double(s))
             if s.is_finite() && (0.0..=MAX_EXCITATION_SCALE).contains(s) =>
         {
             Ok(())
         }
-        (EXCITATION_SCALE, ParameterValue::Double(s)) => Err(format!(
-            "`{EXCITATION_SCALE}` must be a number from 0 to {MAX_EXCITATION_SCALE}, got {s}"
-        )),
-        (EXCITATION_SCALE, other) => Err(format!(
-            "`{EXCITATION_SCALE}` is a floating-point number (e.g. 0.5), not {other:?}"
-        )),
-        _ => Err(format!(
-            "`{name}` is read-only: it is fixed when the node starts (set it on the command line \
-             or in the configuration and start the node again)"
-        )),
+        (EXCITATION_SCALE, ParameterValue::Double(s)) => Err(ParameterRefusal::ScaleOutOfRange(*s)),
+        (EXCITATION_SCALE, other) => Err(ParameterRefusal::ScaleNotANumber(other.clone())),
+        _ => Err(ParameterRefusal::ReadOnly(name.into())),
     }
 }
 
@@ -177,7 +191,7 @@ pub fn declare(
         .parameter_validator(Box::new(move |name, value| {
             match fixed.iter().find(|(n, _)| *n == name) {
                 Some((_, initial)) if initial == value => Ok(()),
-                _ => check(name, value),
+                _ => check(name, value).map_err(|why| why.to_string()),
             }
         }))
         .parameter_set_action(Box::new(move |name, value| {
@@ -195,14 +209,16 @@ mod tests {
         assert!(check(EXCITATION_SCALE, &ParameterValue::Double(0.5)).is_ok());
         for bad in [-0.1, 100.5, f64::NAN, f64::INFINITY] {
             let why = check(EXCITATION_SCALE, &ParameterValue::Double(bad)).unwrap_err();
-            assert!(why.contains("from 0 to 100"), "{why}");
+            assert!(matches!(why, ParameterRefusal::ScaleOutOfRange(_)), "{why}");
+            assert!(why.to_string().contains("from 0 to 100"), "{why}");
         }
         let why = check(EXCITATION_SCALE, &ParameterValue::Integer(2)).unwrap_err();
-        assert!(why.contains("floating-point"), "{why}");
+        assert!(why.to_string().contains("floating-point"), "{why}");
         assert!(check(LOAD_CELL_NOISE, &ParameterValue::Boolean(false)).is_ok());
         assert!(check(LOAD_CELL_NOISE, &ParameterValue::Double(0.0)).is_err());
         let why = check("rate_hz", &ParameterValue::Double(8000.0)).unwrap_err();
-        assert!(why.contains("read-only"), "{why}");
+        assert_eq!(why, ParameterRefusal::ReadOnly("rate_hz".into()));
+        assert!(why.to_string().contains("read-only"), "{why}");
     }
 
     #[test]

@@ -401,10 +401,10 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     report.loop_latency_p50_ticks = loop_latency.percentile(0.5);
     report.loop_latency_p99_ticks = loop_latency.percentile(0.99);
     report.loop_latency_max_ticks = loop_latency.max();
-    report.recording_error = recording_error;
+    report.recording_error = recording_error.map(|e| e.to_string());
     match recorded {
         Some(Ok(n)) => report.recorded = Some(n),
-        Some(Err(e)) => report.recording_error = Some(e),
+        Some(Err(e)) => report.recording_error = Some(e.to_string()),
         None => {}
     }
     Ok(report)

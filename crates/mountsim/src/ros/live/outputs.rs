@@ -12,6 +12,7 @@ use ros2_client::{Node, Publisher, QosProfile};
 
 use super::{Counters, LiveOptions};
 use crate::bag::recorder::RecorderThread;
+use crate::bag::BagError;
 use crate::config::Config;
 use crate::engine::Sample;
 use crate::excitation::Wrench;
@@ -232,8 +233,8 @@ pub(super) struct PublisherContext {
 /// DataWriter takes its RTPS writer with it: nothing more is repaired or acknowledged, and a
 /// reader still owed the last samples never gets them).
 pub(super) struct PublisherEnd {
-    pub recording_error: Option<String>,
-    pub recorded: Option<Result<u64, String>>,
+    pub recording_error: Option<BagError>,
+    pub recorded: Option<Result<u64, BagError>>,
     pub outputs: Outputs,
 }
 
@@ -278,7 +279,7 @@ pub(super) fn publish_samples(
         if let Some(r) = cx.recorder.as_mut() {
             if let Err(e) = r.record(stamp, &sample) {
                 eprintln!("error: recording stopped: {e}; the simulation keeps publishing");
-                recording_error = Some(e.to_string());
+                recording_error = Some(e);
                 cx.recorder = None;
             }
         }
@@ -382,7 +383,6 @@ pub(super) fn publish_samples(
     let recorded = cx.recorder.map(|r| {
         r.finish_with(crate::bag::recorder::motion_record(&motion))
             .map(|info| info.message_count)
-            .map_err(|e| e.to_string())
     });
     PublisherEnd {
         recording_error,
