@@ -3,14 +3,13 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use serde_json::json;
 
 use mountsim::config::Config;
 use mountsim::design::CylindricalMount;
-use mountsim::linear::{frequency_grid, DampedMode, Frf, LinearModel};
+use mountsim::linear::{frequency_grid, Frf, LinearModel};
 use mountsim::report::plot::{Curve, Figure};
+use mountsim::report::response::{FrfReport, ModesReport, Response};
 use mountsim::report::write_frf_csv;
-use mountsim::spectrum::{antiresonances, bands_below, peaks, DEFAULT_PROMINENCE_DB};
 
 use super::{DesignArgs, FrfArgs};
 
@@ -62,7 +61,8 @@ pub fn check(config: &Config) -> anyhow::Result<()> {
     }
     print_fits(config);
     println!();
-    print_modes(&linear, rubber_modes(config, &linear)?.as_deref())
+    print_modes(&ModesReport::of(config)?);
+    Ok(())
 }
 
 /// `mountsim bushing`: one bushing's targets against their fits, per DOF, 10 points per decade
@@ -233,16 +233,8 @@ fn print_fits(config: &Config) {
 
 /// The damped modes of a configuration with fitted rubber, `None` for a viscous one (whose
 /// undamped modes are what its users compare with the paper).
-fn rubber_modes(config: &Config, linear: &LinearModel) -> anyhow::Result<Option<Vec<DampedMode>>> {
-    Ok(if config.has_rubber() {
-        Some(linear.damped_modes()?)
-    } else {
-        None
-    })
-}
-
-fn print_modes(linear: &LinearModel, damped: Option<&[DampedMode]>) -> anyhow::Result<()> {
-    let modes = linear.modes()?;
+fn print_modes(report: &ModesReport) {
+    let damped = report.damped_modes.as_deref();
     let damped_header = if damped.is_some() {
         format!(" {:>14} {:>8}", "damped (Hz)", "ζ (%)")
     } else {
@@ -252,7 +244,7 @@ fn print_modes(linear: &LinearModel, damped: Option<&[DampedMode]>) -> anyhow::R
         "{:>4} {:>12}  {:<16} {:>8}{damped_header}",
         "mode", "freq (Hz)", "moves most", "share"
     );
-    for (i, mode) in modes.iter().enumerate() {
+    for (i, mode) in report.modes.iter().enumerate() {
         let damped = match damped.and_then(|d| d.get(i)) {
             Some(d) => format!(" {:>14.3} {:>8.3}", d.frequency_hz, 100.0 * d.damping_ratio),
             None => String::new(),
@@ -271,32 +263,17 @@ fn print_modes(linear: &LinearModel, damped: Option<&[DampedMode]>) -> anyhow::R
              its modes in ascending order beside the undamped ones at `stiffness`"
         );
     }
-    Ok(())
 }
 
 pub fn modes(config: &Config, as_json: bool) -> anyhow::Result<()> {
-    let linear = LinearModel::new(config);
-    let damped = rubber_modes(config, &linear)?;
+    let report = ModesReport::of(config)?;
     if as_json {
-        let modes = linear.modes()?;
-        let mut out = json!({ "model": config.name, "modes": modes });
-        if let Some(damped) = &damped {
-            out["damped_modes"] = json!(damped);
-        }
-        println!("{}", serde_json::to_string_pretty(&out)?);
-        Ok(())
+        println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         println!("model {}", config.name);
-        print_modes(&linear, damped.as_deref())
+        print_modes(&report);
     }
-}
-
-fn extrema_json(frf: &Frf) -> serde_json::Value {
-    let magnitude = frf.magnitude();
-    json!({
-        "peaks": peaks(&frf.frequencies_hz, &magnitude, DEFAULT_PROMINENCE_DB),
-        "antiresonances": antiresonances(&frf.frequencies_hz, &magnitude, DEFAULT_PROMINENCE_DB),
-    })
+    Ok(())
 }
 
 pub fn frf(args: &FrfArgs) -> anyhow::Result<()> {
@@ -343,9 +320,14 @@ pub fn frf(args: &FrfArgs) -> anyhow::Result<()> {
         }
         None => None,
     };
-    let bands = other
-        .as_ref()
-        .map(|(_, o)| bands_below(&grid, &o.magnitude(), &frf.magnitude()));
+    let report = FrfReport::new(
+        &config.name,
+        &args.input,
+        &args.output,
+        args.damping.into(),
+        &frf,
+        other.as_ref().map(|(c, r)| (c.name.as_str(), r)),
+    );
 
     if let Some(path) = &args.csv {
         write_frf_csv(path, &frf).with_context(|| format!("writing {}", path.display()))?;
@@ -390,29 +372,7 @@ pub fn frf(args: &FrfArgs) -> anyhow::Result<()> {
     }
 
     if args.json {
-        let mut out = json!({
-            "model": config.name,
-            "input": args.input.to_string(),
-            "output": args.output.to_string(),
-            "damping": format!("{:?}", args.damping).to_lowercase(),
-            "unit": frf.unit,
-            "frequencies_hz": grid,
-            "magnitude": frf.magnitude(),
-            "phase_deg": frf.phase_deg(),
-        });
-        let extrema = extrema_json(&frf);
-        out["peaks"] = extrema["peaks"].clone();
-        out["antiresonances"] = extrema["antiresonances"].clone();
-        if let (Some((other, response)), Some(bands)) = (&other, &bands) {
-            out["compare"] = json!({
-                "model": other.name,
-                "magnitude": response.magnitude(),
-                "peaks": extrema_json(response)["peaks"],
-                "antiresonances": extrema_json(response)["antiresonances"],
-                "bands_below": bands,
-            });
-        }
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(());
     }
 
@@ -427,19 +387,16 @@ pub fn frf(args: &FrfArgs) -> anyhow::Result<()> {
         args.damping,
         frf.unit
     );
-    print_extrema(&config.name, &frf);
-    if let (Some((other, response)), Some(bands)) = (&other, &bands) {
-        print_extrema(&other.name, response);
-        if bands.is_empty() {
-            println!(
-                "{} is nowhere below {} in this range",
-                other.name, config.name
-            );
+    print_extrema(&report.response, &report.unit);
+    if let Some(compare) = &report.compare {
+        let other = &compare.response.model;
+        print_extrema(&compare.response, &report.unit);
+        if compare.bands_below.is_empty() {
+            println!("{other} is nowhere below {} in this range", config.name);
         }
-        for band in bands {
+        for band in &compare.bands_below {
             println!(
-                "{} below {} from {:.1} to {:.1} Hz ({:.1} Hz wide)",
-                other.name,
+                "{other} below {} from {:.1} to {:.1} Hz ({:.1} Hz wide)",
                 config.name,
                 band.from_hz,
                 band.to_hz,
@@ -450,18 +407,18 @@ pub fn frf(args: &FrfArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn print_extrema(name: &str, frf: &Frf) {
-    let magnitude = frf.magnitude();
-    for p in peaks(&frf.frequencies_hz, &magnitude, DEFAULT_PROMINENCE_DB) {
+fn print_extrema(response: &Response, unit: &str) {
+    let name = &response.model;
+    for p in &response.peaks {
         println!(
-            "  {name} peak            {:>9.2} Hz  {:>12.5e} {}",
-            p.frequency_hz, p.magnitude, frf.unit
+            "  {name} peak            {:>9.2} Hz  {:>12.5e} {unit}",
+            p.frequency_hz, p.magnitude
         );
     }
-    for a in antiresonances(&frf.frequencies_hz, &magnitude, DEFAULT_PROMINENCE_DB) {
+    for a in &response.antiresonances {
         println!(
-            "  {name} anti-resonance  {:>9.2} Hz  {:>12.5e} {}",
-            a.frequency_hz, a.magnitude, frf.unit
+            "  {name} anti-resonance  {:>9.2} Hz  {:>12.5e} {unit}",
+            a.frequency_hz, a.magnitude
         );
     }
 }

@@ -2,6 +2,7 @@
 
 pub mod paper;
 pub mod plot;
+pub mod response;
 
 use std::io::Write;
 use std::path::Path;

@@ -5,12 +5,12 @@
 pub mod from_bag;
 pub mod welch;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 pub use mountsim_model::signal::to_db;
 
 /// A local extremum of a magnitude curve.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Extremum {
     pub frequency_hz: f64,
     pub magnitude: f64,
@@ -69,7 +69,7 @@ pub fn antiresonances(frequencies: &[f64], magnitude: &[f64], prominence_db: f64
 }
 
 /// A frequency band, Hz.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Band {
     pub from_hz: f64,
     pub to_hz: f64,

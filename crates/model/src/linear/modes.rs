@@ -2,12 +2,12 @@
 //! factorisation of M (A = L⁻¹ K L⁻ᵀ, φ = L⁻ᵀ y).
 
 use nalgebra::{DMatrix, DVector, SymmetricEigen};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::{LinearError, LinearModel};
 
 /// One undamped natural mode.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Mode {
     /// Hz.
     pub frequency_hz: f64,
@@ -16,13 +16,18 @@ pub struct Mode {
     /// That coordinate's share of the kinetic energy, 0–1.
     pub participation: f64,
     /// Mass-normalised shape (φᵀ M φ = 1), in [`LinearModel::coordinates`] order.
-    #[serde(skip)]
+    #[serde(skip, default = "no_shape")]
     pub shape: DVector<f64>,
+}
+
+/// What a mode read back from a report has: no shape (reports leave it out).
+fn no_shape() -> DVector<f64> {
+    DVector::zeros(0)
 }
 
 /// One damped mode of the system the time engines step: an oscillatory eigenvalue s of
 /// [`LinearModel::state_space`]'s A (one of each conjugate pair).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct DampedMode {
     /// |s| / 2π, Hz.
     pub frequency_hz: f64,

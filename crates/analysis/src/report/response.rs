@@ -1,0 +1,197 @@
+//! The exact model's answers as reports: what `modes` and `frf` print, computed here once and
+//! rendered by the binary as text or JSON.
+
+use serde::{Deserialize, Serialize};
+
+use crate::spectrum::{antiresonances, bands_below, peaks, Band, Extremum, DEFAULT_PROMINENCE_DB};
+use mountsim_model::config::{Config, Input};
+use mountsim_model::linear::{DampedMode, Damping, Frf, LinearError, LinearModel, Mode};
+use mountsim_model::sensor::Sensor;
+
+/// A configuration's natural modes (`mountsim modes`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ModesReport {
+    pub model: String,
+    /// Undamped, ascending.
+    pub modes: Vec<Mode>,
+    /// With rubber: the damped modes of what the engines step (frequency and ζ), ascending.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub damped_modes: Option<Vec<DampedMode>>,
+}
+
+impl ModesReport {
+    pub fn of(config: &Config) -> Result<ModesReport, LinearError> {
+        let linear = LinearModel::new(config);
+        Ok(ModesReport {
+            model: config.name.clone(),
+            modes: linear.modes()?,
+            damped_modes: match config.has_rubber() {
+                true => Some(linear.damped_modes()?),
+                false => None,
+            },
+        })
+    }
+}
+
+/// One model's response on the report's grid, and where it peaks and dips (by
+/// [`DEFAULT_PROMINENCE_DB`]).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Response {
+    pub model: String,
+    /// |H|, output unit per input unit.
+    pub magnitude: Vec<f64>,
+    pub phase_deg: Vec<f64>,
+    pub peaks: Vec<Extremum>,
+    pub antiresonances: Vec<Extremum>,
+}
+
+impl Response {
+    pub fn new(model: &str, frf: &Frf) -> Response {
+        let magnitude = frf.magnitude();
+        let f = &frf.frequencies_hz;
+        Response {
+            model: model.to_string(),
+            peaks: peaks(f, &magnitude, DEFAULT_PROMINENCE_DB),
+            antiresonances: antiresonances(f, &magnitude, DEFAULT_PROMINENCE_DB),
+            phase_deg: frf.phase_deg(),
+            magnitude,
+        }
+    }
+}
+
+/// A second model against the first: its response and the bands where it is below.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Comparison {
+    #[serde(flatten)]
+    pub response: Response,
+    pub bands_below: Vec<Band>,
+}
+
+/// A frequency response of the exact model (`mountsim frf`), optionally against another model.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FrfReport {
+    pub input: String,
+    pub output: String,
+    pub damping: String,
+    /// Output unit per input unit, e.g. `N/N·m`.
+    pub unit: String,
+    pub frequencies_hz: Vec<f64>,
+    #[serde(flatten)]
+    pub response: Response,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub compare: Option<Comparison>,
+}
+
+impl FrfReport {
+    /// `frf` of the model named `model`; `compare`, another model's response on the same grid.
+    pub fn new(
+        model: &str,
+        input: &Input,
+        output: &Sensor,
+        damping: Damping,
+        frf: &Frf,
+        compare: Option<(&str, &Frf)>,
+    ) -> FrfReport {
+        let response = Response::new(model, frf);
+        let compare = compare.map(|(name, other)| {
+            let other = Response::new(name, other);
+            Comparison {
+                bands_below: bands_below(
+                    &frf.frequencies_hz,
+                    &other.magnitude,
+                    &response.magnitude,
+                ),
+                response: other,
+            }
+        });
+        FrfReport {
+            input: input.to_string(),
+            output: output.to_string(),
+            damping: format!("{damping:?}").to_lowercase(),
+            unit: frf.unit.clone(),
+            frequencies_hz: frf.frequencies_hz.clone(),
+            response,
+            compare,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mountsim_model::linear::frequency_grid;
+
+    /// The paper's A0 against A1 as a report, through JSON and back: A1 isolates better from
+    /// 559.8 to 812.5 Hz (the exact model's figures; the paper's are 561–812 Hz).
+    #[test]
+    fn a0_against_a1_reads_back_with_its_band() {
+        let grid = frequency_grid(300.0, 1000.0, 0.1).unwrap();
+        let input: Input = "force.z".parse().unwrap();
+        let output: Sensor = "total.force.z".parse().unwrap();
+        let frf = |name: &str| {
+            let config = LinearModel::resolve_config(name).unwrap();
+            LinearModel::new(&config)
+                .frf(&input, &output, &grid, Damping::Structural)
+                .unwrap()
+        };
+        let (a0, a1) = (frf("a0"), frf("a1"));
+        let report = FrfReport::new(
+            "a0",
+            &input,
+            &output,
+            Damping::Structural,
+            &a0,
+            Some(("a1", &a1)),
+        );
+        let text = serde_json::to_string(&report).unwrap();
+        let back: FrfReport = serde_json::from_str(&text).unwrap();
+        let compare = back.compare.expect("the comparison reads back");
+        assert_eq!(compare.response.model, "a1");
+        let band = compare
+            .bands_below
+            .iter()
+            .max_by(|a, b| a.width_hz().total_cmp(&b.width_hz()))
+            .unwrap();
+        assert!(
+            (band.from_hz - 559.8).abs() < 0.15 && (band.to_hz - 812.5).abs() < 0.15,
+            "{band:?}"
+        );
+        // Each mount mode shows as a peak of the transmitted force within 0.5 % (the loss factor
+        // moves |F_T|'s maximum off the undamped frequency): A0's at 652.3 Hz, A1's split to
+        // 533.1 and 922.8 Hz.
+        let near = |peaks: &[Extremum], mode: f64| {
+            peaks
+                .iter()
+                .any(|p| (p.frequency_hz - mode).abs() < 0.005 * mode)
+        };
+        assert!(
+            near(&back.response.peaks, 652.34),
+            "{:?}",
+            back.response.peaks
+        );
+        for mode in [533.05, 922.79] {
+            assert!(
+                near(&compare.response.peaks, mode),
+                "{mode}: {:?}",
+                compare.response.peaks
+            );
+        }
+        assert_eq!(back.damping, "structural");
+        assert_eq!(back.response.magnitude.len(), grid.len());
+    }
+
+    #[test]
+    fn modes_read_back_without_their_shapes() {
+        let config = LinearModel::resolve_config("a0").unwrap();
+        let report = ModesReport::of(&config).unwrap();
+        let back: ModesReport =
+            serde_json::from_str(&serde_json::to_string(&report).unwrap()).unwrap();
+        assert_eq!(back.modes.len(), report.modes.len());
+        assert!(
+            (back.modes[0].frequency_hz - 29.744).abs() < 1e-3,
+            "{:?}",
+            back.modes[0]
+        );
+        assert!(back.damped_modes.is_none(), "a0 has no rubber");
+    }
+}
