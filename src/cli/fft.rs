@@ -4,19 +4,16 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::Context;
-use serde_json::json;
 
 use mountsim::bag::Bag;
 use mountsim::config::Component;
 use mountsim::msg::topic::{EXCITATION_APPLIED, MOUNT_FORCE, TOTAL_FORCE};
 use mountsim::report::plot::{Curve, Figure};
+use mountsim::report::response::FftReport;
 use mountsim::sensor::{Location, Sensor};
-use mountsim::spectrum::from_bag::{exact_response, welch_from_bag, Signal};
+use mountsim::spectrum::from_bag::{exact_response, welch_from_bag, BandError, Signal};
+use mountsim::spectrum::to_db;
 use mountsim::spectrum::welch::MAX_NPERSEG;
-use mountsim::spectrum::{antiresonances, peaks, to_db};
-
-/// Peaks in measured spectra must stand out by this much: estimates ripple where models do not.
-const MEASURED_PROMINENCE_DB: f64 = 3.0;
 
 #[derive(Debug, clap::Args)]
 #[command(allow_negative_numbers = true)]
@@ -93,48 +90,37 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
         eprintln!("warning: {warning}");
     }
     let s = &result.spectra;
-    let nyquist = 0.5 * result.rate_hz;
-    let (f0, f1) = match &args.band {
-        Some(b) => (b[0], b[1]),
-        None => (1.0, nyquist),
+    let band = args.band.as_ref().map(|b| [b[0], b[1]]);
+    let lines = result.in_band(band, args.input.is_some()).map_err(|e| {
+        let hint = match e {
+            BandError::Empty { .. } => ": widen the band or raise --nperseg",
+            _ => "",
+        };
+        match band {
+            Some([f0, f1]) => anyhow::anyhow!("--band {f0} {f1}: {e}{hint}"),
+            None => anyhow::anyhow!("the spectrum: {e}{hint}"),
+        }
+    })?;
+    let [f0, f1] = lines.band;
+    let in_band = &lines.lines;
+    let (freqs, magnitude) = (&lines.frequencies_hz, &lines.magnitude);
+    let sensor = Sensor {
+        location: if total {
+            Location::Total
+        } else {
+            Location::Mount(args.mount.clone())
+        },
+        component: args.output,
     };
-    anyhow::ensure!(
-        f0.is_finite() && f1.is_finite() && 0.0 <= f0 && f0 < f1,
-        "--band {f0} {f1}: need 0 ≤ F0 < F1"
+    let report = FftReport::new(
+        &args.bag.display().to_string(),
+        &sensor,
+        args.input,
+        args.nperseg,
+        &result,
+        &lines,
     );
-    anyhow::ensure!(
-        f1 <= nyquist,
-        "--band {f0} {f1}: beyond the bag's Nyquist frequency, {nyquist} Hz (sampled at {} Hz)",
-        result.rate_hz
-    );
-    let in_band: Vec<usize> = (0..s.frequencies_hz.len())
-        .filter(|&k| s.frequencies_hz[k] >= f0 && s.frequencies_hz[k] <= f1)
-        .collect();
-    anyhow::ensure!(
-        !in_band.is_empty(),
-        "--band {f0} {f1}: holds no frequency of the spectrum (its lines are {} Hz apart: widen the \
-         band or raise --nperseg)",
-        result.rate_hz / args.nperseg as f64
-    );
-    let freqs: Vec<f64> = in_band.iter().map(|&k| s.frequencies_hz[k]).collect();
-    let (magnitude, unit): (Vec<f64>, String) = match args.input {
-        Some(input) => (
-            in_band.iter().map(|&k| s.h1[k].norm()).collect(),
-            format!("{}/{}", args.output.unit(), input.unit()),
-        ),
-        None => (
-            in_band.iter().map(|&k| s.output_psd[k].sqrt()).collect(),
-            format!("{}/√Hz", args.output.unit()),
-        ),
-    };
-    let found_peaks = peaks(&freqs, &magnitude, MEASURED_PROMINENCE_DB);
-    let found_anti = antiresonances(&freqs, &magnitude, MEASURED_PROMINENCE_DB);
-    let coherence_min = args.input.map(|_| {
-        in_band
-            .iter()
-            .map(|&k| s.coherence[k])
-            .fold(f64::INFINITY, f64::min)
-    });
+    let unit = &report.unit;
 
     if let Some(path) = &args.csv {
         let mut out = std::io::BufWriter::new(
@@ -142,7 +128,7 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
         );
         if args.input.is_some() {
             writeln!(out, "frequency_hz,magnitude,phase_deg,coherence")?;
-            for &k in &in_band {
+            for &k in in_band {
                 let h = s.h1[k];
                 writeln!(
                     out,
@@ -155,21 +141,13 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
             }
         } else {
             writeln!(out, "frequency_hz,psd")?;
-            for &k in &in_band {
+            for &k in in_band {
                 writeln!(out, "{},{:e}", s.frequencies_hz[k], s.output_psd[k])?;
             }
         }
         out.flush()?;
     }
 
-    let sensor = Sensor {
-        location: if total {
-            Location::Total
-        } else {
-            Location::Mount(args.mount.clone())
-        },
-        component: args.output,
-    };
     if let Some(path) = &args.plot {
         let mut curves = vec![Curve::new(
             format!(
@@ -232,23 +210,7 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
     }
 
     if args.json {
-        let out = json!({
-            "bag": args.bag.display().to_string(),
-            "output": sensor.to_string(),
-            "input": args.input.map(|c| c.to_string()),
-            "unit": unit,
-            "sample_rate_hz": result.rate_hz,
-            "samples": result.samples,
-            "segments": s.segments,
-            "nperseg": args.nperseg,
-            "irregular_steps": result.irregular_steps,
-            "band": [f0, f1],
-            "peaks": found_peaks,
-            "antiresonances": found_anti,
-            "coherence_min_in_band": coherence_min,
-            "warnings": result.warnings,
-        });
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        println!("{}", serde_json::to_string_pretty(&report)?);
         return Ok(());
     }
     println!(
@@ -264,19 +226,19 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
             String::new()
         }
     );
-    for p in &found_peaks {
+    for p in &report.peaks {
         println!(
             "  peak            {:>9.2} Hz  {:>12.5e} {unit}",
             p.frequency_hz, p.magnitude
         );
     }
-    for a in &found_anti {
+    for a in &report.antiresonances {
         println!(
             "  anti-resonance  {:>9.2} Hz  {:>12.5e} {unit}",
             a.frequency_hz, a.magnitude
         );
     }
-    if let Some(c) = coherence_min {
+    if let Some(c) = report.coherence_min_in_band {
         println!("  coherence ≥ {c:.4} over {f0}–{f1} Hz");
     }
     if let Some(rss) = mountsim::run::peak_rss_mib() {

@@ -3,8 +3,12 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::spectrum::{antiresonances, bands_below, peaks, Band, Extremum, DEFAULT_PROMINENCE_DB};
-use mountsim_model::config::{Config, Input};
+use crate::spectrum::from_bag::{BagSpectra, InBand};
+use crate::spectrum::{
+    antiresonances, bands_below, peaks, Band, Extremum, DEFAULT_PROMINENCE_DB,
+    MEASURED_PROMINENCE_DB,
+};
+use mountsim_model::config::{Component, Config, Input};
 use mountsim_model::linear::{DampedMode, Damping, Frf, LinearError, LinearModel, Mode};
 use mountsim_model::sensor::Sensor;
 
@@ -112,6 +116,70 @@ impl FrfReport {
             frequencies_hz: frf.frequencies_hz.clone(),
             response,
             compare,
+        }
+    }
+}
+
+/// What a recorded run's spectrum shows in a band (`mountsim fft`): the peaks and dips of H1
+/// (or of the output's spectrum alone), by [`MEASURED_PROMINENCE_DB`], and the lowest coherence.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FftReport {
+    pub bag: String,
+    pub output: String,
+    pub input: Option<String>,
+    /// Of the magnitudes: output per input unit, or output per √Hz.
+    pub unit: String,
+    pub sample_rate_hz: f64,
+    pub samples: u64,
+    pub segments: usize,
+    pub nperseg: usize,
+    pub irregular_steps: u64,
+    /// `[from, to]`, Hz.
+    pub band: [f64; 2],
+    pub peaks: Vec<Extremum>,
+    pub antiresonances: Vec<Extremum>,
+    /// With an input: the lowest coherence over the band.
+    pub coherence_min_in_band: Option<f64>,
+    pub warnings: Vec<String>,
+}
+
+impl FftReport {
+    /// `spectra` of the bag named `bag`, read over `lines` ([`BagSpectra::in_band`]); `input`,
+    /// the excitation component H1 was taken from, if any.
+    pub fn new(
+        bag: &str,
+        output: &Sensor,
+        input: Option<Component>,
+        nperseg: usize,
+        spectra: &BagSpectra,
+        lines: &InBand,
+    ) -> FftReport {
+        let (f, m) = (&lines.frequencies_hz, &lines.magnitude);
+        let unit = match input {
+            Some(input) => format!("{}/{}", output.component.unit(), input.unit()),
+            None => format!("{}/√Hz", output.component.unit()),
+        };
+        FftReport {
+            bag: bag.to_string(),
+            output: output.to_string(),
+            input: input.map(|c| c.to_string()),
+            unit,
+            sample_rate_hz: spectra.rate_hz,
+            samples: spectra.samples,
+            segments: spectra.spectra.segments,
+            nperseg,
+            irregular_steps: spectra.irregular_steps,
+            band: lines.band,
+            peaks: peaks(f, m, MEASURED_PROMINENCE_DB),
+            antiresonances: antiresonances(f, m, MEASURED_PROMINENCE_DB),
+            coherence_min_in_band: input.map(|_| {
+                lines
+                    .lines
+                    .iter()
+                    .map(|&k| spectra.spectra.coherence[k])
+                    .fold(f64::INFINITY, f64::min)
+            }),
+            warnings: spectra.warnings.clone(),
         }
     }
 }

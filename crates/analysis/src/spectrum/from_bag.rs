@@ -42,6 +42,72 @@ pub struct BagSpectra {
     pub warnings: Vec<String>,
 }
 
+/// Why a band cannot be read from a bag's spectrum.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum BandError {
+    #[error("need 0 ≤ F0 < F1")]
+    Order,
+    #[error("beyond the bag's Nyquist frequency, {nyquist_hz} Hz (sampled at {rate_hz} Hz)")]
+    BeyondNyquist { nyquist_hz: f64, rate_hz: f64 },
+    /// Widen the band, or take longer segments for finer lines.
+    #[error("holds no frequency of the spectrum (its lines are {spacing_hz} Hz apart)")]
+    Empty { spacing_hz: f64 },
+}
+
+/// The lines of a bag's spectrum inside a band.
+#[derive(Debug, Clone)]
+pub struct InBand {
+    /// `[from, to]`, Hz.
+    pub band: [f64; 2],
+    /// The lines' indices in the [`Spectra`].
+    pub lines: Vec<usize>,
+    pub frequencies_hz: Vec<f64>,
+    /// |H1| with an input; else the output's amplitude spectral density √PSD.
+    pub magnitude: Vec<f64>,
+}
+
+impl BagSpectra {
+    /// The lines within `band` (by default 1 Hz to Nyquist); `with_input` reads |H1|, else the
+    /// output's √PSD.
+    pub fn in_band(&self, band: Option<[f64; 2]>, with_input: bool) -> Result<InBand, BandError> {
+        let s = &self.spectra;
+        let nyquist_hz = 0.5 * self.rate_hz;
+        let [f0, f1] = band.unwrap_or([1.0, nyquist_hz]);
+        if !(f0.is_finite() && f1.is_finite() && 0.0 <= f0 && f0 < f1) {
+            return Err(BandError::Order);
+        }
+        if f1 > nyquist_hz {
+            return Err(BandError::BeyondNyquist {
+                nyquist_hz,
+                rate_hz: self.rate_hz,
+            });
+        }
+        let lines: Vec<usize> = (0..s.frequencies_hz.len())
+            .filter(|&k| s.frequencies_hz[k] >= f0 && s.frequencies_hz[k] <= f1)
+            .collect();
+        if lines.is_empty() {
+            let spacing_hz = match s.frequencies_hz[..] {
+                [a, b, ..] => b - a,
+                _ => self.rate_hz,
+            };
+            return Err(BandError::Empty { spacing_hz });
+        }
+        let magnitude = lines
+            .iter()
+            .map(|&k| match with_input {
+                true => s.h1[k].norm(),
+                false => s.output_psd[k].sqrt(),
+            })
+            .collect();
+        Ok(InBand {
+            band: [f0, f1],
+            frequencies_hz: lines.iter().map(|&k| s.frequencies_hz[k]).collect(),
+            lines,
+            magnitude,
+        })
+    }
+}
+
 /// Why a bag could not be analysed.
 #[derive(Debug, thiserror::Error)]
 pub enum FftError {
@@ -325,4 +391,68 @@ pub fn exact_response(
         .map(|(h, f)| h.norm() * gain(*f))
         .collect();
     Ok((magnitude, cell.is_some()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Complex;
+
+    /// Lines every 10 Hz to Nyquist (100 Hz at 200 Hz), |H1| = the frequency, PSD = 4.
+    fn spectra() -> BagSpectra {
+        let frequencies_hz: Vec<f64> = (0..=10).map(|k| 10.0 * k as f64).collect();
+        BagSpectra {
+            spectra: Spectra {
+                h1: frequencies_hz
+                    .iter()
+                    .map(|&f| Complex::new(0.0, f))
+                    .collect(),
+                coherence: vec![1.0; 11],
+                output_psd: vec![4.0; 11],
+                frequencies_hz,
+                segments: 3,
+            },
+            rate_hz: 200.0,
+            samples: 600,
+            irregular_steps: 0,
+            config: None,
+            files: Vec::new(),
+            warnings: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn a_band_reads_its_lines_or_says_why_it_cannot() {
+        let s = spectra();
+        let h1 = s.in_band(Some([15.0, 40.0]), true).unwrap();
+        assert_eq!(h1.lines, [2, 3, 4]);
+        assert_eq!(h1.magnitude, [20.0, 30.0, 40.0]);
+        let psd = s.in_band(None, false).unwrap();
+        assert_eq!(psd.band, [1.0, 100.0]);
+        assert_eq!(
+            psd.lines.len(),
+            10,
+            "1 Hz to Nyquist leaves out the 0 Hz line"
+        );
+        assert!(psd.magnitude.iter().all(|&m| m == 2.0), "√PSD");
+        assert_eq!(
+            s.in_band(Some([40.0, 15.0]), true).unwrap_err(),
+            BandError::Order
+        );
+        assert_eq!(
+            s.in_band(Some([f64::NAN, 15.0]), true).unwrap_err(),
+            BandError::Order
+        );
+        assert!(matches!(
+            s.in_band(Some([50.0, 100.5]), true),
+            Err(BandError::BeyondNyquist {
+                nyquist_hz: 100.0,
+                ..
+            })
+        ));
+        assert_eq!(
+            s.in_band(Some([11.0, 19.0]), true).unwrap_err(),
+            BandError::Empty { spacing_hz: 10.0 }
+        );
+    }
 }

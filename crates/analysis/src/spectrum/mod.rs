@@ -58,6 +58,9 @@ fn extrema(
 /// Default prominence for listing peaks and anti-resonances, dB.
 pub const DEFAULT_PROMINENCE_DB: f64 = 1.0;
 
+/// Peaks in measured spectra must stand out by this much: estimates ripple where models do not.
+pub const MEASURED_PROMINENCE_DB: f64 = 3.0;
+
 /// Resonance peaks of a magnitude curve.
 pub fn peaks(frequencies: &[f64], magnitude: &[f64], prominence_db: f64) -> Vec<Extremum> {
     extrema(frequencies, magnitude, prominence_db, true)
