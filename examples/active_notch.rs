@@ -278,7 +278,7 @@ fn config_and_mount(args: &Args) -> Result<(Config, usize), String> {
 fn run_offline(args: &Args) -> Result<(Notch, mountsim::run::RunReport), String> {
     let (mut config, mount) = config_and_mount(args)?;
     config.excitation = vec![Excitation {
-        component: "torque.x".parse()?,
+        component: "torque.x".parse().map_err(|e| format!("{e}"))?,
         signal: Signal::Sine {
             frequency_hz: args.frequency_hz,
             amplitude: args.amplitude,

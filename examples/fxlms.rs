@@ -91,7 +91,7 @@ fn parse() -> Result<Args, String> {
 fn config() -> Result<Config, String> {
     let mut config = Config::resolve("b0").map_err(|e| e.to_string())?;
     config.excitation = vec![Excitation {
-        component: "torque.x".parse()?,
+        component: "torque.x".parse().map_err(|e| format!("{e}"))?,
         signal: Signal::MotorRunup {
             speed_rpm: RPM,
             duration_s: RUNUP_S,
@@ -111,8 +111,12 @@ struct SecondaryPath {
 
 impl SecondaryPath {
     fn exact(config: &Config) -> Result<SecondaryPath, String> {
-        let input: Input = format!("{MOUNT}.actuator.force.z").parse()?;
-        let sensor: Sensor = format!("{MOUNT}.force.z").parse()?;
+        let input: Input = format!("{MOUNT}.actuator.force.z")
+            .parse()
+            .map_err(|e| format!("{e}"))?;
+        let sensor: Sensor = format!("{MOUNT}.force.z")
+            .parse()
+            .map_err(|e| format!("{e}"))?;
         let nyquist = config.simulation.rate_hz / 2.0;
         let grid: Vec<f64> = (0..=(nyquist / PATH_STEP_HZ) as usize)
             .map(|i| i as f64 * PATH_STEP_HZ)

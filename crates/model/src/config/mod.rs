@@ -535,23 +535,56 @@ impl fmt::Display for Component {
     }
 }
 
+/// A selector that names nothing: a wrench component (`force.z`), an input
+/// (`mount_2.actuator.force.z`) or a sensor (`total.force.z`) written wrong.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum SelectorError {
+    #[error("`{0}` is not a wrench component: expected force|torque.x|y|z")]
+    NotAComponent(String),
+    #[error("`{text}`: `{kind}` is neither `force` nor `torque`")]
+    Kind { text: String, kind: String },
+    #[error("`{text}`: axis `{axis}` is not x, y or z")]
+    Axis { text: String, axis: String },
+    #[error("`{0}`: name the mount whose actuator it drives, e.g. mount_2.actuator.force.z")]
+    NoMount(String),
+    /// Neither a component of the drive unit nor an actuator's.
+    #[error("{0} (or <mount>.actuator.force|torque.x|y|z for an actuator)")]
+    NotAnInput(Box<SelectorError>),
+    #[error("empty location: expected `total` or a mount name")]
+    EmptyLocation,
+    #[error(
+        "`{0}` is not a sensor: expected total|<mount>.force|torque.x|y|z, e.g. total.force.z"
+    )]
+    NotASensor(String),
+}
+
 impl std::str::FromStr for Component {
-    type Err = String;
+    type Err = SelectorError;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        let (kind, axis) = s.split_once('.').ok_or_else(|| {
-            format!("`{s}` is not a wrench component: expected force|torque.x|y|z")
-        })?;
+        let (kind, axis) = s
+            .split_once('.')
+            .ok_or_else(|| SelectorError::NotAComponent(s.into()))?;
         let kind = match kind {
             "force" => WrenchKind::Force,
             "torque" => WrenchKind::Torque,
-            _ => return Err(format!("`{s}`: `{kind}` is neither `force` nor `torque`")),
+            _ => {
+                return Err(SelectorError::Kind {
+                    text: s.into(),
+                    kind: kind.into(),
+                })
+            }
         };
         let axis = match axis {
             "x" => Axis::X,
             "y" => Axis::Y,
             "z" => Axis::Z,
-            _ => return Err(format!("`{s}`: axis `{axis}` is not x, y or z")),
+            _ => {
+                return Err(SelectorError::Axis {
+                    text: s.into(),
+                    axis: axis.into(),
+                })
+            }
         };
         Ok(Component { kind, axis })
     }
@@ -614,7 +647,7 @@ impl fmt::Display for Input {
 }
 
 impl std::str::FromStr for Input {
-    type Err = String;
+    type Err = SelectorError;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s.rsplit_once(".actuator.") {
@@ -622,12 +655,11 @@ impl std::str::FromStr for Input {
                 actuator: Some(mount.to_string()),
                 component: component.parse()?,
             }),
-            Some(_) => Err(format!(
-                "`{s}`: name the mount whose actuator it drives, e.g. mount_2.actuator.force.z"
-            )),
-            None => s.parse().map(Input::drive_unit).map_err(|e| {
-                format!("{e} (or <mount>.actuator.force|torque.x|y|z for an actuator)")
-            }),
+            Some(_) => Err(SelectorError::NoMount(s.into())),
+            None => s
+                .parse()
+                .map(Input::drive_unit)
+                .map_err(|e| SelectorError::NotAnInput(Box::new(e))),
         }
     }
 }

@@ -7,7 +7,7 @@
 use std::fmt;
 use std::str::FromStr;
 
-use crate::config::Component;
+use crate::config::{Component, SelectorError};
 
 /// Where a transmitted wrench is read.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
@@ -28,11 +28,11 @@ impl fmt::Display for Location {
 }
 
 impl FromStr for Location {
-    type Err = String;
+    type Err = SelectorError;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
-            "" => Err("empty location: expected `total` or a mount name".to_string()),
+            "" => Err(SelectorError::EmptyLocation),
             "total" => Ok(Location::Total),
             name => Ok(Location::Mount(name.to_string())),
         }
@@ -53,17 +53,13 @@ impl fmt::Display for Sensor {
 }
 
 impl FromStr for Sensor {
-    type Err = String;
+    type Err = SelectorError;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let mut parts = s.rsplitn(3, '.');
         let (axis, kind, location) = match (parts.next(), parts.next(), parts.next()) {
             (Some(a), Some(k), Some(l)) => (a, k, l),
-            _ => {
-                return Err(format!(
-                    "`{s}` is not a sensor: expected total|<mount>.force|torque.x|y|z, e.g. total.force.z"
-                ))
-            }
+            _ => return Err(SelectorError::NotASensor(s.into())),
         };
         Ok(Sensor {
             location: location.parse()?,
