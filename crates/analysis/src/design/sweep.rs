@@ -20,35 +20,64 @@ pub struct Variation {
     pub values: Vec<f64>,
 }
 
+/// A variation written wrong: its text, and what is wrong with it.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("`{text}`: {problem}")]
+pub struct VariationError {
+    pub text: String,
+    pub problem: VariationProblem,
+}
+
+/// What is wrong with a variation's text.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum VariationProblem {
+    #[error("expected PATH=LO..HI:N or PATH=V1,V2,…")]
+    Form,
+    #[error("expected LO..HI:N")]
+    Range,
+    #[error("`{0}` is not a number")]
+    NotANumber(String),
+    #[error("`{0}` is not a count")]
+    NotACount(String),
+    #[error("need at least 2 values")]
+    TooFew,
+    #[error("{0} values, more than the limit of {limit} designs", limit = MAX_DESIGNS)]
+    TooMany(usize),
+    #[error("needs a path and finite values")]
+    Incomplete,
+}
+
 impl std::str::FromStr for Variation {
-    type Err = String;
+    type Err = VariationError;
 
     /// `PATH=LO..HI:N` (N evenly spaced values, ends included) or `PATH=V1,V2,…`.
     fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let wrong = |problem| VariationError {
+            text: s.to_string(),
+            problem,
+        };
         let (path, spec) = s
             .split_once('=')
-            .ok_or_else(|| format!("`{s}`: expected PATH=LO..HI:N or PATH=V1,V2,…"))?;
+            .ok_or_else(|| wrong(VariationProblem::Form))?;
         let number = |t: &str| {
             t.trim()
                 .parse::<f64>()
-                .map_err(|_| format!("`{s}`: `{t}` is not a number"))
+                .map_err(|_| wrong(VariationProblem::NotANumber(t.into())))
         };
         let values = if let Some((range, n)) = spec.split_once(':') {
             let (lo, hi) = range
                 .split_once("..")
-                .ok_or_else(|| format!("`{s}`: expected LO..HI:N"))?;
+                .ok_or_else(|| wrong(VariationProblem::Range))?;
             let (lo, hi) = (number(lo)?, number(hi)?);
             let n: usize = n
                 .trim()
                 .parse()
-                .map_err(|_| format!("`{s}`: `{n}` is not a count"))?;
+                .map_err(|_| wrong(VariationProblem::NotACount(n.into())))?;
             if n < 2 {
-                return Err(format!("`{s}`: need at least 2 values"));
+                return Err(wrong(VariationProblem::TooFew));
             }
             if n > MAX_DESIGNS {
-                return Err(format!(
-                    "`{s}`: {n} values, more than the limit of {MAX_DESIGNS} designs"
-                ));
+                return Err(wrong(VariationProblem::TooMany(n)));
             }
             (0..n)
                 .map(|i| lo + (hi - lo) * i as f64 / (n - 1) as f64)
@@ -57,7 +86,7 @@ impl std::str::FromStr for Variation {
             spec.split(',').map(number).collect::<Result<Vec<_>, _>>()?
         };
         if path.trim().is_empty() || values.iter().any(|v| !v.is_finite()) {
-            return Err(format!("`{s}`: needs a path and finite values"));
+            return Err(wrong(VariationProblem::Incomplete));
         }
         Ok(Variation {
             path: path.trim().to_string(),
@@ -345,8 +374,27 @@ mod tests {
         assert!((v.values[14] - 1.7).abs() < 1e-12 && (v.values[0] - 0.3).abs() < 1e-12);
         let v: Variation = "mounts.0.position.2=-0.1,0.0".parse().unwrap();
         assert_eq!(v.values, vec![-0.1, 0.0]);
-        assert!("mass".parse::<Variation>().is_err());
-        assert!("x=1..2:1".parse::<Variation>().is_err());
+        let problem = |s: &str| s.parse::<Variation>().unwrap_err().problem;
+        assert_eq!(problem("mass"), VariationProblem::Form);
+        assert_eq!(problem("x=1..2:1"), VariationProblem::TooFew);
+        assert_eq!(
+            problem("x=1..2"),
+            VariationProblem::NotANumber("1..2".into())
+        );
+        assert_eq!(
+            problem("x=1..2:many"),
+            VariationProblem::NotACount("many".into())
+        );
+        assert_eq!(problem("x=1:3"), VariationProblem::Range);
+        assert_eq!(
+            problem("x=1..2:1000000"),
+            VariationProblem::TooMany(1_000_000)
+        );
+        assert_eq!(problem("=1,2"), VariationProblem::Incomplete);
+        assert_eq!(
+            "x=1..2:1".parse::<Variation>().unwrap_err().to_string(),
+            "`x=1..2:1`: need at least 2 values"
+        );
     }
 
     #[test]
