@@ -169,7 +169,7 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
                 &input.into(),
                 &sensor,
                 &output.topic,
-                &freqs,
+                freqs,
             )?;
             curves.push(
                 Curve::new(

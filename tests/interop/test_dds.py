@@ -576,7 +576,12 @@ def test_diagnostics_and_tf_static():
     finish(node)
     assert statuses, "no /diagnostics"
     values = {kv.key: kv.value for kv in statuses[-1].values}
-    assert abs(float(values["tick_rate_hz"]) - 4000.0) < 200.0, values
+    # The node steps every tick: a second's count falls short (or, catching up, over) by the
+    # ticks it was late in that second, which it reports, and by the edges of the window. What
+    # the machine stalled (a shared VM's host stalls whole CPUs for up to ~100 ms, a real-time
+    # tick too) is late, never lost: the count is held to that, not to a fixed margin.
+    late_ticks = float(values["lateness_max_us"]) * 1e-6 * 4000.0
+    assert abs(float(values["tick_rate_hz"]) - 4000.0) < 200.0 + late_ticks, values
     for key in ("lateness_p50_us", "lateness_p99_us", "overruns", "dropped", "inputs_rejected", "recording"):
         assert key in values, values
     frames = {x.child_frame_id: x for x in transforms}

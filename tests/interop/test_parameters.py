@@ -2,6 +2,7 @@
 /mount_sim` calls them over Fast DDS (rmw_fastrtps_cpp's request/reply mapping: the reply names
 the request by its related sample identity): the fast DDS probe's `param` mode."""
 
+import signal
 import time
 
 from live_node import finish, probe, require_private_network, result, start_node
@@ -17,7 +18,9 @@ def param(*words: str) -> dict:
 
 def test_ros2_param_lists_gets_and_sets_with_range_checks_and_the_tick_follows(tmp_path):
     bag = tmp_path / "params"
-    node = start_node(DOMAIN, "b0", "--duration", "9", "--record", str(bag))
+    # Until stopped: each call below is a new Fast DDS participant that must discover the node,
+    # which on a busy machine took longer than the 9 s run this test used to give them.
+    node = start_node(DOMAIN, "b0", "--record", str(bag))
     try:
         names = set(param("list")["names"])
         for expected in ("model", "rate_hz", "engine", "substeps", "namespace", "excitation_topics",
@@ -48,6 +51,7 @@ def test_ros2_param_lists_gets_and_sets_with_range_checks_and_the_tick_follows(t
         assert param("set", "excitation.enabled", "bool", "false")["successful"]
         time.sleep(1.0)
     finally:
+        node.send_signal(signal.SIGINT)
         finish(node)
 
     from mcap.reader import make_reader
