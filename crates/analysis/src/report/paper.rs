@@ -15,7 +15,7 @@ use mountsim_bag::msg::topic::{EXCITATION_APPLIED, TOTAL_FORCE};
 use mountsim_model::config::{builtin, Component, Config, Hysteresis, Signal};
 
 use crate::spectrum::from_bag::{exact_response, welch_from_bag, Signal as BagSignal};
-use crate::spectrum::{bands_below, peaks, to_db, Band};
+use crate::spectrum::{bands_below, lines_in, peaks, to_db, Band};
 use mountsim_bag::run::OfflineRun;
 use mountsim_model::linear::{frequency_grid, Damping, LinearModel};
 use mountsim_model::sensor::Sensor;
@@ -257,11 +257,9 @@ fn top_peaks(frequencies: &[f64], magnitude: &[f64], lo: f64, hi: f64, count: us
 
 /// The values of `v` at the `frequencies` inside [lo, hi].
 fn in_band(frequencies: &[f64], v: &[f64], lo: f64, hi: f64) -> Vec<f64> {
-    frequencies
+    lines_in(frequencies, lo, hi)
         .iter()
-        .zip(v)
-        .filter(|(f, _)| **f >= lo && **f <= hi)
-        .map(|(_, x)| *x)
+        .filter_map(|&k| v.get(k).copied())
         .collect()
 }
 
@@ -684,9 +682,7 @@ pub fn reproduce(
         }
         csv.push('\n');
         let first = measured(models[0], output);
-        let rows: Vec<usize> = (0..first.frequencies_hz.len())
-            .filter(|&k| first.frequencies_hz[k] >= lo && first.frequencies_hz[k] <= hi)
-            .collect();
+        let rows = lines_in(&first.frequencies_hz, lo, hi);
         for &k in &rows {
             let _ = write!(csv, "{}", first.frequencies_hz[k]);
             for m in models {

@@ -82,9 +82,7 @@ impl BagSpectra {
                 rate_hz: self.rate_hz,
             });
         }
-        let lines: Vec<usize> = (0..s.frequencies_hz.len())
-            .filter(|&k| s.frequencies_hz[k] >= f0 && s.frequencies_hz[k] <= f1)
-            .collect();
+        let lines = super::lines_in(&s.frequencies_hz, f0, f1);
         if lines.is_empty() {
             let spacing_hz = match s.frequencies_hz[..] {
                 [a, b, ..] => b - a,

@@ -71,6 +71,13 @@ pub fn antiresonances(frequencies: &[f64], magnitude: &[f64], prominence_db: f64
     extrema(frequencies, magnitude, prominence_db, false)
 }
 
+/// The indices of the `frequencies` inside [lo, hi] (Hz), ends included.
+pub fn lines_in(frequencies: &[f64], lo: f64, hi: f64) -> Vec<usize> {
+    (0..frequencies.len())
+        .filter(|&k| frequencies[k] >= lo && frequencies[k] <= hi)
+        .collect()
+}
+
 /// A frequency band, Hz.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Band {
