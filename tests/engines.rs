@@ -339,7 +339,11 @@ fn a_too_stiff_configuration_is_refused_or_given_enough_substeps() {
         .err()
         .unwrap()
         .to_string();
-    assert!(message.contains("--substeps"), "{message}");
+    // The remedy in the library's terms; the command line adds its flags (tests/cli.rs).
+    assert!(
+        message.contains("substeps or more") && !message.contains("--"),
+        "{message}"
+    );
     let auto = choose_substeps(&linear, RATE, None).unwrap();
     assert!(auto > 8);
     // What auto chooses actually runs stably.

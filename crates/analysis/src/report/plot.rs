@@ -74,13 +74,12 @@ impl Drawing for Panels {
     fn draw<DB: DrawingBackend>(
         &self,
         root: &DrawingArea<DB, plotters::coord::Shift>,
-        name: &str,
-    ) -> Result<(), String>
+    ) -> Result<(), DrawError>
     where
         DB::ErrorType: 'static,
     {
         for (figure, area) in self.0.iter().zip(root.split_evenly((self.0.len(), 1))) {
-            figure.draw(&area, name)?;
+            figure.draw(&area)?;
         }
         Ok(())
     }
@@ -95,8 +94,29 @@ pub enum PlotError {
     Directory { path: String },
     #[error("{path}: nothing to plot")]
     Empty { path: String },
-    #[error("{path}: {message}")]
-    Draw { path: String, message: String },
+    #[error("{path}: {source}")]
+    Draw {
+        path: String,
+        #[source]
+        source: BackendError,
+    },
+}
+
+/// A plotters backend's own error (its type differs per backend: bitmap, SVG).
+pub type BackendError = Box<dyn std::error::Error + Send + Sync>;
+
+/// Why a drawing failed, before it is tied to the file it was for.
+#[derive(Debug)]
+enum DrawError {
+    /// No finite point to draw.
+    Empty,
+    Backend(BackendError),
+}
+
+impl<E: std::error::Error + Send + Sync + 'static> From<DrawingAreaErrorKind<E>> for DrawError {
+    fn from(e: DrawingAreaErrorKind<E>) -> DrawError {
+        DrawError::Backend(Box::new(e))
+    }
 }
 
 static FONT: Once = Once::new();
@@ -125,8 +145,7 @@ trait Drawing {
     fn draw<DB: DrawingBackend>(
         &self,
         root: &DrawingArea<DB, plotters::coord::Shift>,
-        name: &str,
-    ) -> Result<(), String>
+    ) -> Result<(), DrawError>
     where
         DB::ErrorType: 'static;
 }
@@ -135,15 +154,13 @@ trait Drawing {
 fn render<DB: DrawingBackend>(
     drawing: &impl Drawing,
     root: DrawingArea<DB, plotters::coord::Shift>,
-    name: &str,
-) -> Result<(), String>
+) -> Result<(), DrawError>
 where
     DB::ErrorType: 'static,
 {
-    let err = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
-    root.fill(&WHITE).map_err(err)?;
-    drawing.draw(&root, name)?;
-    root.present().map_err(err)
+    root.fill(&WHITE)?;
+    drawing.draw(&root)?;
+    Ok(root.present()?)
 }
 
 /// The plot format `path` names by its extension: `png` or `svg`.
@@ -184,21 +201,13 @@ fn write_drawing_sized(
     let name = path.display().to_string();
     register_font();
     let result = match format_of(path) {
-        Some("png") => render(
-            drawing,
-            BitMapBackend::new(path, size).into_drawing_area(),
-            &name,
-        ),
-        Some("svg") => render(
-            drawing,
-            SVGBackend::new(path, size).into_drawing_area(),
-            &name,
-        ),
+        Some("png") => render(drawing, BitMapBackend::new(path, size).into_drawing_area()),
+        Some("svg") => render(drawing, SVGBackend::new(path, size).into_drawing_area()),
         _ => return Err(PlotError::Format { path: name }),
     };
-    result.map_err(|message| PlotError::Draw {
-        path: name,
-        message,
+    result.map_err(|e| match e {
+        DrawError::Empty => PlotError::Empty { path: name },
+        DrawError::Backend(source) => PlotError::Draw { path: name, source },
     })
 }
 
@@ -228,8 +237,7 @@ impl Drawing for Figure {
     fn draw<DB: DrawingBackend>(
         &self,
         root: &DrawingArea<DB, plotters::coord::Shift>,
-        name: &str,
-    ) -> Result<(), String>
+    ) -> Result<(), DrawError>
     where
         DB::ErrorType: 'static,
     {
@@ -249,10 +257,7 @@ impl Drawing for Figure {
             }
         }
         if x0 > x1 {
-            return Err(PlotError::Empty {
-                path: name.to_string(),
-            }
-            .to_string());
+            return Err(DrawError::Empty);
         }
         if x1 - x0 < 1e-9 {
             x1 = x0 + 1.0;
@@ -264,14 +269,12 @@ impl Drawing for Figure {
             .max(1e-12);
         let (y0, y1) = (y0 - margin, y1 + margin);
 
-        let err = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
         let mut chart = ChartBuilder::on(root)
             .caption(&self.title, ("sans-serif", 26))
             .margin(15)
             .x_label_area_size(50)
             .y_label_area_size(80)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(err)?;
+            .build_cartesian_2d(x0..x1, y0..y1)?;
         // On a log axis the coordinate is log10 f; its labels name the frequency.
         let hz = |x: &f64| {
             let f = 10f64.powf(*x);
@@ -291,8 +294,7 @@ impl Drawing for Figure {
             .y_desc(&self.y_label)
             .label_style(("sans-serif", 16))
             .axis_desc_style(("sans-serif", 18))
-            .draw()
-            .map_err(err)?;
+            .draw()?;
         for (i, curve) in self.curves.iter().enumerate() {
             let color = PALETTE[curve.color.unwrap_or(i) % PALETTE.len()];
             let data: Vec<(f64, f64)> = curve
@@ -310,17 +312,14 @@ impl Drawing for Figure {
                 chart.draw_series(LineSeries::new(data, color.mix(0.55).stroke_width(4)))
             };
             let dashed = curve.dashed;
-            series
-                .map_err(err)?
-                .label(curve.label.clone())
-                .legend(move |(x, y)| {
-                    if dashed {
-                        // A short dash marks the reference curves in the legend.
-                        PathElement::new(vec![(x, y), (x + 9, y)], color.stroke_width(2))
-                    } else {
-                        PathElement::new(vec![(x, y), (x + 24, y)], color.mix(0.55).stroke_width(4))
-                    }
-                });
+            series?.label(curve.label.clone()).legend(move |(x, y)| {
+                if dashed {
+                    // A short dash marks the reference curves in the legend.
+                    PathElement::new(vec![(x, y), (x + 9, y)], color.stroke_width(2))
+                } else {
+                    PathElement::new(vec![(x, y), (x + 24, y)], color.mix(0.55).stroke_width(4))
+                }
+            });
         }
         chart
             .configure_series_labels()
@@ -328,8 +327,7 @@ impl Drawing for Figure {
             .label_font(("sans-serif", 16))
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
-            .draw()
-            .map_err(err)?;
+            .draw()?;
         Ok(())
     }
 }
@@ -380,18 +378,13 @@ impl Drawing for HeatMap {
     fn draw<DB: DrawingBackend>(
         &self,
         root: &DrawingArea<DB, plotters::coord::Shift>,
-        name: &str,
-    ) -> Result<(), String>
+    ) -> Result<(), DrawError>
     where
         DB::ErrorType: 'static,
     {
         if self.xs.is_empty() || self.ys.is_empty() {
-            return Err(PlotError::Empty {
-                path: name.to_string(),
-            }
-            .to_string());
+            return Err(DrawError::Empty);
         }
-        let err = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
         let finite: Vec<f64> = self
             .values
             .iter()
@@ -409,8 +402,7 @@ impl Drawing for HeatMap {
             .margin(15)
             .x_label_area_size(50)
             .y_label_area_size(80)
-            .build_cartesian_2d(xe[0]..xe[xe.len() - 1], ye[0]..ye[ye.len() - 1])
-            .map_err(err)?;
+            .build_cartesian_2d(xe[0]..xe[xe.len() - 1], ye[0]..ye[ye.len() - 1])?;
         chart
             .configure_mesh()
             .disable_mesh()
@@ -418,23 +410,20 @@ impl Drawing for HeatMap {
             .y_desc(&self.y_label)
             .label_style(("sans-serif", 16))
             .axis_desc_style(("sans-serif", 18))
-            .draw()
-            .map_err(err)?;
+            .draw()?;
         let cells = self
             .values
             .iter()
             .enumerate()
             .flat_map(|(iy, row)| row.iter().enumerate().map(move |(ix, v)| (ix, iy, *v)));
-        chart
-            .draw_series(cells.map(|(ix, iy, v)| {
-                let color = if v.is_finite() {
-                    ramp((v - lo) / span)
-                } else {
-                    RGBColor(200, 200, 200)
-                };
-                Rectangle::new([(xe[ix], ye[iy]), (xe[ix + 1], ye[iy + 1])], color.filled())
-            }))
-            .map_err(err)?;
+        chart.draw_series(cells.map(|(ix, iy, v)| {
+            let color = if v.is_finite() {
+                ramp((v - lo) / span)
+            } else {
+                RGBColor(200, 200, 200)
+            };
+            Rectangle::new([(xe[ix], ye[iy]), (xe[ix + 1], ye[iy + 1])], color.filled())
+        }))?;
         // The colour scale, labelled at both ends.
         let mut bar = ChartBuilder::on(&scale)
             .margin_top(60)
@@ -442,15 +431,13 @@ impl Drawing for HeatMap {
             .margin_right(10)
             .y_label_area_size(0)
             .right_y_label_area_size(70)
-            .build_cartesian_2d(0.0..1.0, lo..lo + span)
-            .map_err(err)?;
+            .build_cartesian_2d(0.0..1.0, lo..lo + span)?;
         bar.configure_mesh()
             .disable_mesh()
             .disable_x_axis()
             .y_desc(&self.value_label)
             .label_style(("sans-serif", 14))
-            .draw()
-            .map_err(err)?;
+            .draw()?;
         let steps = 64;
         bar.draw_series((0..steps).map(|i| {
             let (a, b) = (i as f64 / steps as f64, (i + 1) as f64 / steps as f64);
@@ -458,8 +445,7 @@ impl Drawing for HeatMap {
                 [(0.0, lo + a * span), (1.0, lo + b * span)],
                 ramp(a).filled(),
             )
-        }))
-        .map_err(err)?;
+        }))?;
         Ok(())
     }
 }

@@ -27,7 +27,11 @@ pub enum BagError {
     #[error("{0}: does not look like a rosbag2 bag (no metadata.yaml, no .mcap or .db3 file)")]
     NotABag(PathBuf),
     #[error("{path}: only a rosbag2 bag is replaced, and {why}; nothing was deleted")]
-    NotReplaceable { path: PathBuf, why: String },
+    NotReplaceable {
+        path: PathBuf,
+        #[source]
+        why: writer::Unreplaceable,
+    },
     #[error("{path}: {source}")]
     Io {
         path: PathBuf,

@@ -415,78 +415,123 @@ impl Catalogue {
     }
 }
 
+/// What a chunk, a summary or a footer was found to get wrong. Reported as [`Damage::what`] (a
+/// skipping pass) or in [`BagError::Corrupt`] (a strict one).
+#[derive(Debug, thiserror::Error)]
+enum Defect {
+    #[error("uncompressed size {0} is beyond the {RECORD_LIMIT}-byte limit")]
+    OversizedChunk(u64),
+    #[error("unsupported chunk compression `{0}`")]
+    UnknownCompression(String),
+    #[error("{compression} decompression failed: {source}")]
+    Decompression {
+        compression: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("decompresses to {got} bytes, the chunk header says {expected}")]
+    WrongSize { got: usize, expected: usize },
+    #[error(
+        "CRC mismatch: the records hash to {computed:#010x}, the {what} says {expected:#010x}"
+    )]
+    Crc {
+        what: &'static str,
+        computed: u32,
+        expected: u32,
+    },
+    #[error("a chunk ends inside a record header")]
+    CutRecordHeader,
+    #[error("a record of {length} bytes in a chunk with {left} left")]
+    RecordOverrun { length: u64, left: usize },
+    #[error("the footer's summary_start {0} is not before the footer")]
+    SummaryAfterFooter(u64),
+    #[error("too short for a footer")]
+    NoRoomForFooter,
+    #[error("no footer")]
+    NoFooter,
+    #[error("no summary")]
+    NoSummary,
+    #[error("summary of {0} bytes is beyond the {RECORD_LIMIT}-byte limit")]
+    OversizedSummary(u64),
+    #[error(transparent)]
+    Record(#[from] mcap::McapError),
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+}
+
 /// Decompresses and verifies one chunk's records (size and, where written, CRC).
 fn chunk_records(
     header: &mcap::records::ChunkHeader,
     compressed: &[u8],
     out: &mut Vec<u8>,
-) -> Result<(), String> {
+) -> Result<(), Defect> {
     if header.uncompressed_size > RECORD_LIMIT {
-        return Err(format!(
-            "uncompressed size {} is beyond the {RECORD_LIMIT}-byte limit",
-            header.uncompressed_size
-        ));
+        return Err(Defect::OversizedChunk(header.uncompressed_size));
     }
     let size = header.uncompressed_size as usize;
     out.clear();
-    let read = |out: &mut Vec<u8>, decoder: &mut dyn Read| -> Result<(), String> {
+    let failed = |source| Defect::Decompression {
+        compression: header.compression.clone(),
+        source,
+    };
+    let read = |out: &mut Vec<u8>, decoder: &mut dyn Read| -> Result<(), Defect> {
         out.reserve(size.min(64 << 20));
         decoder
             .take(size as u64 + 1)
             .read_to_end(out)
             .map(|_| ())
-            .map_err(|e| format!("{} decompression failed: {e}", header.compression))
+            .map_err(failed)
     };
     match header.compression.as_str() {
         "" => out.extend_from_slice(compressed),
         "zstd" => {
-            let mut decoder =
-                zstd::stream::read::Decoder::new(compressed).map_err(|e| format!("zstd: {e}"))?;
+            let mut decoder = zstd::stream::read::Decoder::new(compressed).map_err(failed)?;
             read(out, &mut decoder)?;
         }
         "lz4" => {
-            let mut decoder = lz4::Decoder::new(compressed).map_err(|e| format!("lz4: {e}"))?;
+            let mut decoder = lz4::Decoder::new(compressed).map_err(failed)?;
             read(out, &mut decoder)?;
         }
-        other => return Err(format!("unsupported chunk compression `{other}`")),
+        other => return Err(Defect::UnknownCompression(other.to_string())),
     }
     if out.len() != size {
-        return Err(format!(
-            "decompresses to {} bytes, the chunk header says {size}",
-            out.len()
-        ));
+        return Err(Defect::WrongSize {
+            got: out.len(),
+            expected: size,
+        });
     }
     if header.uncompressed_crc != 0 {
         let crc = crc32fast::hash(out);
         if crc != header.uncompressed_crc {
-            return Err(format!(
-                "CRC mismatch: the records hash to {crc:#010x}, the chunk header says {:#010x}",
-                header.uncompressed_crc
-            ));
+            return Err(Defect::Crc {
+                what: "chunk header",
+                computed: crc,
+                expected: header.uncompressed_crc,
+            });
         }
     }
     Ok(())
 }
 
 /// Splits a run of records (a chunk's content) into (opcode, body) pairs.
-fn split_records(mut bytes: &[u8]) -> impl Iterator<Item = Result<(u8, &[u8]), String>> {
+fn split_records(mut bytes: &[u8]) -> impl Iterator<Item = Result<(u8, &[u8]), Defect>> {
     std::iter::from_fn(move || {
         if bytes.is_empty() {
             return None;
         }
         if bytes.len() < RECORD_HEADER as usize {
             bytes = &[];
-            return Some(Err("a chunk ends inside a record header".to_string()));
+            return Some(Err(Defect::CutRecordHeader));
         }
         let opcode = bytes[0];
         let length = u64::from_le_bytes(bytes[1..9].try_into().expect("8 bytes"));
         let rest = &bytes[9..];
         if length > rest.len() as u64 {
             bytes = &[];
-            return Some(Err(format!(
-                "a record of {length} bytes in a chunk with {} left",
-                rest.len()
-            )));
+            return Some(Err(Defect::RecordOverrun {
+                length,
+                left: rest.len(),
+            }));
         }
         let (body, after) = rest.split_at(length as usize);
         bytes = after;
@@ -682,16 +727,16 @@ fn next(
                 what: format!("chunk: {what}"),
                 log_times,
             };
-            chunk_records(&header, &data, chunk).map_err(chunk_fault)?;
+            let defect = |e: Defect| chunk_fault(e.to_string());
+            chunk_records(&header, &data, chunk).map_err(defect)?;
             // Verify the whole chunk before delivering any of it.
             for item in split_records(chunk) {
-                let (op, inner) = item.map_err(chunk_fault)?;
-                mcap::parse_record(op, inner).map_err(|e| chunk_fault(e.to_string()))?;
+                let (op, inner) = item.map_err(defect)?;
+                mcap::parse_record(op, inner).map_err(|e| defect(e.into()))?;
             }
             for item in split_records(chunk) {
-                let (op, inner) = item.map_err(chunk_fault)?;
-                let record =
-                    mcap::parse_record(op, inner).map_err(|e| chunk_fault(e.to_string()))?;
+                let (op, inner) = item.map_err(defect)?;
+                let record = mcap::parse_record(op, inner).map_err(|e| defect(e.into()))?;
                 match record {
                     Record::Message { header, data } => {
                         if let Err(fault) = deliver(catalogue, summary, mode, visit, &header, &data)
@@ -742,7 +787,7 @@ fn next(
                 ));
             }
             if footer.summary_crc != 0 && footer.summary_start != 0 {
-                verify_summary_crc(source, &footer, offset).map_err(damaged)?;
+                verify_summary_crc(source, &footer, offset).map_err(|e| damaged(e.to_string()))?;
             }
             return Ok(Step::Footer);
         }
@@ -791,76 +836,75 @@ fn verify_summary_crc(
     source: &Source,
     footer: &mcap::records::Footer,
     footer_offset: u64,
-) -> Result<(), String> {
+) -> Result<(), Defect> {
     if footer.summary_start >= footer_offset {
-        return Err(format!(
-            "the footer's summary_start {} is not before the footer",
-            footer.summary_start
-        ));
+        return Err(Defect::SummaryAfterFooter(footer.summary_start));
     }
-    let (mut file, _) =
-        mountsim_model::file::open_regular(&source.path).map_err(|e| e.to_string())?;
-    file.seek(SeekFrom::Start(footer.summary_start))
-        .map_err(|e| e.to_string())?;
+    let (mut file, _) = mountsim_model::file::open_regular(&source.path)?;
+    file.seek(SeekFrom::Start(footer.summary_start))?;
     let mut crc = crc32fast::Hasher::new();
     // Everything from the summary's start through the footer's summary_offset_start field.
     let mut left = footer_offset + RECORD_HEADER + 16 - footer.summary_start;
     let mut buf = vec![0u8; 1 << 16];
     while left > 0 {
         let n = (left as usize).min(buf.len());
-        file.read_exact(&mut buf[..n]).map_err(|e| e.to_string())?;
+        file.read_exact(&mut buf[..n])?;
         crc.update(&buf[..n]);
         left -= n as u64;
     }
     let computed = crc.finalize();
     if computed != footer.summary_crc {
-        return Err(format!(
-            "summary CRC mismatch ({computed:#010x}, the footer says {:#010x})",
-            footer.summary_crc
-        ));
+        return Err(Defect::Crc {
+            what: "footer (over the summary)",
+            computed,
+            expected: footer.summary_crc,
+        });
     }
     Ok(())
 }
 
 /// The schemas and channels of a finished file's summary section (its CRC verified).
-fn summary_catalogue(path: &Path) -> Result<Catalogue, String> {
-    let (mut file, len) = mountsim_model::file::open_regular(path).map_err(|e| e.to_string())?;
+fn summary_catalogue(path: &Path) -> Result<Catalogue, Defect> {
+    let (mut file, len) = mountsim_model::file::open_regular(path)?;
     let footer_at = len
         .checked_sub(MAGIC.len() as u64 + RECORD_HEADER + FOOTER_BODY)
-        .ok_or("too short for a footer")?;
-    file.seek(SeekFrom::Start(footer_at))
-        .map_err(|e| e.to_string())?;
+        .ok_or(Defect::NoRoomForFooter)?;
+    file.seek(SeekFrom::Start(footer_at))?;
     let mut tail = vec![0u8; (RECORD_HEADER + FOOTER_BODY) as usize + MAGIC.len()];
-    file.read_exact(&mut tail).map_err(|e| e.to_string())?;
+    file.read_exact(&mut tail)?;
     if tail[0] != op::FOOTER || &tail[tail.len() - 8..] != MAGIC {
-        return Err("no footer".into());
+        return Err(Defect::NoFooter);
     }
     let u64_at = |i: usize| u64::from_le_bytes(tail[i..i + 8].try_into().expect("8 bytes"));
     let summary_start = u64_at(9);
     let summary_crc = u32::from_le_bytes(tail[25..29].try_into().expect("4 bytes"));
     if summary_start == 0 || summary_start >= footer_at {
-        return Err("no summary".into());
+        return Err(Defect::NoSummary);
     }
     let length = footer_at - summary_start;
     if length > RECORD_LIMIT {
-        return Err("summary too large".into());
+        return Err(Defect::OversizedSummary(length));
     }
-    file.seek(SeekFrom::Start(summary_start))
-        .map_err(|e| e.to_string())?;
+    file.seek(SeekFrom::Start(summary_start))?;
     let mut section = vec![0u8; length as usize];
-    file.read_exact(&mut section).map_err(|e| e.to_string())?;
+    file.read_exact(&mut section)?;
     if summary_crc != 0 {
         let mut crc = crc32fast::Hasher::new();
         crc.update(&section);
         crc.update(&tail[..25]);
-        if crc.finalize() != summary_crc {
-            return Err("summary CRC mismatch".into());
+        let computed = crc.finalize();
+        if computed != summary_crc {
+            return Err(Defect::Crc {
+                what: "footer (over the summary)",
+                computed,
+                expected: summary_crc,
+            });
         }
     }
     let mut catalogue = Catalogue::default();
     for item in split_records(&section) {
         let (op, body) = item?;
-        let record = mcap::parse_record(op, body).map_err(|e| e.to_string())?;
+        let record = mcap::parse_record(op, body)?;
         catalogue.add(&record);
     }
     Ok(catalogue)

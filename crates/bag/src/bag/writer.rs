@@ -70,26 +70,23 @@ pub fn file_name_for(dir: &Path) -> String {
 /// The files `--force` may delete to replace the bag in `dir`: its metadata.yaml and the MCAP
 /// files it lists, when that is all the folder holds. Anything else is refused with the reason:
 /// a folder is replaced only when it is a rosbag2 bag this reader can open.
-fn replaceable_bag(dir: &Path) -> Result<Vec<PathBuf>, String> {
+fn replaceable_bag(dir: &Path) -> Result<Vec<PathBuf>, Unreplaceable> {
     let metadata = dir.join("metadata.yaml");
     if !metadata.is_file() {
-        return Err(
-            "it has no metadata.yaml, so it is not a finished bag (a crashed \
-                    recording can be rebuilt with `mountsim bag recover`)"
-                .into(),
-        );
+        return Err(Unreplaceable::NoMetadata);
     }
-    let info = read_metadata_yaml(&metadata).map_err(|e| format!("its {e}"))?;
+    let info = read_metadata_yaml(&metadata).map_err(|e| Unreplaceable::Metadata(Box::new(e)))?;
     let mut files = vec![metadata];
     for name in &info.relative_file_paths {
         let plain = Path::new(name).file_name().map(Path::new);
         if plain != Some(Path::new(name)) {
-            return Err(format!(
-                "its metadata.yaml lists `{name}`, which is not a file in it"
-            ));
+            return Err(Unreplaceable::NotInIt(name.clone()));
         }
         let path = dir.join(name);
-        let meta = fs::symlink_metadata(&path).map_err(|e| format!("`{name}`: {e}"))?;
+        let meta = fs::symlink_metadata(&path).map_err(|source| Unreplaceable::Io {
+            name: name.clone(),
+            source,
+        })?;
         let mut magic = [0u8; 8];
         let is_mcap = meta.is_file()
             && File::open(&path)
@@ -97,22 +94,46 @@ fn replaceable_bag(dir: &Path) -> Result<Vec<PathBuf>, String> {
                 .is_ok()
             && magic == mcap::MAGIC;
         if !is_mcap {
-            return Err(format!(
-                "`{name}`, which its metadata.yaml lists, is not an MCAP file"
-            ));
+            return Err(Unreplaceable::NotMcap(name.clone()));
         }
         files.push(path);
     }
-    for entry in fs::read_dir(dir).map_err(|e| e.to_string())? {
-        let path = entry.map_err(|e| e.to_string())?.path();
+    let listing = |source| Unreplaceable::Io {
+        name: ".".into(),
+        source,
+    };
+    for entry in fs::read_dir(dir).map_err(listing)? {
+        let path = entry.map_err(listing)?.path();
         if !files.contains(&path) {
-            return Err(format!(
-                "it holds `{}`, which its metadata.yaml does not list",
-                path.file_name().and_then(|n| n.to_str()).unwrap_or("?")
-            ));
+            let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
+            return Err(Unreplaceable::Unlisted(name.unwrap_or_default()));
         }
     }
     Ok(files)
+}
+
+/// Why a folder is not a bag that `--force` may replace ([`BagError::NotReplaceable`]).
+#[derive(Debug, thiserror::Error)]
+pub enum Unreplaceable {
+    #[error(
+        "it has no metadata.yaml, so it is not a finished bag (a crashed recording can be \
+         rebuilt with `mountsim bag recover`)"
+    )]
+    NoMetadata,
+    #[error("its {0}")]
+    Metadata(#[source] Box<BagError>),
+    #[error("its metadata.yaml lists `{0}`, which is not a file in it")]
+    NotInIt(String),
+    #[error("`{name}`: {source}")]
+    Io {
+        name: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("`{0}`, which its metadata.yaml lists, is not an MCAP file")]
+    NotMcap(String),
+    #[error("it holds `{0}`, which its metadata.yaml does not list")]
+    Unlisted(String),
 }
 
 impl BagWriter {

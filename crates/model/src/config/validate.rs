@@ -411,9 +411,9 @@ pub(super) fn read_stiffness_tables(
                     }),
                     (Some(file), true) => match read_stiffness_csv(&folder.join(file)) {
                         Ok(rows) => table.table = rows,
-                        Err(reason) => errors.push(FieldError {
+                        Err(e) => errors.push(FieldError {
                             field: format!("{field}.file"),
-                            reason,
+                            reason: e.to_string(),
                         }),
                     },
                     (None, false) => {}
@@ -440,10 +440,33 @@ pub(super) fn read_stiffness_tables(
     errors
 }
 
+/// Why a dynamic-stiffness CSV could not be read.
+#[derive(Debug, thiserror::Error)]
+enum StiffnessCsvError {
+    #[error("{path}: {source}")]
+    File {
+        path: std::path::PathBuf,
+        #[source]
+        source: crate::file::FileError,
+    },
+    #[error(
+        "{path} line {line}: expected three numbers `frequency_hz,storage,loss_factor`, got `{text}`"
+    )]
+    Row {
+        path: std::path::PathBuf,
+        line: usize,
+        text: String,
+    },
+}
+
 /// The rows of a `frequency_hz,storage,loss_factor` CSV (a header line is optional).
-fn read_stiffness_csv(path: &std::path::Path) -> Result<Vec<[f64; 3]>, String> {
-    let text = super::read_text_file(path, super::yaml::MAX_BYTES)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
+fn read_stiffness_csv(path: &std::path::Path) -> Result<Vec<[f64; 3]>, StiffnessCsvError> {
+    let text = super::read_text_file(path, super::yaml::MAX_BYTES).map_err(|source| {
+        StiffnessCsvError::File {
+            path: path.to_path_buf(),
+            source,
+        }
+    })?;
     let mut rows = Vec::new();
     for (n, line) in text.lines().enumerate() {
         let line = line.trim();
@@ -456,11 +479,11 @@ fn read_stiffness_csv(path: &std::path::Path) -> Result<Vec<[f64; 3]>, String> {
             Ok(v) if v.len() == 3 => rows.push([v[0], v[1], v[2]]),
             Err(_) if rows.is_empty() && n == 0 => continue, // the header
             _ => {
-                return Err(format!(
-                    "{} line {}: expected three numbers `frequency_hz,storage,loss_factor`, got `{line}`",
-                    path.display(),
-                    n + 1
-                ))
+                return Err(StiffnessCsvError::Row {
+                    path: path.to_path_buf(),
+                    line: n + 1,
+                    text: line.to_string(),
+                })
             }
         }
     }

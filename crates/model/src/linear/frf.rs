@@ -196,24 +196,43 @@ impl LinearModel {
 
 /// An evenly spaced grid from `from` to `to` inclusive (to within half a step), Hz; an error for
 /// a grid that is empty or larger than [`MAX_GRID_POINTS`].
-pub fn frequency_grid(from: f64, to: f64, step: f64) -> Result<Vec<f64>, String> {
+pub fn frequency_grid(from: f64, to: f64, step: f64) -> Result<Vec<f64>, GridError> {
     if !(from.is_finite() && to.is_finite() && step.is_finite())
         || step <= 0.0
         || from < 0.0
         || to < from
     {
-        return Err(format!(
-            "from {from} Hz to {to} Hz in steps of {step} Hz: need 0 ≤ from ≤ to and a positive step"
-        ));
+        return Err(GridError::Invalid { from, to, step });
     }
     let n = ((to - from) / step + 0.5).floor() + 1.0;
     if n > MAX_GRID_POINTS as f64 {
-        return Err(format!(
-            "from {from} Hz to {to} Hz in steps of {step} Hz is {n:.0} frequencies, more than the \
-             limit of {MAX_GRID_POINTS}"
-        ));
+        return Err(GridError::TooLarge {
+            from,
+            to,
+            step,
+            points: n,
+        });
     }
     Ok((0..n as usize).map(|i| from + i as f64 * step).collect())
+}
+
+/// A frequency grid [`frequency_grid`] refuses (Hz).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum GridError {
+    #[error(
+        "from {from} Hz to {to} Hz in steps of {step} Hz: need 0 ≤ from ≤ to and a positive step"
+    )]
+    Invalid { from: f64, to: f64, step: f64 },
+    #[error(
+        "from {from} Hz to {to} Hz in steps of {step} Hz is {points:.0} frequencies, more than \
+         the limit of {MAX_GRID_POINTS}"
+    )]
+    TooLarge {
+        from: f64,
+        to: f64,
+        step: f64,
+        points: f64,
+    },
 }
 
 /// The most frequencies one response is evaluated at (each costs a complex solve).

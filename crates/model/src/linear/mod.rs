@@ -19,7 +19,7 @@ use crate::config::{Config, ConfigError, Dof, FieldError, Input};
 use crate::model::{arm_map, wrench_shift, Anchor, Model, DRIVE_UNIT};
 use crate::sensor::{Location, Sensor};
 
-pub use frf::{frequency_grid, Damping, Frf};
+pub use frf::{frequency_grid, Damping, Frf, GridError};
 pub use modes::{DampedMode, Mode};
 pub use statics::{MountLoad, StaticState};
 
@@ -45,7 +45,7 @@ struct Element {
 }
 
 /// Why a linear computation could not be done.
-#[derive(Debug, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum LinearError {
     #[error("{what}: no mount named `{name}` (mounts: {known})")]
     UnknownMount {

@@ -72,14 +72,13 @@ pub fn mode_error(
 ) -> Result<ModeError, EngineError> {
     let h = engine.period();
     let identified = modes(&step_map(engine, 1e-7)?, h);
-    let model = |e: mountsim_model::linear::LinearError| EngineError::Model(e.to_string());
-    let exact = linear.modes().map_err(model)?;
+    let exact = linear.modes()?;
     // With rubber the engines step a damped system whose modes sit apart from the undamped ones:
     // its own modes are the reference, each labelled as the undamped mode of its rank.
     let frequencies: Vec<f64> = if linear.branches().is_empty() {
         exact.iter().map(|m| m.frequency_hz).collect()
     } else {
-        let damped = linear.damped_modes().map_err(model)?;
+        let damped = linear.damped_modes()?;
         damped.iter().map(|m| m.frequency_hz).collect()
     };
     let unit = &linear.model.bodies[mountsim_model::model::DRIVE_UNIT].name;

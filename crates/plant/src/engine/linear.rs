@@ -377,12 +377,9 @@ impl Motion {
 
 impl LinearEngine {
     pub fn new(linear: &LinearModel, rate_hz: f64) -> Result<LinearEngine, EngineError> {
-        let model =
-            DiscreteModel::new(linear, rate_hz).map_err(|e| EngineError::Model(e.to_string()))?;
+        let model = DiscreteModel::new(linear, rate_hz)?;
         let n2 = model.ad.nrows();
-        let statics = linear
-            .static_equilibrium()
-            .map_err(|e| EngineError::Model(e.to_string()))?;
+        let statics = linear.static_equilibrium()?;
         let coordinates: Vec<(usize, bool, f64)> = linear
             .coordinates
             .iter()

@@ -18,7 +18,7 @@ pub mod rapier;
 use nalgebra::DVector;
 
 use crate::excitation::Wrench;
-use mountsim_model::linear::LinearModel;
+use mountsim_model::linear::{LinearError, LinearModel};
 
 /// What one tick produced. Allocated once, refilled every tick.
 #[derive(Debug, Clone, PartialEq)]
@@ -105,8 +105,8 @@ pub enum EngineError {
     #[error(
         "the configuration is too stiff for {substeps} substeps at {rate_hz} Hz: its highest mode \
          ({highest_hz:.1} Hz, {label}) gives ω·h/n = {omega_h:.3} against a limit of {limit} \
-         (explicit stepping loses accuracy, and is unstable at 2); use --substeps {needed} or \
-         --substeps auto, or the linear engine"
+         (explicit stepping loses accuracy, and is unstable at 2): step it with {needed} substeps \
+         or more (chosen automatically when none are given), or with the linear engine"
     )]
     TooStiff {
         substeps: u32,
@@ -117,8 +117,17 @@ pub enum EngineError {
         limit: f64,
         needed: u32,
     },
-    #[error("the model has no modes: {0}")]
-    Model(String),
+    #[error("the model cannot be stepped: {0}")]
+    Model(#[from] LinearError),
+    #[error("the model has no coordinates to step")]
+    NoCoordinates,
+    /// A builder's setting out of its range.
+    #[error("{setting} must be {rule}, got {value}")]
+    Setting {
+        setting: &'static str,
+        value: f64,
+        rule: &'static str,
+    },
 }
 
 /// A time-domain engine.
@@ -268,12 +277,8 @@ pub fn choose_substeps(
     rate_hz: f64,
     substeps: Option<u32>,
 ) -> Result<u32, EngineError> {
-    let modes = linear
-        .modes()
-        .map_err(|e| EngineError::Model(e.to_string()))?;
-    let highest = modes
-        .last()
-        .ok_or_else(|| EngineError::Model("no coordinates".into()))?;
+    let modes = linear.modes()?;
+    let highest = modes.last().ok_or(EngineError::NoCoordinates)?;
     let omega_h = 2.0 * std::f64::consts::PI * highest.frequency_hz / rate_hz;
     match substeps {
         None => Ok(((omega_h / AUTO_SUBSTEP_TARGET).ceil() as u32).max(1)),

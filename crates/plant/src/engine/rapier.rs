@@ -29,7 +29,7 @@ use rapier3d_f64::prelude::{
 use super::{Engine, EngineError, EngineKind, Sample};
 use crate::excitation::Wrench;
 use mountsim_model::config::Dof;
-use mountsim_model::linear::LinearModel;
+use mountsim_model::linear::{LinearError, LinearModel};
 use mountsim_model::model::{Anchor, DRIVE_UNIT};
 
 /// 3 × 3 in base axes, row-major, for allocation-free products with glam vectors.
@@ -363,9 +363,7 @@ impl RapierEngine {
         let period = 1.0 / rate_hz;
         let mut bodies_set = RigidBodySet::new();
 
-        let statics = linear
-            .static_equilibrium()
-            .map_err(|e| EngineError::Model(e.to_string()))?;
+        let statics = linear.static_equilibrium()?;
         let mut equilibrium = vec![[0.0; 6]; model.bodies.len()];
         for (j, c) in linear.coordinates.iter().enumerate() {
             equilibrium[c.body][c.dof.index()] = statics.displacement[j];
@@ -497,7 +495,7 @@ impl RapierEngine {
             .relaxed_stiffness
             .clone()
             .cholesky()
-            .ok_or_else(|| EngineError::Model("the stiffness matrix is singular".into()))?;
+            .ok_or(EngineError::Model(LinearError::StiffnessSingular))?;
         let n = self.coordinates.len();
         self.set_state(&DVector::zeros(2 * n));
         for _ in 0..4 {

@@ -91,23 +91,33 @@ impl<'a> RigBuilder<'a> {
     pub fn build(self) -> Result<Rig, EngineError> {
         let config = self.config;
         let rate = config.simulation.rate_hz;
-        for (what, value, ok) in [
+        const POSITIVE: &str = "a positive number";
+        for (setting, value, ok, rule) in [
             (
-                "the stale timeout",
+                "the stale timeout (s)",
                 self.stale_timeout_s,
                 self.stale_timeout_s > 0.0,
+                POSITIVE,
             ),
             (
-                "the schedule horizon",
+                "the schedule horizon (s)",
                 self.schedule_horizon_s,
                 self.schedule_horizon_s >= 0.0,
+                "a number ≥ 0",
             ),
-            ("the input limit", self.input_limit, self.input_limit > 0.0),
+            (
+                "the input limit",
+                self.input_limit,
+                self.input_limit > 0.0,
+                POSITIVE,
+            ),
         ] {
             if !(value.is_finite() && ok) {
-                return Err(EngineError::Model(format!(
-                    "{what} must be a positive number (the horizon may be 0), got {value}"
-                )));
+                return Err(EngineError::Setting {
+                    setting,
+                    value,
+                    rule,
+                });
             }
         }
         let engine = engine::build(self.engine, config, self.substeps)?;
