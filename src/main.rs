@@ -26,6 +26,9 @@ fn main() -> ExitCode {
                     said.push_str(&cause);
                 }
             }
+            if let Some(hint) = cli::flag_hint(&error) {
+                eprintln!("  hint: {hint}");
+            }
             ExitCode::from(2)
         }
     }

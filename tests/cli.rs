@@ -281,6 +281,86 @@ fn every_command_refuses_a_model_nothing_holds() {
 }
 
 #[test]
+fn a_too_stiff_model_is_refused_with_the_flags_that_run_it() {
+    // b0 with a tiny ring inertia: a mode far above what 8 rapier substeps can step. The library
+    // names the remedy; the command line names its flags (the library knows none).
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("too_stiff.yaml");
+    let text = include_str!("../launch_configs/b0.yaml").replace(
+        "{xx: 7.0e-4, yy: 7.0e-4, zz: 1.0e-3}",
+        "{xx: 7.0e-9, yy: 7.0e-9, zz: 1.0e-8}",
+    );
+    std::fs::write(&path, text).unwrap();
+    let out = mountsim(&[
+        "run",
+        path.to_str().unwrap(),
+        "--offline",
+        "--engine",
+        "rapier",
+        "--substeps",
+        "8",
+        "--duration",
+        "0.01",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(stderr.contains("too stiff for 8 substeps"), "{stderr}");
+    let hint = stderr
+        .lines()
+        .find_map(|l| l.trim().strip_prefix("hint: "))
+        .unwrap_or_else(|| panic!("no hint: {stderr}"));
+    assert!(
+        hint.contains("--substeps auto") && hint.contains("--engine linear"),
+        "{hint}"
+    );
+    let needed: u32 = hint
+        .strip_prefix("--substeps ")
+        .and_then(|h| h.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{hint}"));
+    assert!(needed > 8, "{hint}");
+}
+
+#[test]
+fn a_live_run_with_a_bad_setting_names_it_and_its_flag_before_joining_dds() {
+    // Refused while the options are built, before any DDS participant exists (no network
+    // namespace needed): the library names the setting, the command line its flag.
+    for (args, what, flag) in [
+        (
+            &["--stale-timeout", "0"][..],
+            "stale timeout",
+            "--stale-timeout",
+        ),
+        (&["--input-limit", "NaN"], "input limit", "--input-limit"),
+        (
+            &["--schedule-horizon", "-1"],
+            "schedule horizon",
+            "--schedule-horizon",
+        ),
+        (&["--duration", "0"], "duration", "--duration"),
+        (&["--lockstep"], "name the actuators", "--lockstep-actuator"),
+        (
+            &["--lockstep", "--lockstep-actuator", "mount_9"],
+            "no mount `mount_9`",
+            "--lockstep-actuator",
+        ),
+    ] {
+        let out = mountsim(&[&["run", "b0"][..], args].concat());
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} accepted: {stderr}");
+        assert!(stderr.contains(what), "{args:?}: {stderr}");
+        assert!(
+            stderr.contains(&format!("hint: {flag}")),
+            "{args:?}: {stderr}"
+        );
+        assert!(
+            !stderr.contains("node /"),
+            "{args:?} started the node: {stderr}"
+        );
+    }
+}
+
+#[test]
 fn floor_measures_every_cpu_and_refuses_absurd_durations() {
     let out = mountsim(&["floor", "--seconds", "0.2", "--json"]);
     assert!(

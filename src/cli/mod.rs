@@ -225,6 +225,54 @@ impl From<DampingArg> for Damping {
 }
 
 /// `--plot`'s value: a `.png` or `.svg` name in a directory that exists, checked before any work.
+/// The flags that get past what the library refused, where the library (which knows no flags)
+/// could only name the remedy.
+pub(crate) fn flag_hint(error: &anyhow::Error) -> Option<String> {
+    use mountsim::engine::EngineError;
+    use mountsim::ros::live::LiveError;
+    use mountsim::ros::{LiveSetting, OptionsError};
+    use mountsim::run::RunError;
+    error.chain().find_map(|cause| {
+        let engine = cause
+            .downcast_ref::<EngineError>()
+            .or_else(|| match cause.downcast_ref::<RunError>()? {
+                RunError::Engine(e) => Some(e),
+                _ => None,
+            })
+            .or_else(|| match cause.downcast_ref::<LiveError>()? {
+                LiveError::Engine(e) => Some(e),
+                _ => None,
+            });
+        if let Some(EngineError::TooStiff { needed, .. }) = engine {
+            return Some(format!(
+                "--substeps {needed} (or --substeps auto), or --engine linear"
+            ));
+        }
+        let options = cause.downcast_ref::<OptionsError>().or_else(|| {
+            match cause.downcast_ref::<LiveError>()? {
+                LiveError::Options(e) => Some(e),
+                _ => None,
+            }
+        })?;
+        Some(
+            match options.setting() {
+                LiveSetting::StaleTimeout => "--stale-timeout",
+                LiveSetting::InputLimit => "--input-limit",
+                LiveSetting::ScheduleHorizon => "--schedule-horizon",
+                LiveSetting::RealTimeFactor => "--real-time-factor",
+                LiveSetting::SimTime => "--sim-time",
+                LiveSetting::Duration => "--duration",
+                LiveSetting::Priority => "--rt-priority",
+                LiveSetting::ExcitationTopics => "--excitation-topic",
+                LiveSetting::LockstepActuators => "--lockstep-actuator NAME",
+                LiveSetting::LockstepDelay => "--lockstep-delay",
+                LiveSetting::LockstepTimeout => "--lockstep-timeout",
+            }
+            .to_string(),
+        )
+    })
+}
+
 pub(crate) fn plot_path(value: &str) -> Result<std::path::PathBuf, String> {
     let path = std::path::PathBuf::from(value);
     mountsim::report::plot::check_path(&path).map_err(|e| e.to_string())?;

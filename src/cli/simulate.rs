@@ -257,14 +257,31 @@ fn force_hint(e: anyhow::Error, exists: bool) -> anyhow::Error {
 }
 
 fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Result<()> {
-    anyhow::ensure!(
-        !args.lockstep || !args.lockstep_actuators.is_empty(),
-        "--lockstep needs the actuators whose controllers it waits for: --lockstep-actuator NAME"
-    );
-    anyhow::ensure!(
-        args.stale_timeout.is_finite() && args.stale_timeout > 0.0,
-        "--stale-timeout must be a positive number of seconds"
-    );
+    let builder = mountsim::ros::LiveOptions::builder(config)
+        .engine(args.engine.into(), Substeps::resolve(args.substeps, config))
+        .duration_s(args.duration)
+        .record(args.record.as_deref(), args.force)
+        .domain_id(args.domain_id)
+        .namespace(args.namespace.clone())
+        .node_name(args.node_name.clone())
+        .excitation_topics(args.excitation_topics.clone())
+        .stale_timeout_s(args.stale_timeout)
+        .input_limit(args.input_limit)
+        .schedule_horizon_s(args.schedule_horizon)
+        .rt_priority(args.rt_priority)
+        .builtin_excitation(!args.no_excitation)
+        .per_mount_topics(args.per_mount_topics)
+        .lockstep(args.lockstep.then(|| mountsim::ros::LockstepOptions {
+            actuators: args.lockstep_actuators.clone(),
+            delay_ticks: args.lockstep_delay,
+            timeout_s: args.lockstep_timeout,
+        }));
+    let options = if args.sim_time || args.lockstep {
+        builder.sim_time(args.real_time_factor)
+    } else {
+        builder.wall_time(args.real_time_factor)
+    }
+    .build()?;
     let ticks = args
         .duration
         .map(|d| mountsim::run::ticks_for(d, config.simulation.rate_hz))
@@ -286,35 +303,6 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
             ),
         }
     }
-    let options = mountsim::ros::LiveOptions {
-        config,
-        engine: args.engine.into(),
-        substeps: Substeps::resolve(args.substeps, config),
-        duration_s: args.duration,
-        record: args.record.as_deref(),
-        overwrite: args.force,
-        domain_id: args.domain_id,
-        namespace: args.namespace.clone(),
-        node_name: args.node_name.clone(),
-        excitation_topics: args.excitation_topics.clone(),
-        stale_timeout_s: args.stale_timeout,
-        input_limit: args.input_limit,
-        rt_priority: args.rt_priority,
-        builtin_excitation: !args.no_excitation,
-        schedule_horizon_s: args.schedule_horizon,
-        per_mount_topics: args.per_mount_topics,
-        sim_time: args.sim_time || args.lockstep,
-        real_time_factor: args.real_time_factor,
-        lockstep: args.lockstep.then(|| mountsim::ros::LockstepOptions {
-            actuators: args.lockstep_actuators.clone(),
-            delay_ticks: args.lockstep_delay,
-            timeout_s: args.lockstep_timeout,
-        }),
-    };
-    anyhow::ensure!(
-        args.schedule_horizon.is_finite() && args.schedule_horizon >= 0.0,
-        "--schedule-horizon must be a non-negative number of seconds"
-    );
     let ns = args.namespace.trim_end_matches('/');
     let forces = if args.per_mount_topics {
         format!("{ns}/mount/<name>/force")

@@ -24,4 +24,4 @@ pub mod parameters;
 pub mod replay;
 
 pub use live::LiveReport;
-pub use options::{LiveOptions, LockstepOptions};
+pub use options::{LiveOptions, LiveOptionsBuilder, LiveSetting, LockstepOptions, OptionsError};

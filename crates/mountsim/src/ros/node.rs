@@ -22,6 +22,8 @@ pub enum LiveError {
     #[error(transparent)]
     Engine(#[from] crate::engine::EngineError),
     #[error(transparent)]
+    Options(#[from] crate::ros::OptionsError),
+    #[error(transparent)]
     Bag(#[from] crate::bag::BagError),
     #[error("{0}")]
     Invalid(String),

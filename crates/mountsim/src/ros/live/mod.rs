@@ -146,16 +146,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     let rate = config.simulation.rate_hz;
     let period_ns = config.simulation.period_ns();
     let factor = options.real_time_factor;
-    if !(factor.is_finite() && factor > 0.0) || (!options.sim_time && factor != 1.0) {
-        return Err(LiveError::Invalid(format!(
-            "a real-time factor of {factor}: must be a positive number, and other than 1 only with \
-             simulation time (wall-clock stamps cannot run faster or slower than the wall clock)"
-        )));
-    }
-    let lockstep = match &options.lockstep {
-        Some(l) => Some(lockstep_gate(l, config, options.sim_time)?),
-        None => None,
-    };
+    let lockstep = options.lockstep.as_ref().map(|l| lockstep_gate(l, config));
     let mut rig = Rig::builder(config)
         .engine(options.engine, options.substeps)
         .external_excitations(options.excitation_topics.len())
@@ -411,42 +402,20 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
 }
 
 /// Checks lock-step's settings against the configuration.
-fn lockstep_gate(
-    options: &LockstepOptions,
-    config: &Config,
-    sim_time: bool,
-) -> Result<Lockstep, LiveError> {
-    let invalid = |m: String| Err(LiveError::Invalid(format!("lock-step: {m}")));
-    if !sim_time {
-        return invalid("it needs simulation time: its ticks are not the wall clock's".into());
-    }
-    if options.actuators.is_empty() {
-        return invalid("name the actuators whose controllers it waits for".into());
-    }
-    if options.delay_ticks == 0 {
-        return invalid(
-            "the delay must be at least 1 tick: an answer to tick k acts from tick k + 1 on".into(),
-        );
-    }
-    if !(options.timeout_s.is_finite() && options.timeout_s > 0.0) {
-        return invalid(format!(
-            "the timeout must be a positive number of seconds, got {}",
-            options.timeout_s
-        ));
-    }
-    let mut actuators = Vec::new();
-    for name in &options.actuators {
-        match config.mounts.iter().position(|m| &m.name == name) {
-            Some(i) => actuators.push((i, name.clone())),
-            None => {
-                let known: Vec<&str> = config.mounts.iter().map(|m| m.name.as_str()).collect();
-                return invalid(format!("no mount `{name}` (mounts: {})", known.join(", ")));
-            }
-        }
-    }
-    Ok(Lockstep {
+/// The gate for options [`LiveOptionsBuilder::build`](crate::ros::LiveOptionsBuilder::build)
+/// has checked: every actuator names a mount.
+fn lockstep_gate(options: &LockstepOptions, config: &Config) -> Lockstep {
+    let actuators = options
+        .actuators
+        .iter()
+        .filter_map(|name| {
+            let i = config.mounts.iter().position(|m| &m.name == name)?;
+            Some((i, name.clone()))
+        })
+        .collect();
+    Lockstep {
         actuators,
         delay: u64::from(options.delay_ticks),
         timeout: Duration::from_secs_f64(options.timeout_s),
-    })
+    }
 }
