@@ -36,98 +36,80 @@ use mountsim::rig::schedule::{Command, Target};
 use mountsim::ros::controller::{run_live, LiveControllerOptions};
 use mountsim::run::OfflineRun;
 
+/// An adaptive notch (LMS) that cancels a tonal force at one mount through its actuator.
+#[derive(clap::Parser)]
+#[command(name = "active_notch")]
 struct Args {
+    /// The model: a YAML file or a built-in name (offline; live, the node's own).
+    #[arg(long, default_value = "b0")]
     config: String,
+    /// The mount whose force is cancelled, through its own actuator.
+    #[arg(long, default_value = "mount_2")]
     mount: String,
+    /// The tone's frequency, Hz.
+    #[arg(long = "frequency", default_value_t = 300.0, value_parser = positive)]
     frequency_hz: f64,
-    axis: usize,
+    /// The force component cancelled (and the actuator's axis).
+    #[arg(long, value_enum, default_value_t = Axis::Z)]
+    axis: Axis,
+    /// The LMS step size.
+    #[arg(long, default_value_t = 0.01, value_parser = positive)]
     mu: f64,
+    /// How far ahead of the sample it answers each command is stamped, s.
+    #[arg(long = "lead", default_value_t = 0.01, value_parser = non_negative)]
     lead_s: f64,
+    /// Control stays off for this long first, s.
+    #[arg(long = "off", default_value_t = 2.0, value_parser = non_negative)]
     off_s: f64,
+    /// How long to run, s.
+    #[arg(long = "duration", default_value_t = 10.0, value_parser = positive)]
     duration_s: f64,
+    /// Live: the node's DDS domain.
+    #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0)]
     domain_id: u16,
+    /// In-process against the library's plant, instead of live against a running node.
+    #[arg(long)]
     offline: bool,
-    engine: EngineKind,
+    /// Offline: the engine.
+    #[arg(long, value_enum, default_value_t = Engine::Rapier)]
+    engine: Engine,
+    /// Offline: record the run as a rosbag2 bag in this directory.
+    #[arg(long)]
     record: Option<PathBuf>,
     /// Offline: the tone's amplitude on the drive unit (torque.x), N·m.
+    #[arg(long, default_value_t = 10.0, value_parser = non_negative)]
     amplitude: f64,
 }
 
-fn parse() -> Result<Args, String> {
-    let mut args = Args {
-        config: "b0".into(),
-        mount: "mount_2".into(),
-        frequency_hz: 300.0,
-        axis: 2,
-        mu: 0.01,
-        lead_s: 0.01,
-        off_s: 2.0,
-        duration_s: 10.0,
-        domain_id: std::env::var("ROS_DOMAIN_ID")
-            .ok()
-            .and_then(|d| d.parse().ok())
-            .unwrap_or(0),
-        offline: false,
-        engine: EngineKind::Rapier,
-        record: None,
-        amplitude: 10.0,
-    };
-    let mut it = std::env::args().skip(1);
-    while let Some(flag) = it.next() {
-        if flag == "--offline" {
-            args.offline = true;
-            continue;
-        }
-        let mut value = || it.next().ok_or_else(|| format!("{flag} needs a value"));
-        let number = |v: String| {
-            v.parse::<f64>()
-                .ok()
-                .filter(|x| x.is_finite())
-                .ok_or_else(|| format!("{flag}: `{v}` is not a finite number"))
-        };
-        match flag.as_str() {
-            "--config" => args.config = value()?,
-            "--mount" => args.mount = value()?,
-            "--frequency" => args.frequency_hz = number(value()?)?,
-            "--axis" => {
-                args.axis = match value()?.as_str() {
-                    "x" => 0,
-                    "y" => 1,
-                    "z" => 2,
-                    other => return Err(format!("--axis {other}: expected x, y or z")),
-                }
-            }
-            "--mu" => args.mu = number(value()?)?,
-            "--lead" => args.lead_s = number(value()?)?,
-            "--off" => args.off_s = number(value()?)?,
-            "--duration" => args.duration_s = number(value()?)?,
-            "--domain-id" => args.domain_id = number(value()?)? as u16,
-            "--amplitude" => args.amplitude = number(value()?)?,
-            "--record" => args.record = Some(PathBuf::from(value()?)),
-            "--engine" => {
-                args.engine = match value()?.as_str() {
-                    "rapier" => EngineKind::Rapier,
-                    "linear" => EngineKind::Linear,
-                    other => return Err(format!("--engine {other}: expected rapier or linear")),
-                }
-            }
-            other => return Err(format!("unknown option {other}")),
-        }
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Axis {
+    X,
+    Y,
+    Z,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Engine {
+    Rapier,
+    Linear,
+}
+
+fn positive(v: &str) -> Result<f64, String> {
+    match v.parse::<f64>() {
+        Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
+        _ => Err(format!("`{v}` is not a positive number")),
     }
-    if args.lead_s < 0.0 || args.mu <= 0.0 || args.frequency_hz <= 0.0 {
-        return Err("--lead must be ≥ 0, --mu and --frequency positive".into());
+}
+
+fn non_negative(v: &str) -> Result<f64, String> {
+    match v.parse::<f64>() {
+        Ok(x) if x.is_finite() && x >= 0.0 => Ok(x),
+        _ => Err(format!("`{v}` is not a number ≥ 0")),
     }
-    Ok(args)
 }
 
 fn main() {
-    let args = match parse() {
-        Ok(a) => a,
-        Err(e) => {
-            eprintln!("error: {e}");
-            std::process::exit(2);
-        }
-    };
+    let args = <Args as clap::Parser>::parse();
     let result = if args.offline {
         offline(&args)
     } else {
@@ -183,7 +165,7 @@ impl Notch {
         Notch {
             mount,
             name: args.mount.clone(),
-            axis: args.axis,
+            axis: args.axis as usize,
             omega: 2.0 * std::f64::consts::PI * args.frequency_hz,
             mu: args.mu,
             lead_ns: (args.lead_s * 1e9) as u64,
@@ -287,7 +269,10 @@ fn run_offline(args: &Args) -> Result<(Notch, mountsim::run::RunReport), String>
     }];
     let run = OfflineRun {
         config: &config,
-        engine: args.engine,
+        engine: match args.engine {
+            Engine::Rapier => EngineKind::Rapier,
+            Engine::Linear => EngineKind::Linear,
+        },
         substeps: Some(config.simulation.substeps),
         duration_s: args.duration_s,
         record: args.record.as_deref(),
@@ -350,14 +335,14 @@ mod tests {
             config: "b0".into(),
             mount: "mount_2".into(),
             frequency_hz: 300.0,
-            axis: 2,
+            axis: Axis::Z,
             mu: 0.01,
             lead_s: 0.01,
             off_s: 2.0,
             duration_s: 6.0,
             domain_id: 0,
             offline: true,
-            engine: EngineKind::Rapier,
+            engine: Engine::Rapier,
             record: Some(record),
             amplitude: 10.0,
         }

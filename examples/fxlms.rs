@@ -44,47 +44,32 @@ const ORDERS: [(f64, f64); 2] = [(6.0, 10.0), (12.0, 5.0)];
 /// The grid the secondary path is tabulated on, Hz.
 const PATH_STEP_HZ: f64 = 0.5;
 
+/// Filtered-x LMS on the orders of a motor run-up, against mountsim's plant.
+#[derive(clap::Parser)]
+#[command(name = "fxlms")]
 struct Args {
+    /// In-process against the library's plant, instead of live against a running node.
+    #[arg(long)]
     offline: bool,
+    /// The normalised LMS step size.
+    #[arg(long, default_value_t = 0.02, value_parser = non_negative)]
     mu: f64,
+    /// How far ahead of the sample it answers each command is stamped, s.
+    #[arg(long = "lead", default_value_t = 0.01, value_parser = non_negative)]
     lead_s: f64,
+    /// Live: run-ups to watch (the first with control off); at least 2.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(2..))]
     passes: u32,
+    /// Live: the node's DDS domain.
+    #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0)]
     domain_id: u16,
 }
 
-fn parse() -> Result<Args, String> {
-    let mut args = Args {
-        offline: false,
-        mu: 0.02,
-        lead_s: 0.01,
-        passes: 3,
-        domain_id: std::env::var("ROS_DOMAIN_ID")
-            .ok()
-            .and_then(|d| d.parse().ok())
-            .unwrap_or(0),
-    };
-    let mut it = std::env::args().skip(1);
-    while let Some(flag) = it.next() {
-        if flag == "--offline" {
-            args.offline = true;
-            continue;
-        }
-        let v = it.next().ok_or_else(|| format!("{flag} needs a value"))?;
-        let number = || {
-            v.parse::<f64>()
-                .ok()
-                .filter(|x| x.is_finite() && *x >= 0.0)
-                .ok_or_else(|| format!("{flag}: `{v}` is not a non-negative number"))
-        };
-        match flag.as_str() {
-            "--mu" => args.mu = number()?,
-            "--lead" => args.lead_s = number()?,
-            "--passes" => args.passes = number()?.max(2.0) as u32,
-            "--domain-id" => args.domain_id = number()? as u16,
-            other => return Err(format!("unknown option {other}")),
-        }
+fn non_negative(v: &str) -> Result<f64, String> {
+    match v.parse::<f64>() {
+        Ok(x) if x.is_finite() && x >= 0.0 => Ok(x),
+        _ => Err(format!("`{v}` is not a number ≥ 0")),
     }
-    Ok(args)
 }
 
 /// b0 driven by the run-up on torque.x.
@@ -372,13 +357,7 @@ impl Controller for FirstPassOff<'_> {
 }
 
 fn main() {
-    let args = match parse() {
-        Ok(a) => a,
-        Err(e) => {
-            eprintln!("error: {e}");
-            std::process::exit(2);
-        }
-    };
+    let args = <Args as clap::Parser>::parse();
     let result = if args.offline {
         offline(&args).map(|r| report(&r, "offline, in-process"))
     } else {
