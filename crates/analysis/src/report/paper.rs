@@ -15,7 +15,9 @@ use mountsim_bag::msg::topic::{EXCITATION_APPLIED, TOTAL_FORCE};
 use mountsim_model::config::{builtin, Component, Config, Hysteresis, Signal};
 
 use crate::spectrum::from_bag::{exact_response, welch_from_bag, Signal as BagSignal};
-use crate::spectrum::{bands_below, lines_in, peaks, to_db, Band};
+use crate::spectrum::{
+    bands_below, highest_peak_in, lines_in, peaks_in, to_db, Band, DEFAULT_PROMINENCE_DB,
+};
 use mountsim_bag::run::OfflineRun;
 use mountsim_model::linear::{frequency_grid, Damping, LinearModel};
 use mountsim_model::sensor::Sensor;
@@ -234,21 +236,14 @@ fn config_for(name: &str, chirp_s: f64) -> Result<Config, PaperError> {
     Ok(config)
 }
 
-/// The first peak of `magnitude` inside [lo, hi] with the largest magnitude.
+/// The frequency of the largest peak of `magnitude` inside [lo, hi].
 fn peak_in(frequencies: &[f64], magnitude: &[f64], lo: f64, hi: f64) -> Option<f64> {
-    peaks(frequencies, magnitude, 1.0)
-        .into_iter()
-        .filter(|p| p.frequency_hz >= lo && p.frequency_hz <= hi)
-        .max_by(|a, b| a.magnitude.total_cmp(&b.magnitude))
-        .map(|p| p.frequency_hz)
+    highest_peak_in(frequencies, magnitude, DEFAULT_PROMINENCE_DB, [lo, hi]).map(|p| p.frequency_hz)
 }
 
 /// The `count` largest peaks in [lo, hi], ascending in frequency.
 fn top_peaks(frequencies: &[f64], magnitude: &[f64], lo: f64, hi: f64, count: usize) -> Vec<f64> {
-    let mut found: Vec<_> = peaks(frequencies, magnitude, 1.0)
-        .into_iter()
-        .filter(|p| p.frequency_hz >= lo && p.frequency_hz <= hi)
-        .collect();
+    let mut found = peaks_in(frequencies, magnitude, DEFAULT_PROMINENCE_DB, [lo, hi]);
     found.sort_by(|a, b| b.magnitude.total_cmp(&a.magnitude));
     let mut f: Vec<f64> = found.iter().take(count).map(|p| p.frequency_hz).collect();
     f.sort_by(f64::total_cmp);
@@ -631,10 +626,7 @@ pub fn reproduce(
     ] {
         for (kind, [lo, hi]) in [("rigid-body", RIGID_BODY_BAND), ("mount", MOUNT_BAND)] {
             let highest = |f: &[f64], v: &[f64]| -> Vec<f64> {
-                peaks(f, v, 1.0)
-                    .into_iter()
-                    .filter(|p| p.frequency_hz >= lo && p.frequency_hz <= hi)
-                    .max_by(|a, b| a.magnitude.total_cmp(&b.magnitude))
+                highest_peak_in(f, v, DEFAULT_PROMINENCE_DB, [lo, hi])
                     .map(|p| vec![p.frequency_hz, to_db(p.magnitude)])
                     .unwrap_or_default()
             };

@@ -71,6 +71,30 @@ pub fn antiresonances(frequencies: &[f64], magnitude: &[f64], prominence_db: f64
     extrema(frequencies, magnitude, prominence_db, false)
 }
 
+/// The [`peaks`] inside [lo, hi] (Hz, ends included), ascending in frequency.
+pub fn peaks_in(
+    frequencies: &[f64],
+    magnitude: &[f64],
+    prominence_db: f64,
+    [lo, hi]: [f64; 2],
+) -> Vec<Extremum> {
+    let mut found = peaks(frequencies, magnitude, prominence_db);
+    found.retain(|p| p.frequency_hz >= lo && p.frequency_hz <= hi);
+    found
+}
+
+/// The largest of the [`peaks_in`] [lo, hi].
+pub fn highest_peak_in(
+    frequencies: &[f64],
+    magnitude: &[f64],
+    prominence_db: f64,
+    band: [f64; 2],
+) -> Option<Extremum> {
+    peaks_in(frequencies, magnitude, prominence_db, band)
+        .into_iter()
+        .max_by(|a, b| a.magnitude.total_cmp(&b.magnitude))
+}
+
 /// The indices of the `frequencies` inside [lo, hi] (Hz), ends included.
 pub fn lines_in(frequencies: &[f64], lo: f64, hi: f64) -> Vec<usize> {
     (0..frequencies.len())
@@ -142,6 +166,24 @@ mod tests {
         let t = to_db(2.0) / (to_db(2.0) - to_db(0.2));
         assert!((bands[0].from_hz - (1.0 + t)).abs() < 1e-12);
         assert!((bands[0].to_hz - (3.0 - t)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn peaks_in_a_band_and_the_highest() {
+        let f: Vec<f64> = (0..9).map(f64::from).collect();
+        let m = [1.0, 5.0, 1.0, 1.0, 9.0, 1.0, 1.0, 7.0, 1.0];
+        let at = |p: Vec<Extremum>| p.iter().map(|p| p.frequency_hz).collect::<Vec<_>>();
+        assert_eq!(at(peaks_in(&f, &m, 1.0, [0.0, 8.0])), [1.0, 4.0, 7.0]);
+        assert_eq!(
+            at(peaks_in(&f, &m, 1.0, [4.0, 7.0])),
+            [4.0, 7.0],
+            "ends included"
+        );
+        assert_eq!(at(peaks_in(&f, &m, 1.0, [5.0, 6.0])), Vec::<f64>::new());
+        let highest = |band| highest_peak_in(&f, &m, 1.0, band).map(|p| p.frequency_hz);
+        assert_eq!(highest([0.0, 8.0]), Some(4.0));
+        assert_eq!(highest([5.0, 8.0]), Some(7.0));
+        assert_eq!(highest([5.0, 6.0]), None);
     }
 
     #[test]
