@@ -55,7 +55,7 @@ enum Loop {
 
 /// What one live run printed and how it looked from outside.
 struct LiveMeasurement {
-    report: serde_json::Value,
+    report: mountsim::ros::LiveReport,
     watched: Watched,
 }
 
@@ -121,42 +121,38 @@ fn live_run(seconds: f64, closed: Loop) -> anyhow::Result<LiveMeasurement> {
 }
 
 impl LiveMeasurement {
-    fn f(&self, key: &str) -> f64 {
-        self.report[key].as_f64().unwrap_or(f64::NAN)
-    }
-
     fn print_timing(&self) {
-        let f = |k: &str| self.f(k);
-        let ticks = f("ticks");
+        let r = &self.report;
+        let ticks = r.ticks as f64;
         println!(
             "ticks: {ticks:.0} in {:.3} s ({:.2} Hz; deadlines are absolute, stamps start + k·250 µs: no drift)",
-            f("wall_s"),
-            ticks / f("wall_s"),
+            r.wall_s,
+            ticks / r.wall_s,
         );
         println!(
             "tick wake-up lateness: p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; {:.3} % within 250 µs",
-            f("lateness_p50_us"),
-            f("lateness_p99_us"),
-            f("lateness_p999_us"),
-            f("lateness_max_us"),
-            100.0 * (1.0 - f("overruns") / ticks.max(1.0)),
+            r.lateness_p50_us,
+            r.lateness_p99_us,
+            r.lateness_p999_us,
+            r.lateness_max_us,
+            100.0 * (1.0 - r.overruns as f64 / ticks.max(1.0)),
         );
         println!(
             "deadline → messages handed to DDS: p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; \
              {:.3} % of ticks published within 250 µs (target ≥ 99.9 %)",
-            f("publish_p50_us"),
-            f("publish_p99_us"),
-            f("publish_p999_us"),
-            f("publish_max_us"),
-            100.0 * (1.0 - f("published_late") / ticks.max(1.0)),
+            r.publish_p50_us,
+            r.publish_p99_us,
+            r.publish_p999_us,
+            r.publish_max_us,
+            100.0 * (1.0 - r.published_late as f64 / ticks.max(1.0)),
         );
         println!(
-            "messages/s: {:.0}; dropped samples {:.0}; recorded {:.0} messages{}",
-            f("published") / f("wall_s"),
-            f("dropped"),
-            f("recorded"),
-            self.report["recording_error"]
-                .as_str()
+            "messages/s: {:.0}; dropped samples {}; recorded {} messages{}",
+            r.published as f64 / r.wall_s,
+            r.dropped,
+            r.recorded.unwrap_or(0),
+            r.recording_error
+                .as_ref()
                 .map(|e| format!(" (recording failed: {e})"))
                 .unwrap_or_default()
         );
@@ -215,28 +211,30 @@ fn realtime(args: &BenchArgs) -> anyhow::Result<()> {
     plain.print_resources();
     let looped = live_run(args.loop_seconds, Loop::Loopback)?;
     looped.print_timing();
+    let r = &looped.report;
     println!(
-        "closed loop (force sample stamp → tick applying the answer), {:.0} commands: p50 {:.0}, p99 {:.0}, \
+        "closed loop (force sample stamp → tick applying the answer), {} commands: p50 {:.0}, p99 {:.0}, \
          max {:.0} ticks (target p99 ≤ 2)",
-        looped.f("loop_latency_samples"),
-        looped.f("loop_latency_p50_ticks"),
-        looped.f("loop_latency_p99_ticks"),
-        looped.f("loop_latency_max_ticks")
+        r.loop_latency_samples,
+        r.loop_latency_p50_ticks,
+        r.loop_latency_p99_ticks,
+        r.loop_latency_max_ticks
     );
     looped.print_resources();
     let lockstep = live_run(args.lockstep_seconds, Loop::Lockstep(1))?;
+    let r = &lockstep.report;
+    let rate = r.ticks as f64 / r.wall_s;
     println!(
-        "lock-step with the loop-back controller (mountsim loopback over RustDDS): {:.0} ticks in {:.2} s, \
-         {:.0} ticks per second ({:.2}× real time); closed loop p50 {:.0}, max {:.0} ticks over {:.0} \
-         commands (exactly the delay), {:.0} late",
-        lockstep.f("ticks"),
-        lockstep.f("wall_s"),
-        lockstep.f("ticks") / lockstep.f("wall_s"),
-        lockstep.f("ticks") / lockstep.f("wall_s") / 4000.0,
-        lockstep.f("loop_latency_p50_ticks"),
-        lockstep.f("loop_latency_max_ticks"),
-        lockstep.f("loop_latency_samples"),
-        lockstep.f("lockstep_late"),
+        "lock-step with the loop-back controller (mountsim loopback over RustDDS): {} ticks in {:.2} s, \
+         {rate:.0} ticks per second ({:.2}× real time); closed loop p50 {:.0}, max {:.0} ticks over {} \
+         commands (exactly the delay), {} late",
+        r.ticks,
+        r.wall_s,
+        rate / 4000.0,
+        r.loop_latency_p50_ticks,
+        r.loop_latency_max_ticks,
+        r.loop_latency_samples,
+        r.lockstep_late,
     );
     Ok(())
 }
@@ -533,19 +531,40 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
         args.repeat
     );
     println!(
-        "{:<8} {:>14} {:>10} {:>16} {:>16}",
-        "config", "default (×RT)", "read on", "every tick (×RT)", "no motion (×RT)"
+        "{:<8} {:>14} {:>10} {:>16} {:>16} {:>18} {:>20}",
+        "config",
+        "default (×RT)",
+        "read on",
+        "every tick (×RT)",
+        "no motion (×RT)",
+        "offline run (×RT)",
+        "µs/tick run/engine"
     );
     for spec in &args.configs {
         let config = super::load(Some(spec))?;
         let cost = linear_motion_cost(&config, linear_seconds, args.repeat)?;
+        // The same engine in an offline run without recording: the rig (excitation, inputs,
+        // actuators, load cells) and the runtime's loop around it.
+        let (run, _) = best_time(
+            &config,
+            EngineKind::Linear,
+            linear_seconds,
+            None,
+            args.repeat,
+        )?;
+        let us_per_tick = |factor: f64| 1e6 / (factor * config.simulation.rate_hz);
+        let run_factor = linear_seconds / run;
         println!(
-            "{:<8} {:>14.0} {:>9.1}% {:>16.0} {:>16.0}",
+            "{:<8} {:>14.0} {:>9.1}% {:>16.0} {:>16.0} {:>18.0} {:>9.3}/{:.3} {:+.0}%",
             config.name,
             cost.bounded,
             100.0 * cost.read_share,
             cost.every_tick,
-            cost.without
+            cost.without,
+            run_factor,
+            us_per_tick(run_factor),
+            us_per_tick(cost.bounded),
+            100.0 * (cost.bounded / run_factor - 1.0),
         );
     }
 

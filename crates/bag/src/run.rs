@@ -6,14 +6,16 @@
 //! is what the load cells read and `/mount/force_ideal` (same layout) keeps the ideal wrench.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::time::{Duration, Instant};
 
 use crate::bag::recorder::{motion_record, Recorder, RecorderThread};
 use crate::bag::BagError;
 use mountsim_model::config::Config;
 use mountsim_plant::engine::{BodyMotion, EngineError, EngineKind};
+use mountsim_plant::rig::clock::VirtualClock;
 use mountsim_plant::rig::control::{ClosedLoop, Controller, LoopCounts, ZeroDelay};
+use mountsim_plant::rig::runtime::{Runtime, Stage, Timing};
 use mountsim_plant::rig::Rig;
 
 pub use mountsim_plant::rig::OFFLINE_EPOCH_NS;
@@ -227,32 +229,31 @@ impl OfflineRun<'_> {
             None => None,
         };
         let started = Instant::now();
-        let mut ending = Ending::Completed;
-        let mut failure = None;
-        let mut tick = 0;
-        while tick < total {
-            if stop.load(Ordering::Relaxed) {
-                ending = Ending::Interrupted;
-                break;
-            }
+        let result = {
+            let mut recording = recorder.as_mut().map(Recording);
+            let mut reporting = Progress {
+                report: &mut progress,
+                total,
+            };
+            let mut stages: Vec<&mut dyn Stage<RunError>> = Vec::with_capacity(3);
             if let Some(c) = closed.as_mut() {
-                c.deliver(&mut rig);
+                stages.push(c);
             }
-            if let Err(e) = rig.step() {
-                failure = Some(e);
-                break;
+            if let Some(r) = recording.as_mut() {
+                stages.push(r);
             }
-            if let Some(c) = closed.as_mut() {
-                c.observe(&rig, tick);
-            }
-            if let Some(r) = recorder.as_mut() {
-                r.record(rig.stamp_ns(tick), rig.sample())?;
-            }
-            tick += 1;
-            if tick % 4096 == 0 {
-                progress(tick, total);
-            }
-        }
+            stages.push(&mut reporting);
+            Runtime::new(&mut VirtualClock, stop)
+                .until_tick(Some(total))
+                .run(&mut rig, &mut stages)
+        };
+        // An engine error stops the run; the bag is finished first, then it is returned.
+        let (tick, ending, failure) = match result {
+            Ok(r) if r.stopped => (r.ticks, Ending::Interrupted, None),
+            Ok(r) => (r.ticks, Ending::Completed, None),
+            Err(RunError::Engine(e)) => (rig.tick(), Ending::Completed, Some(e)),
+            Err(other) => return Err(other),
+        };
         progress(tick, total);
         let motion = rig.motion().to_vec();
         let messages = match recorder {
@@ -274,6 +275,31 @@ impl OfflineRun<'_> {
             motion,
             commands: closed.map(|c| c.counts),
         })
+    }
+}
+
+/// The recorder as a stage of the run: each tick recorded at its stamp.
+struct Recording<'r>(&'r mut RecorderThread);
+
+impl Stage<RunError> for Recording<'_> {
+    fn after_tick(&mut self, tick: u64, rig: &Rig, _: &Timing) -> Result<(), RunError> {
+        Ok(self.0.record(rig.stamp_ns(tick), rig.sample())?)
+    }
+}
+
+/// Reports progress every 4096 ticks.
+struct Progress<'p> {
+    report: &'p mut dyn FnMut(u64, u64),
+    total: u64,
+}
+
+impl Stage<RunError> for Progress<'_> {
+    fn after_tick(&mut self, tick: u64, _: &Rig, _: &Timing) -> Result<(), RunError> {
+        let done = tick + 1;
+        if done.is_multiple_of(4096) {
+            (self.report)(done, self.total);
+        }
+        Ok(())
     }
 }
 

@@ -94,11 +94,11 @@ pub fn run_live(
             let next = next_within(&mut arrivals, Duration::from_millis(100)).await;
             let Some(Ok((msg, _))) = next else {
                 if heard.elapsed() > options.silence {
-                    return Err(LiveError::Invalid(format!(
-                        "no {MOUNT_FORCE} sample for {} s: is the node running on domain {}?",
-                        options.silence.as_secs_f64(),
-                        options.domain_id
-                    )));
+                    return Err(LiveError::NodeSilent {
+                        topic: MOUNT_FORCE,
+                        seconds: options.silence.as_secs_f64(),
+                        domain: options.domain_id,
+                    });
                 }
                 continue;
             };

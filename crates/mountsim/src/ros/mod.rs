@@ -3,8 +3,9 @@
 //!
 //! Threads and what they own:
 //! - **tick** (the only real-time one): steps the engine against absolute deadlines, drains the input
-//!   queue, hands each sample to the publisher through a pool of preallocated samples. It never
-//!   allocates, locks a mutex, or does I/O; if the pool is exhausted the sample is dropped and counted.
+//!   queue, hands each sample to the publisher through a pool of preallocated samples on lock-free
+//!   rings (`live::pool`). It never allocates, locks a mutex, or does I/O; if the pool is exhausted
+//!   the sample is dropped and counted.
 //! - **publisher**: turns samples into messages, publishes them, feeds the recorder.
 //! - **inputs**: woken by DDS as excitation and actuator messages arrive; validates them, queues
 //!   them for the tick, which applies each at once or, stamped ahead, at its stamp's tick.

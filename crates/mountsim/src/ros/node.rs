@@ -25,11 +25,58 @@ pub enum LiveError {
     Options(#[from] crate::ros::OptionsError),
     #[error(transparent)]
     Bag(#[from] crate::bag::BagError),
-    #[error("{0}")]
-    Invalid(String),
+    /// A message that the message types cannot carry (a stamp past 2038).
+    #[error(transparent)]
+    Message(#[from] crate::msg::CdrError),
+    /// The peers a run waits for were not all discovered in time.
+    #[error("not matched within {seconds} s: {waiting}")]
+    NotMatched { seconds: u64, waiting: String },
+    #[error("`{0}` is not a package/msg/Type name")]
+    TypeName(String),
+    #[error("`{topic}` is not a ROS 2 topic name{why}")]
+    TopicName { topic: String, why: String },
+    /// A controller heard nothing from the node it controls.
+    #[error("no {topic} sample for {seconds} s: is the node running on domain {domain}?")]
+    NodeSilent {
+        topic: &'static str,
+        seconds: f64,
+        domain: u16,
+    },
+    #[error(
+        "the run's stamps would reach {last_stamp_ns} ns, beyond what builtin_interfaces/Time \
+         holds ({max_ns} ns, January 2038): use simulation time"
+    )]
+    StampsBeyond2038 { last_stamp_ns: u64, max_ns: u64 },
+    #[error(
+        "the playback rate must be from {min} to {max} (1 plays as recorded), got {0:e}",
+        min = crate::ros::replay::MIN_RATE,
+        max = crate::ros::replay::MAX_RATE
+    )]
+    PlaybackRate(f64),
+    #[error("{0}: no {kind} topics to replay", kind = crate::msg::schema::WRENCH_STAMPED)]
+    NothingToReplay(std::path::PathBuf),
+    #[error("could not start the {name} thread: {source}")]
+    Thread {
+        name: &'static str,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("the {0} thread panicked")]
+    Panicked(&'static str),
+    /// Lock-step: its controllers were not discovered before tick 0.
+    #[error("lock-step: {0}")]
+    ControllersMissing(#[source] Box<LiveError>),
     /// Lock-step: a controller fell silent.
-    #[error("{0}")]
-    ControllerSilent(String),
+    #[error(
+        "lock-step: no command for tick {tick} from the controller of {actuators} within \
+         {timeout_s} s (the run stopped at tick {stopped}; the recording holds every tick before)"
+    )]
+    ControllerSilent {
+        actuators: String,
+        tick: u64,
+        stopped: u64,
+        timeout_s: f64,
+    },
 }
 
 /// Polls `missing` (the peers not matched yet) until it is empty, then gives the peers' side of
@@ -48,11 +95,10 @@ pub fn wait_for_matches(
             return Ok(());
         }
         if std::time::Instant::now() > deadline {
-            return Err(LiveError::Invalid(format!(
-                "not matched within {} s: {}",
-                timeout.as_secs(),
-                waiting.join(", ")
-            )));
+            return Err(LiveError::NotMatched {
+                seconds: timeout.as_secs(),
+                waiting: waiting.join(", "),
+            });
         }
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
@@ -108,7 +154,7 @@ pub fn linger(participant: &Participant) -> Vec<String> {
 fn message_type(full: &str) -> Result<MessageTypeName, LiveError> {
     let (package, name) = full
         .split_once("/msg/")
-        .ok_or_else(|| LiveError::Invalid(format!("`{full}` is not a package/msg/Type name")))?;
+        .ok_or_else(|| LiveError::TypeName(full.to_string()))?;
     Ok(MessageTypeName::new(package, name))
 }
 
@@ -212,11 +258,15 @@ where
 /// `/ns` + `/mount/force` as a ros2-client topic name.
 pub fn topic_name(namespace: &str, topic: &str) -> Result<Name, LiveError> {
     let full = format!("{}{}", namespace.trim_end_matches('/'), topic);
+    let invalid = |why: String| LiveError::TopicName {
+        topic: full.clone(),
+        why,
+    };
     let (ns, base) = full
         .rsplit_once('/')
-        .ok_or_else(|| LiveError::Invalid(format!("bad topic `{full}`")))?;
+        .ok_or_else(|| invalid(" (no `/`)".into()))?;
     let ns = if ns.is_empty() { "/" } else { ns };
-    Name::new(ns, base).map_err(|e| LiveError::Invalid(format!("topic `{full}`: {e:?}")))
+    Name::new(ns, base).map_err(|e| invalid(format!(": {e:?}")))
 }
 
 /// Publishers: reliable (REP 2003: reliable and best-effort subscribers both match) and keep-last

@@ -65,10 +65,7 @@ pub struct ReplayReport {
 /// Replays until the bag ends (or, looping, until `stop`).
 pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayReport, LiveError> {
     if !(MIN_RATE..=MAX_RATE).contains(&options.rate) {
-        return Err(LiveError::Invalid(format!(
-            "the playback rate must be from {MIN_RATE} to {MAX_RATE} (1 plays as recorded), got {:e}",
-            options.rate
-        )));
+        return Err(LiveError::PlaybackRate(options.rate));
     }
     let bag = Bag::open(options.bag)?;
     // First pass: which topics to publish.
@@ -82,10 +79,7 @@ pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayRe
         Ok(())
     })?;
     if topics.is_empty() {
-        return Err(LiveError::Invalid(format!(
-            "{}: no {WRENCH_STAMPED} topics to replay",
-            options.bag.display()
-        )));
+        return Err(LiveError::NothingToReplay(options.bag.to_path_buf()));
     }
     let (mut node, participant) = create_node(
         options.domain_id,

@@ -172,7 +172,7 @@ pub const SMALL_TRANSLATION_M: f64 = 1e-3;
 pub const SMALL_ROTATION_RAD: f64 = 0.01;
 
 /// How far one body moved from its unloaded pose over a run (static sag included).
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BodyMotion {
     pub body: String,
     /// Largest |translation| of its centre of mass, m.

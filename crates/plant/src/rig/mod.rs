@@ -14,6 +14,7 @@
 pub mod clock;
 pub mod control;
 mod load_cell;
+pub mod runtime;
 pub mod schedule;
 
 use nalgebra::{Matrix6, Vector6};

@@ -6,6 +6,7 @@
 
 mod inputs;
 mod outputs;
+mod pool;
 mod tick;
 
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -16,8 +17,8 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 use ros2_client::Node;
 
 use self::inputs::Source;
-use self::outputs::{publish_samples, publish_static_frames, Outgoing, Outputs, PublisherContext};
-use self::tick::{run_ticks, Lockstep, TickError, TickShared};
+use self::outputs::{publish_samples, publish_static_frames, Outputs, PublisherContext};
+use self::tick::{run_ticks, Lockstep, TickShared};
 use crate::bag::recorder::{Recorder, RecorderThread};
 use crate::config::Config;
 use crate::engine::Sample;
@@ -38,20 +39,29 @@ pub const SIM_TIME_CATCH_UP: Duration = Duration::from_millis(5);
 /// How long lock-step waits for its controllers to be discovered before tick 0.
 const LOCKSTEP_DISCOVERY: Duration = Duration::from_secs(30);
 
-/// What a live run did.
-#[derive(Debug, Clone, Default, serde::Serialize)]
+/// What a live run did (`mountsim run --json` prints it; the bench reads it back).
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct LiveReport {
     pub ticks: u64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub wall_s: f64,
     /// Wake-up lateness against the absolute deadline, µs.
+    #[serde(deserialize_with = "nan_if_null")]
     pub lateness_p50_us: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub lateness_p99_us: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub lateness_p999_us: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub lateness_max_us: f64,
     /// From a tick's deadline to its messages handed to DDS, µs, and how many took over a period.
+    #[serde(deserialize_with = "nan_if_null")]
     pub publish_p50_us: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub publish_p99_us: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub publish_p999_us: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub publish_max_us: f64,
     pub published_late: u64,
     /// Ticks that woke more than one period late (caught up, not skipped; with simulation time,
@@ -59,6 +69,7 @@ pub struct LiveReport {
     pub overruns: u64,
     /// Simulation time: stalls after which the schedule moved on, and the wall time they took, ms.
     pub slips: u64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub slipped_ms: f64,
     /// Samples the publisher could not take in time (its pool was exhausted).
     pub dropped: u64,
@@ -72,8 +83,11 @@ pub struct LiveReport {
     /// Actuator commands applied on arrival: ticks from the stamp they carry (the force sample
     /// they answer) to the tick that applied them.
     pub loop_latency_samples: u64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub loop_latency_p50_ticks: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub loop_latency_p99_ticks: f64,
+    #[serde(deserialize_with = "nan_if_null")]
     pub loop_latency_max_ticks: f64,
     pub recording_error: Option<String>,
     pub recorded: Option<u64>,
@@ -93,6 +107,11 @@ pub struct LiveReport {
     pub unacknowledged: Vec<String>,
     /// Each body's largest motion from its unloaded pose.
     pub motion: Vec<crate::engine::BodyMotion>,
+}
+
+/// JSON has no NaN: serde_json writes one (a percentile of nothing) as `null`; read it back so.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(<Option<f64> as serde::Deserialize>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// Counters shared between threads (atomics: no locks).
@@ -167,11 +186,10 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
         .stamp_ns(0)
         .saturating_add(last_tick.saturating_mul(period_ns));
     if crate::msg::Time::from_ns(last_stamp).is_err() {
-        return Err(LiveError::Invalid(format!(
-            "the run's stamps would reach {last_stamp} ns, beyond what builtin_interfaces/Time holds \
-             ({} ns, January 2038): use simulation time",
-            crate::msg::Time::MAX.to_ns()
-        )));
+        return Err(LiveError::StampsBeyond2038 {
+            last_stamp_ns: last_stamp,
+            max_ns: crate::msg::Time::MAX.to_ns(),
+        });
     }
 
     // The threads that carry a tick to and from DDS (the publisher and the inputs) run real-time
@@ -203,7 +221,10 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
         .spawn(move || {
             let _ = smol::block_on(spinner.spin());
         })
-        .map_err(|e| LiveError::Invalid(e.to_string()))?;
+        .map_err(|source| LiveError::Thread {
+            name: "ros-spinner",
+            source,
+        })?;
     if let Some(gate) = &lockstep {
         // Tick 0 goes out once: every controller must be listening and publishing by then.
         let missing = || -> Vec<String> {
@@ -222,7 +243,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
             missing
         };
         wait_for_matches(missing, LOCKSTEP_DISCOVERY, &stop)
-            .map_err(|e| LiveError::ControllerSilent(format!("lock-step: {e}")))?;
+            .map_err(|e| LiveError::ControllersMissing(Box::new(e)))?;
     }
 
     let counters = Arc::new(Counters::default());
@@ -246,18 +267,16 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
                 // through this node's writers, and a write on a dropped participant never returns.
                 node
             })
-            .map_err(|e| LiveError::Invalid(e.to_string()))?
+            .map_err(|source| LiveError::Thread {
+                name: "inputs",
+                source,
+            })?
     };
 
     // Publisher (and recorder), fed through a pool of preallocated samples.
     const POOL: usize = 8192;
     // Sized for every mount (ideal wrenches included), so clones never allocate on the tick.
-    let template = Sample::new(mounts);
-    let (to_publisher, samples) = sync_channel::<Outgoing>(POOL);
-    let (to_free, free) = sync_channel::<Sample>(POOL);
-    for _ in 0..POOL {
-        let _ = to_free.send(template.clone());
-    }
+    let (mut tick_side, publisher_side) = pool::pool(POOL, &Sample::new(mounts));
     let recorder = match options.record {
         Some(dir) => {
             let clock = if options.sim_time { "sim" } else { "wall" };
@@ -291,9 +310,12 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
             .name("publisher".into())
             .spawn(move || {
                 let realtime = set_realtime(publishing_priority);
-                (realtime, publish_samples(cx, samples, to_free))
+                (realtime, publish_samples(cx, publisher_side))
             })
-            .map_err(|e| LiveError::Invalid(e.to_string()))?
+            .map_err(|source| LiveError::Thread {
+                name: "publisher",
+                source,
+            })?
     };
 
     // The tick thread.
@@ -309,7 +331,7 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
     let publisher = publisher_thread.thread().clone();
     let tick_thread = std::thread::Builder::new()
         .name("tick".into())
-        .spawn(move || -> Result<LiveReport, TickError> {
+        .spawn(move || -> Result<LiveReport, LiveError> {
             let rt_enabled = prepare_for_deadlines(rt_priority);
             let mut wall = WallClock::starting_now(wall_period_ns);
             if sim_time {
@@ -324,16 +346,21 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
             let shared = TickShared {
                 lockstep: lockstep.as_ref(),
                 commands: &from_inputs,
-                to_publisher: &to_publisher,
                 publisher: Some(&publisher),
-                free: &free,
                 controls: &tick_controls,
                 counters: &tick_counters,
                 loop_latency: &tick_latency,
                 stop: &tick_stop,
             };
             let wall_period = Duration::from_nanos(wall_period_ns.round() as u64);
-            let ticks = run_ticks(&mut rig, clock.as_mut(), wall_period, total_ticks, &shared)?;
+            let ticks = run_ticks(
+                &mut rig,
+                clock.as_mut(),
+                wall_period,
+                total_ticks,
+                &mut tick_side,
+                &shared,
+            )?;
             let _ = tick_motion.set(rig.motion().to_vec());
             let last_stamp_ns = ticks.ticks.checked_sub(1).map_or(0, |t| rig.stamp_ns(t));
             Ok(LiveReport {
@@ -355,25 +382,25 @@ pub fn run_live(options: &LiveOptions<'_>, stop: Arc<AtomicBool>) -> Result<Live
                 ..LiveReport::default()
             })
         })
-        .map_err(|e| LiveError::Invalid(e.to_string()))?;
+        .map_err(|source| LiveError::Thread {
+            name: "tick",
+            source,
+        })?;
 
     let tick_result = tick_thread
         .join()
-        .map_err(|_| LiveError::Invalid("the tick thread panicked".into()))?;
+        .map_err(|_| LiveError::Panicked("tick"))?;
     stop.store(true, Ordering::Relaxed);
     let (publisher_realtime, end) = publisher_thread
         .join()
-        .map_err(|_| LiveError::Invalid("the publisher thread panicked".into()))?;
+        .map_err(|_| LiveError::Panicked("publisher"))?;
     // Only now, with every sample sent and acknowledged (or the wait over), may DDS shut down;
     // the writers live until then.
     let unacknowledged = crate::ros::node::linger(&participant);
     drop(end.outputs);
     let (recording_error, recorded) = (end.recording_error, end.recorded);
     drop(input_thread.join());
-    let mut report = tick_result.map_err(|e| match e {
-        TickError::Engine(e) => LiveError::Engine(e),
-        silent @ TickError::Silent { .. } => LiveError::ControllerSilent(silent.to_string()),
-    })?;
+    let mut report = tick_result?;
     let load = |c: &AtomicU64| c.load(Ordering::Relaxed);
     report.publishing_rt = publisher_realtime;
     report.acknowledged = unacknowledged.is_empty();
@@ -417,5 +444,30 @@ fn lockstep_gate(options: &LockstepOptions, config: &Config) -> Lockstep {
         actuators,
         delay: u64::from(options.delay_ticks),
         timeout: Duration::from_secs_f64(options.timeout_s),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::LiveReport;
+
+    #[test]
+    fn a_report_reads_back_what_it_printed_even_its_nans() {
+        // No actuator command: the loop latency percentiles are NaN, printed as null.
+        let report = LiveReport {
+            ticks: 4000,
+            wall_s: 1.0,
+            loop_latency_p50_ticks: f64::NAN,
+            recorded: Some(12_000),
+            ..LiveReport::default()
+        };
+        let text = serde_json::to_string(&report).unwrap();
+        assert!(text.contains("\"loop_latency_p50_ticks\":null"), "{text}");
+        let back: LiveReport = serde_json::from_str(&text).unwrap();
+        assert!(back.loop_latency_p50_ticks.is_nan());
+        assert_eq!(
+            (back.ticks, back.wall_s, back.recorded),
+            (4000, 1.0, Some(12_000))
+        );
     }
 }

@@ -3,13 +3,13 @@
 
 use std::io::IsTerminal;
 use std::sync::atomic::Ordering;
-use std::sync::mpsc::{Receiver, SyncSender, TryRecvError};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use ros2_client::qos::{Durability, History, WhenFull};
 use ros2_client::{Node, Publisher, QosProfile};
 
+use super::pool::{Next, PublisherSide};
 use super::{Counters, LiveOptions};
 use crate::bag::recorder::RecorderThread;
 use crate::bag::BagError;
@@ -179,7 +179,7 @@ pub(super) fn publish_static_frames(
         .durability(Durability::TransientLocal)
         .history(History::KeepLast { depth: 1 });
     let tf = publisher(node, "", "/tf_static", "tf2_msgs/msg/TFMessage", &qos)?;
-    let stamp = Time::from_ns(stamp_ns).map_err(|e| LiveError::Invalid(e.to_string()))?;
+    let stamp = Time::from_ns(stamp_ns)?;
     let frame = |child: &str, at: [f64; 3]| TransformStamped {
         header: Header {
             stamp,
@@ -210,10 +210,6 @@ pub(super) fn publish_static_frames(
     Ok(tf)
 }
 
-/// One tick's sample on its way to the publisher: stamp, wake-up lateness (µs), the tick's
-/// deadline, values.
-pub(super) type Outgoing = (u64, f64, Instant, Sample);
-
 /// What the publisher thread shares with the others.
 pub(super) struct PublisherContext {
     pub outputs: Outputs,
@@ -240,11 +236,7 @@ pub(super) struct PublisherEnd {
 
 /// Publishes each sample, records it, returns its buffer to the pool; once a second publishes
 /// `/diagnostics` and, on a terminal, the status line.
-pub(super) fn publish_samples(
-    mut cx: PublisherContext,
-    samples: Receiver<Outgoing>,
-    to_free: SyncSender<Sample>,
-) -> PublisherEnd {
+pub(super) fn publish_samples(mut cx: PublisherContext, mut pool: PublisherSide) -> PublisherEnd {
     let status = std::io::stderr().is_terminal();
     let recording = cx.recorder.is_some();
     let names = cx.outputs.names.clone();
@@ -256,14 +248,14 @@ pub(super) fn publish_samples(
     let second = Histogram::new(LATENESS_EXACT_US);
     let (mut last_seen, mut last_overruns) = (0u64, 0u64);
     loop {
-        // Polled, never a blocking `recv`: see `TickShared::publisher` (the tick unparks us).
-        let (stamp, late_us, deadline, sample) = match samples.try_recv() {
-            Ok(outgoing) => outgoing,
-            Err(TryRecvError::Empty) => {
+        // Polled: the tick unparks us after each sample.
+        let (stamp, late_us, deadline, sample) = match pool.next() {
+            Next::Sample(outgoing) => outgoing,
+            Next::Empty => {
                 std::thread::park_timeout(Duration::from_millis(1));
                 continue;
             }
-            Err(TryRecvError::Disconnected) => break,
+            Next::Ended => break,
         };
         second.add(late_us);
         let failed = cx.outputs.publish(stamp, &sample);
@@ -374,7 +366,7 @@ pub(super) fn publish_samples(
             last_seen = seen;
             last_overruns = overruns;
         }
-        let _ = to_free.send(sample);
+        pool.give_back(sample);
     }
     if status {
         eprintln!();

@@ -1,18 +1,20 @@
 //! The tick thread's loop: a [`Rig`] stepped on a [`Clock`]'s deadlines, fed the commands the
 //! input thread validated, each sample handed to the publisher through a pool of preallocated
-//! samples. Nothing here touches DDS, so the loop runs in tests on a virtual clock.
+//! samples ([`super::pool`]). Nothing here touches DDS, so the loop runs in tests on a virtual
+//! clock.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
+use std::sync::mpsc::Receiver;
 use std::time::Duration;
 
-use super::outputs::Outgoing;
+use super::pool::TickSide;
 use super::Counters;
-use crate::engine::{EngineError, Sample};
-use crate::histogram::{Histogram, LATENESS_EXACT_US};
+use crate::histogram::Histogram;
 use crate::rig::clock::Clock;
+use crate::rig::runtime::{Runtime, Stage, Timing};
 use crate::rig::schedule::{Command, Refusal, Target};
 use crate::rig::Rig;
+use crate::ros::node::LiveError;
 use crate::ros::parameters::RuntimeControls;
 
 /// Lock-step: after publishing tick k, wait for a command stamped for tick k + `delay` from each
@@ -26,34 +28,12 @@ pub(super) struct Lockstep {
     pub timeout: Duration,
 }
 
-/// Why the tick loop stopped early.
-#[derive(Debug, thiserror::Error)]
-pub(super) enum TickError {
-    #[error(transparent)]
-    Engine(#[from] EngineError),
-    #[error(
-        "lock-step: no command for tick {tick} from the controller of {actuators} within {timeout_s} s \
-         (the run stopped at tick {stopped}; the recording holds every tick before)"
-    )]
-    Silent {
-        actuators: String,
-        tick: u64,
-        stopped: u64,
-        timeout_s: f64,
-    },
-}
-
 /// What the tick loop shares with the other threads.
 pub(super) struct TickShared<'a> {
     pub commands: &'a Receiver<Command>,
-    pub to_publisher: &'a SyncSender<Outgoing>,
-    /// The publisher's thread, woken after each sample. It polls `to_publisher` and parks instead
-    /// of blocking in `recv`: a receiver blocked in a std channel makes every `try_send` take the
-    /// channel's waker mutex, and a publisher preempted while holding it (on a loaded machine, for
-    /// tens of ms) would hold the real-time tick back with it. `unpark` takes no lock.
+    /// The publisher's thread, woken after each sample (it polls the pool and parks; `unpark`
+    /// takes no lock).
     pub publisher: Option<&'a std::thread::Thread>,
-    /// Empty samples back from the publisher.
-    pub free: &'a Receiver<Sample>,
     pub controls: &'a RuntimeControls,
     pub counters: &'a Counters,
     /// Ticks from the stamp of an actuator command applied on arrival to the tick applying it.
@@ -81,29 +61,57 @@ pub(super) struct TickReport {
     pub slipped: Duration,
 }
 
-/// Steps `rig` on `clock` until `total_ticks` (or forever) or `stop`; `wall_period` is the wall
-/// time between ticks (a wake-up later than that is an overrun).
+/// Steps `rig` on `clock` until `total_ticks` (or forever) or `stop`, each sample into `pool`;
+/// `wall_period` is the wall time between ticks (a wake-up later than that is an overrun).
 pub(super) fn run_ticks(
     rig: &mut Rig,
     clock: &mut dyn Clock,
     wall_period: Duration,
     total_ticks: Option<u64>,
+    pool: &mut TickSide,
     shared: &TickShared<'_>,
-) -> Result<TickReport, TickError> {
-    let lateness = Histogram::new(LATENESS_EXACT_US);
-    let period_ns = rig.period_ns();
-    let (mut overruns, mut dropped) = (0u64, 0u64);
-    let counters = shared.counters;
-    let mut tick = rig.tick();
-    let mut gate = Gate::new(rig.mounts(), shared.lockstep.is_some());
-    while !shared.stop.load(Ordering::Relaxed) && total_ticks.is_none_or(|t| tick < t) {
-        let (deadline, late) = clock.wait_for(tick);
-        let late_us = late.as_secs_f64() * 1e6;
-        lateness.add(late_us);
-        if late > wall_period {
-            overruns += 1;
-            counters.overruns.store(overruns, Ordering::Relaxed);
-        }
+) -> Result<TickReport, LiveError> {
+    let mut inputs = Inputs {
+        gate: Gate::new(rig.mounts(), shared.lockstep.is_some()),
+        shared,
+    };
+    let mut publishing = Publishing {
+        pool,
+        shared,
+        overruns: 0,
+        dropped: 0,
+    };
+    let run = Runtime::new(clock, shared.stop)
+        .until_tick(total_ticks)
+        .overrun_after(wall_period)
+        .run::<LiveError>(rig, &mut [&mut inputs, &mut publishing])?;
+    Ok(TickReport {
+        ticks: run.ticks,
+        lateness_p50_us: run.lateness_p50_us,
+        lateness_p99_us: run.lateness_p99_us,
+        lateness_p999_us: run.lateness_p999_us,
+        lateness_max_us: run.lateness_max_us,
+        overruns: run.overruns,
+        dropped: publishing.dropped,
+        late: inputs.gate.late,
+        replaced: inputs.gate.replaced,
+        slips: run.slips,
+        slipped: run.slipped,
+    })
+}
+
+/// Before each tick: the commands the input thread queued, and in lock-step the controllers'
+/// answers to the last tick, waited for; the run-time controls.
+struct Inputs<'s, 'a> {
+    gate: Gate,
+    shared: &'s TickShared<'a>,
+}
+
+impl Stage<LiveError> for Inputs<'_, '_> {
+    fn before_tick(&mut self, tick: u64, rig: &mut Rig) -> Result<(), LiveError> {
+        let shared = self.shared;
+        let counters = shared.counters;
+        let period_ns = rig.period_ns();
         let now_ns = rig.stamp_ns(tick);
         // Lock-step, after tick − 1 was published: its answers, meant for tick − 1 + delay.
         let gated = shared
@@ -132,17 +140,17 @@ pub(super) fn run_ticks(
             }
         };
         while let Ok(command) = shared.commands.try_recv() {
-            take(command, &mut gate);
+            take(command, &mut self.gate);
         }
         if let Some((lockstep, due)) = gated {
             let deadline = std::time::Instant::now() + lockstep.timeout;
-            while let Some(missing) = gate.missing(due, lockstep) {
+            while let Some(missing) = self.gate.missing(due, lockstep) {
                 let left = deadline.saturating_duration_since(std::time::Instant::now());
                 match shared.commands.recv_timeout(left) {
-                    Ok(command) => take(command, &mut gate),
+                    Ok(command) => take(command, &mut self.gate),
                     Err(_) if shared.stop.load(Ordering::Relaxed) => break,
                     Err(_) => {
-                        return Err(TickError::Silent {
+                        return Err(LiveError::ControllerSilent {
                             actuators: missing,
                             tick: tick - 1 + lockstep.delay,
                             stopped: tick,
@@ -154,42 +162,40 @@ pub(super) fn run_ticks(
         }
         rig.set_excitation_gain(shared.controls.excitation_gain());
         rig.set_load_cell_noise(shared.controls.load_cell_noise());
-        let sample = rig.step()?;
-        match shared.free.try_recv() {
-            Ok(mut buffer) => {
-                buffer.clone_from(sample);
-                if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = shared
-                    .to_publisher
-                    .try_send((now_ns, late_us, deadline, buffer))
-                {
-                    dropped += 1;
-                    counters.dropped.store(dropped, Ordering::Relaxed);
-                }
-                if let Some(publisher) = shared.publisher {
-                    publisher.unpark();
-                }
-            }
-            Err(_) => {
-                dropped += 1;
-                counters.dropped.store(dropped, Ordering::Relaxed);
-            }
-        }
-        tick += 1;
+        Ok(())
     }
-    let (slips, slipped) = clock.slipped();
-    Ok(TickReport {
-        ticks: tick,
-        lateness_p50_us: lateness.percentile(0.5),
-        lateness_p99_us: lateness.percentile(0.99),
-        lateness_p999_us: lateness.percentile(0.999),
-        lateness_max_us: lateness.max(),
-        overruns,
-        dropped,
-        late: gate.late,
-        replaced: gate.replaced,
-        slips,
-        slipped,
-    })
+}
+
+/// After each tick: its sample into the pool for the publisher, which it wakes; the overruns
+/// and dropped samples counted where the diagnostics read them.
+struct Publishing<'p, 's, 'a> {
+    pool: &'p mut TickSide,
+    shared: &'s TickShared<'a>,
+    overruns: u64,
+    dropped: u64,
+}
+
+impl Stage<LiveError> for Publishing<'_, '_, '_> {
+    fn after_tick(&mut self, tick: u64, rig: &Rig, timing: &Timing) -> Result<(), LiveError> {
+        let counters = self.shared.counters;
+        if timing.overrun {
+            self.overruns += 1;
+            counters.overruns.store(self.overruns, Ordering::Relaxed);
+        }
+        let late_us = timing.late.as_secs_f64() * 1e6;
+        if self
+            .pool
+            .send(rig.stamp_ns(tick), late_us, timing.deadline, rig.sample())
+        {
+            if let Some(publisher) = self.shared.publisher {
+                publisher.unpark();
+            }
+        } else {
+            self.dropped += 1;
+            counters.dropped.store(self.dropped, Ordering::Relaxed);
+        }
+        Ok(())
+    }
 }
 
 /// Lock-step bookkeeping: the latest stamp seen per actuator.
@@ -257,13 +263,15 @@ impl Gate {
 
 #[cfg(test)]
 mod tests {
-    use std::sync::mpsc::sync_channel;
+    use std::sync::mpsc::{sync_channel, SyncSender};
     use std::time::Instant;
 
     use super::*;
     use crate::config::builtin;
     use crate::engine::EngineKind;
+    use crate::engine::Sample;
     use crate::rig::clock::VirtualClock;
+    use crate::ros::live::pool::{pool, Next, PublisherSide};
 
     /// A virtual clock that, as tick k comes due, sends what the script holds for k: commands
     /// arriving while the loop runs, as from the input thread.
@@ -291,20 +299,14 @@ mod tests {
             .build()
             .unwrap();
         let (to_tick, commands) = sync_channel(64);
-        let (to_publisher, samples) = sync_channel(ticks as usize);
-        let (to_free, free) = sync_channel(ticks as usize);
-        for _ in 0..ticks {
-            to_free.send(Sample::new(rig.mounts())).unwrap();
-        }
+        let (mut tick_side, mut samples) = pool(ticks as usize, &Sample::new(rig.mounts()));
         let controls = RuntimeControls::new(!gain_off);
         let counters = Counters::default();
         let loop_latency = Histogram::new(4001);
         let stop = AtomicBool::new(false);
         let shared = TickShared {
             commands: &commands,
-            to_publisher: &to_publisher,
             publisher: None,
-            free: &free,
             controls: &controls,
             counters: &counters,
             loop_latency: &loop_latency,
@@ -313,19 +315,30 @@ mod tests {
         };
         let mut clock = Scripted { script, to_tick };
         let period = Duration::from_micros(250);
-        let report = run_ticks(&mut rig, &mut clock, period, Some(ticks), &shared).unwrap();
+        let report = run_ticks(
+            &mut rig,
+            &mut clock,
+            period,
+            Some(ticks),
+            &mut tick_side,
+            &shared,
+        )
+        .unwrap();
         assert_eq!(
             (report.ticks, report.dropped, report.overruns),
             (ticks, 0, 0)
         );
-        let values = samples
-            .try_iter()
-            .enumerate()
-            .map(|(k, (stamp, _, _, sample))| {
-                assert_eq!(stamp, k as u64 * 250_000, "stamped with its tick");
-                sample.mounts[1][2]
-            })
-            .collect();
+        drop(tick_side);
+        let mut values = Vec::new();
+        while let Next::Sample((stamp, _, _, sample)) = samples.next() {
+            assert_eq!(
+                stamp,
+                values.len() as u64 * 250_000,
+                "stamped with its tick"
+            );
+            values.push(sample.mounts[1][2]);
+        }
+        assert_eq!(values.len() as u64, ticks);
         (values, counters)
     }
 
@@ -394,7 +407,7 @@ mod tests {
         delay: u64,
         answers: usize,
         ticks: u64,
-    ) -> (Result<TickReport, TickError>, Vec<f64>, Histogram) {
+    ) -> (Result<TickReport, LiveError>, Vec<f64>, Histogram) {
         let config = builtin("b0").unwrap().unwrap();
         let mut rig = Rig::builder(&config)
             .engine(EngineKind::Linear, None)
@@ -402,23 +415,8 @@ mod tests {
             .build()
             .unwrap();
         let (to_tick, commands) = sync_channel(64);
-        let (to_publisher, samples) = sync_channel::<Outgoing>(ticks as usize);
-        let (to_free, free) = sync_channel(ticks as usize);
-        for _ in 0..ticks {
-            to_free.send(Sample::new(rig.mounts())).unwrap();
-        }
-        let controller = std::thread::spawn(move || {
-            let mut seen = Vec::new();
-            for (stamp, _, _, sample) in samples.iter() {
-                let y = sample.mounts[1][2];
-                seen.push(y);
-                if seen.len() <= answers {
-                    let u = -0.05 * (y - seen[0]);
-                    let _ = to_tick.send(actuator(stamp / 250_000 + delay, u));
-                }
-            }
-            seen
-        });
+        let (mut tick_side, samples) = pool(ticks as usize, &Sample::new(rig.mounts()));
+        let controller = std::thread::spawn(move || answer(samples, to_tick, delay, answers));
         let controls = RuntimeControls::new(true);
         let counters = Counters::default();
         let loop_latency = Histogram::new(4001);
@@ -430,9 +428,7 @@ mod tests {
         };
         let shared = TickShared {
             commands: &commands,
-            to_publisher: &to_publisher,
             publisher: None,
-            free: &free,
             controls: &controls,
             counters: &counters,
             loop_latency: &loop_latency,
@@ -440,9 +436,40 @@ mod tests {
             lockstep: Some(&lockstep),
         };
         let period = Duration::from_micros(250);
-        let result = run_ticks(&mut rig, &mut VirtualClock, period, Some(ticks), &shared);
-        drop(to_publisher);
+        let result = run_ticks(
+            &mut rig,
+            &mut VirtualClock,
+            period,
+            Some(ticks),
+            &mut tick_side,
+            &shared,
+        );
+        drop(tick_side);
         (result, controller.join().unwrap(), loop_latency)
+    }
+
+    /// The controller of [`lockstep_run`]: each sample's mount_2 force.z, answered `answers` times.
+    fn answer(
+        mut samples: PublisherSide,
+        to_tick: SyncSender<Command>,
+        delay: u64,
+        answers: usize,
+    ) -> Vec<f64> {
+        let mut seen = Vec::new();
+        loop {
+            match samples.next() {
+                Next::Sample((stamp, _, _, sample)) => {
+                    let y = sample.mounts[1][2];
+                    seen.push(y);
+                    if seen.len() <= answers {
+                        let u = -0.05 * (y - seen[0]);
+                        let _ = to_tick.send(actuator(stamp / 250_000 + delay, u));
+                    }
+                }
+                Next::Empty => std::thread::yield_now(),
+                Next::Ended => return seen,
+            }
+        }
     }
 
     #[test]
@@ -483,5 +510,144 @@ mod tests {
             101,
             "tick 100 was published, tick 101 never stepped"
         );
+    }
+}
+
+/// The tick thread must not allocate: [`run_ticks`] — the clock, commands from the inputs, the
+/// lock-step gate, the rig's tick and the pool to the publisher — allocates nothing per tick, on
+/// either engine. Counted with a global allocator that tallies this thread's allocations (the
+/// engines alone: tests/no_allocation.rs).
+#[cfg(test)]
+mod no_allocation {
+    use std::alloc::{GlobalAlloc, Layout, System};
+    use std::cell::Cell;
+    use std::sync::mpsc::{sync_channel, SyncSender};
+    use std::time::Instant;
+
+    use super::*;
+    use crate::config::builtin;
+    use crate::engine::{EngineKind, Sample};
+    use crate::ros::live::pool::pool;
+
+    struct Counting;
+
+    thread_local! {
+        static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+    }
+
+    // SAFETY: forwards to the system allocator; the counter is thread-local and never allocates.
+    unsafe impl GlobalAlloc for Counting {
+        unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+            ALLOCATIONS.with(|a| a.set(a.get() + 1));
+            unsafe { System.alloc(layout) }
+        }
+
+        unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+            unsafe { System.dealloc(ptr, layout) }
+        }
+
+        unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+            ALLOCATIONS.with(|a| a.set(a.get() + 1));
+            unsafe { System.realloc(ptr, layout, new_size) }
+        }
+    }
+
+    #[global_allocator]
+    static GLOBAL: Counting = Counting;
+
+    /// As the input thread would: each tick, an answer for a later tick from mount_2's controller
+    /// (it keeps the lock-step gate open) and, now and then, an excitation input.
+    struct Answering {
+        to_tick: SyncSender<Command>,
+        delay: u64,
+    }
+
+    impl Clock for Answering {
+        fn wait_for(&mut self, tick: u64) -> (Instant, Duration) {
+            let stamp = |k: u64| k * 250_000;
+            let answer = Command {
+                target: Target::Actuator(1),
+                stamp_ns: stamp(tick + self.delay - 1),
+                wrench: [0.0, 0.0, (tick % 7) as f64, 0.0, 0.0, 0.0],
+            };
+            self.to_tick.send(answer).unwrap();
+            if tick.is_multiple_of(100) {
+                let torque = Command {
+                    target: Target::Excitation(0),
+                    stamp_ns: stamp(tick + 40),
+                    wrench: [0.0, 0.0, 0.0, 1.0, 0.0, 0.0],
+                };
+                self.to_tick.send(torque).unwrap();
+            }
+            (Instant::now(), Duration::ZERO)
+        }
+    }
+
+    /// Allocations on this thread while [`run_ticks`] steps `ticks` ticks.
+    fn allocations(engine: EngineKind, ticks: u64, lockstep: bool) -> u64 {
+        let config = builtin("b0h").unwrap().unwrap();
+        let mut rig = Rig::builder(&config)
+            .engine(engine, Some(8))
+            .external_excitations(1)
+            .start_ns(0)
+            .build()
+            .unwrap();
+        // A pool smaller than the run: the publisher (this test) never takes a sample, so most
+        // ticks find it exhausted and drop theirs, as a stalled publisher would make them.
+        let (mut tick_side, _publisher) = pool(64, &Sample::new(rig.mounts()));
+        let (to_tick, commands) = sync_channel(256);
+        let controls = RuntimeControls::new(true);
+        let counters = Counters::default();
+        let loop_latency = Histogram::new(4001);
+        let stop = AtomicBool::new(false);
+        let gate = Lockstep {
+            actuators: vec![(1, "mount_2".into())],
+            delay: 2,
+            timeout: Duration::from_secs(5),
+        };
+        let shared = TickShared {
+            commands: &commands,
+            publisher: None,
+            controls: &controls,
+            counters: &counters,
+            loop_latency: &loop_latency,
+            stop: &stop,
+            lockstep: lockstep.then_some(&gate),
+        };
+        let mut clock = Answering { to_tick, delay: 2 };
+        let period = Duration::from_micros(250);
+        let before = ALLOCATIONS.with(|a| a.get());
+        let report = run_ticks(
+            &mut rig,
+            &mut clock,
+            period,
+            Some(ticks),
+            &mut tick_side,
+            &shared,
+        )
+        .unwrap();
+        let counted = ALLOCATIONS.with(|a| a.get()) - before;
+        assert_eq!(report.ticks, ticks);
+        assert!(report.dropped > 0, "the exhausted pool was exercised");
+        assert_eq!(counters.rejected.load(Ordering::Relaxed), 0);
+        counted
+    }
+
+    #[test]
+    fn the_tick_loop_allocates_nothing_per_tick() {
+        for engine in [EngineKind::Linear, EngineKind::Rapier] {
+            for lockstep in [false, true] {
+                // What run_ticks allocates once (its histogram, the gate's table) is the same for
+                // any length: a run 4 000 ticks longer must allocate exactly as often.
+                let short = allocations(engine, 200, lockstep);
+                let long = allocations(engine, 4200, lockstep);
+                assert_eq!(
+                    long,
+                    short,
+                    "{engine:?}, lock-step {lockstep}: {} allocations over 4 000 more ticks",
+                    long as i64 - short as i64
+                );
+            }
+        }
     }
 }
