@@ -261,7 +261,7 @@ def test_malformed_inputs_are_rejected_and_counted_and_the_node_keeps_ticking():
     out = finish(node)
     rejected = int(out.split("accepted, ")[1].split(" rejected")[0])
     assert rejected >= 4 * 4, out
-    assert " 24000 ticks" in out, f"the node must keep ticking: {out}"
+    assert " 44000 ticks" in out, f"the node must keep ticking: {out}"
 
 
 @dataclass
@@ -295,9 +295,16 @@ def test_undecodable_inputs_are_rejected_counted_and_logged_briefly():
         participant = DomainParticipant(domain)
         topic = Topic(participant, "rt/excitation/torque", kind)
         writers.append((kind, participant, DataWriter(participant, topic, qos=Qos(Policy.Reliability.BestEffort))))
-    node = start_node(domain, "b0", "--duration", "6")
-    time.sleep(2.5)
-    rss_before = resident_kib(node.pid)
+    node = start_node(domain, "b0", "--duration", "11")
+    # The node's own memory grows while its writers' histories fill (65 536 samples each: 5.5 s of
+    # /mount/force, 16 s of the 4 kHz topics): measured from 2.5 s on, that growth alone came
+    # within a few % of the limit (10.4 MB in one run beside a busy loop). So: later, and less
+    # the growth of an equal window just before the messages, at the rate it had then.
+    time.sleep(6.0)
+    quiet_from, rss_quiet = time.monotonic(), resident_kib(node.pid)
+    time.sleep(1.0)
+    started, rss_before = time.monotonic(), resident_kib(node.pid)
+    own_rate = max(0, rss_before - rss_quiet) / (started - quiet_from)
     sent = 0
     for _ in range(5):
         for kind, _, writer in writers:
@@ -314,7 +321,7 @@ def test_undecodable_inputs_are_rejected_counted_and_logged_briefly():
             sent += 1
         time.sleep(0.1)
     time.sleep(0.5)
-    rss_growth = resident_kib(node.pid) - rss_before
+    rss_growth = resident_kib(node.pid) - rss_before - round(own_rate * (time.monotonic() - started))
     out, err = node.communicate(timeout=60)
     assert node.returncode == 0, err
     rejected = int(out.split("accepted, ")[1].split(" rejected")[0])
@@ -322,9 +329,10 @@ def test_undecodable_inputs_are_rejected_counted_and_logged_briefly():
     assert rejected >= sent - 4, (sent, out)
     assert "undecodable" in err, err
     assert max(len(line) for line in err.splitlines()) < 400, "a peer's text flooded the log"
-    assert " 24000 ticks" in out, f"the node must keep ticking: {out}"
+    assert " 44000 ticks" in out, f"the node must keep ticking: {out}"
     # Five 100 kB frame ids once grew the node by 80 MB (a log line each, and what held them).
-    print(f"resident memory grew by {rss_growth} KiB while rejecting {sent} messages")
+    print(f"resident memory grew by {rss_growth} KiB while rejecting {sent} messages "
+          f"(beyond its own growth of {own_rate:.0f} KiB/s)")
     assert rss_growth < 10_000, f"resident memory grew by {rss_growth} KiB"
 
 
