@@ -53,6 +53,7 @@ fn forbidden(krate: &str) -> (Vec<&'static str>, Vec<&'static str>) {
 /// Bottom first. A module may use any module before it.
 const LAYERS: &[&str] = &[
     "file",
+    "json",
     "signal",
     "config",
     "model",

@@ -152,3 +152,46 @@ fn the_command_writes_csv_plot_and_retuned_geometry() {
         "axes and scale labelled"
     );
 }
+
+#[test]
+fn the_study_as_json_names_its_best_design() {
+    let out = Command::new(env!("CARGO_BIN_EXE_mountsim"))
+        .args([
+            "sweep",
+            "a0",
+            "--vary",
+            "mounts.mount_2.mass=0.5..1.0:6",
+            "--vary",
+            "mounts.mount_1.mass=1.0,1.5",
+            "--band",
+            "300",
+            "1000",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: mountsim::design::sweep::SweepReport =
+        serde_json::from_slice(&out.stdout).expect("the report reads back as its own type");
+    assert_eq!(
+        report.parameters,
+        ["mounts.mount_2.mass", "mounts.mount_1.mass"]
+    );
+    assert_eq!(report.units, ["kg", "kg"]);
+    assert_eq!(report.designs.len(), 12, "the full grid");
+    let best = report.best().expect("a0's designs are all valid");
+    let widest = report
+        .designs
+        .iter()
+        .map(|d| d.band_width_hz)
+        .fold(f64::NEG_INFINITY, f64::max);
+    assert_eq!(best.band_width_hz, widest);
+    assert!(
+        widest > 100.0,
+        "a mass difference widens the band: {widest} Hz"
+    );
+}

@@ -1,13 +1,12 @@
 //! `mountsim sweep`: a design study over configuration values on the exact linear reference.
 
-use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::Context;
 
 use super::DampingArg;
 use mountsim::config::Input;
-use mountsim::design::sweep::{best, sweep, Design, Metric, Study, Variation};
+use mountsim::design::sweep::{show_value, Metric, Study, SweepReport, Variation};
 use mountsim::design::CylindricalMount;
 use mountsim::report::plot::{Curve, Figure, HeatMap};
 use mountsim::sensor::Sensor;
@@ -42,6 +41,9 @@ pub struct SweepArgs {
     /// Write every design as CSV.
     #[arg(long)]
     csv: Option<PathBuf>,
+    /// Print the study and every design as JSON instead of text.
+    #[arg(long, conflicts_with = "retune")]
+    json: bool,
     /// Line plot (one parameter, or linked) or heat map (two), .png or .svg.
     #[arg(long, value_parser = super::plot_path)]
     plot: Option<PathBuf>,
@@ -59,17 +61,6 @@ pub struct SweepArgs {
     alpha: f64,
 }
 
-/// A parameter value as a person writes it (no binary-fraction noise).
-fn show(v: f64) -> String {
-    let s = format!("{v:.9}");
-    let s = s.trim_end_matches('0').trim_end_matches('.');
-    if s.is_empty() || s == "-" {
-        "0".to_string()
-    } else {
-        s.to_string()
-    }
-}
-
 /// `--metric`: what makes a design best ([`Metric`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub(crate) enum MetricArg {
@@ -85,13 +76,6 @@ impl From<MetricArg> for Metric {
             MetricArg::Band => Metric::Band,
             MetricArg::Peak => Metric::Peak,
         }
-    }
-}
-
-fn metric_value(d: &Design, metric: Metric) -> f64 {
-    match metric {
-        Metric::Band => d.band_width_hz,
-        Metric::Peak => d.peak_db,
     }
 }
 
@@ -114,56 +98,32 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
         damping: args.damping.into(),
         linked: args.link,
     };
-    let designs = sweep(&baseline, &args.vary, &study)?;
-    let names: Vec<&str> = args.vary.iter().map(|v| v.path.as_str()).collect();
+    let metric = Metric::from(args.metric);
+    let report = SweepReport::run(&baseline, &args.vary, &study, metric)?;
+    let designs = &report.designs;
+    let names: Vec<&str> = report.parameters.iter().map(String::as_str).collect();
 
     if let Some(path) = &args.csv {
-        let mut out = std::io::BufWriter::new(
-            std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
-        );
-        writeln!(
-            out,
-            "{},band_from_hz,band_to_hz,band_width_hz,peak_db,error",
-            names.join(",")
-        )?;
-        for d in &designs {
-            let values: Vec<String> = d.values.iter().map(|v| show(*v)).collect();
-            writeln!(
-                out,
-                "{},{},{},{},{},{}",
-                values.join(","),
-                d.band_from_hz,
-                d.band_to_hz,
-                d.band_width_hz,
-                d.peak_db,
-                d.error.as_deref().unwrap_or("").replace(',', ";")
-            )?;
-        }
-        out.flush()?;
+        let file =
+            std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+        report
+            .write_csv(std::io::BufWriter::new(file))
+            .with_context(|| format!("writing {}", path.display()))?;
     }
 
-    let (label, unit) = match Metric::from(args.metric) {
-        Metric::Band => ("widest improved band", "Hz"),
-        Metric::Peak => ("worst peak", "dB"),
-    };
+    let (label, unit) = metric.label();
     if let Some(path) = &args.plot {
         let title = format!(
             "{}: {label}, {input} → {}, {}–{} Hz",
             baseline.name, args.output, args.band[0], args.band[1]
         );
-        let axis = |i: usize| {
-            format!(
-                "{} ({})",
-                names[i],
-                mountsim::design::sweep::unit_of(names[i])
-            )
-        };
+        let axis = |i: usize| format!("{} ({})", names[i], report.units[i]);
         if args.vary.len() == 2 && !args.link {
             let (xs, ys) = (args.vary[0].values.clone(), args.vary[1].values.clone());
             let values = (0..ys.len())
                 .map(|iy| {
                     (0..xs.len())
-                        .map(|ix| metric_value(&designs[ix * ys.len() + iy], args.metric.into()))
+                        .map(|ix| metric.of(&designs[ix * ys.len() + iy]))
                         .collect()
                 })
                 .collect();
@@ -183,10 +143,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
                 "--plot draws one parameter, two as a heat map, or linked ones"
             );
             let x: Vec<f64> = designs.iter().map(|d| d.values[0]).collect();
-            let y: Vec<f64> = designs
-                .iter()
-                .map(|d| metric_value(d, args.metric.into()))
-                .collect();
+            let y: Vec<f64> = designs.iter().map(|d| metric.of(d)).collect();
             Figure {
                 title,
                 x_label: Some(if args.link {
@@ -202,7 +159,11 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
         }
     }
 
-    let failed = designs.iter().filter(|d| d.error.is_some()).count();
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
+    let failed = report.invalid();
     println!(
         "{} designs of {} ({input} → {}, {}–{} Hz, {:?} damping){}",
         designs.len(),
@@ -217,14 +178,10 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
             String::new()
         }
     );
-    let best = best(&designs, args.metric.into()).context("no design could be evaluated")?;
+    let best = report.best().context("no design could be evaluated")?;
     println!("best by {label}:");
-    for (name, value) in names.iter().zip(&best.values) {
-        println!(
-            "  {name} = {} {}",
-            show(*value),
-            mountsim::design::sweep::unit_of(name)
-        );
+    for ((name, unit), value) in names.iter().zip(&report.units).zip(&best.values) {
+        println!("  {name} = {} {unit}", show_value(*value));
     }
     if best.band_width_hz > 0.0 {
         println!(

@@ -9,6 +9,7 @@
 
 pub mod config;
 pub mod file;
+pub mod json;
 pub mod linear;
 pub mod model;
 pub mod sensor;

@@ -3,7 +3,7 @@
 //! baseline and how high its worst peak is. Designs are evaluated in parallel over the cores.
 
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use serde_json::Value;
 
 use crate::spectrum::{bands_below, to_db};
@@ -108,15 +108,19 @@ pub struct Study {
 }
 
 /// One evaluated design.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Design {
     /// The varied values, in the order of the variations.
     pub values: Vec<f64>,
     /// The widest band inside the study band where this design is below the baseline, Hz.
+    #[serde(deserialize_with = "mountsim_model::json::nan_if_null")]
     pub band_from_hz: f64,
+    #[serde(deserialize_with = "mountsim_model::json::nan_if_null")]
     pub band_to_hz: f64,
+    #[serde(deserialize_with = "mountsim_model::json::nan_if_null")]
     pub band_width_hz: f64,
     /// The highest |H| inside the study band, dB.
+    #[serde(deserialize_with = "mountsim_model::json::nan_if_null")]
     pub peak_db: f64,
     /// Why the design could not be evaluated (an invalid configuration), if so.
     pub error: Option<String>,
@@ -317,7 +321,8 @@ pub fn sweep(
 }
 
 /// Which number makes a design best.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Metric {
     /// The widest improved-isolation band.
     Band,
@@ -325,13 +330,134 @@ pub enum Metric {
     Peak,
 }
 
+impl Metric {
+    /// What the metric reads of a design: Hz of improved band, or dB of worst peak.
+    pub fn of(self, design: &Design) -> f64 {
+        match self {
+            Metric::Band => design.band_width_hz,
+            Metric::Peak => design.peak_db,
+        }
+    }
+
+    /// Its name and unit, e.g. for an axis.
+    pub fn label(self) -> (&'static str, &'static str) {
+        match self {
+            Metric::Band => ("widest improved band", "Hz"),
+            Metric::Peak => ("worst peak", "dB"),
+        }
+    }
+}
+
+/// A study and every design it evaluated: what `mountsim sweep` prints as text, JSON or CSV.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SweepReport {
+    /// The baseline configuration's name.
+    pub baseline: String,
+    pub input: String,
+    pub output: String,
+    /// The study band, Hz.
+    pub band_hz: [f64; 2],
+    pub step_hz: f64,
+    pub damping: String,
+    /// The varied values' paths, in the order of each design's `values`, and their units.
+    pub parameters: Vec<String>,
+    pub units: Vec<String>,
+    pub linked: bool,
+    pub metric: Metric,
+    pub designs: Vec<Design>,
+    /// The index in `designs` of the best valid design by `metric` (`None`: none was valid).
+    pub best: Option<usize>,
+}
+
+impl SweepReport {
+    /// Runs the study ([`sweep`]) and picks the best design by `metric`.
+    pub fn run(
+        baseline: &Config,
+        variations: &[Variation],
+        study: &Study,
+        metric: Metric,
+    ) -> Result<SweepReport, SweepError> {
+        let designs = sweep(baseline, variations, study)?;
+        let best = best_index(&designs, metric);
+        Ok(SweepReport {
+            baseline: baseline.name.clone(),
+            input: study.input.to_string(),
+            output: study.output.to_string(),
+            band_hz: study.band,
+            step_hz: study.step_hz,
+            damping: format!("{:?}", study.damping).to_lowercase(),
+            parameters: variations.iter().map(|v| v.path.clone()).collect(),
+            units: variations
+                .iter()
+                .map(|v| unit_of(&v.path).to_string())
+                .collect(),
+            linked: study.linked,
+            metric,
+            designs,
+            best,
+        })
+    }
+
+    pub fn best(&self) -> Option<&Design> {
+        self.best.and_then(|i| self.designs.get(i))
+    }
+
+    /// Designs that could not be evaluated.
+    pub fn invalid(&self) -> usize {
+        self.designs.iter().filter(|d| d.error.is_some()).count()
+    }
+
+    /// Every design as CSV: the varied values, then the band, the worst peak and the error.
+    pub fn write_csv(&self, mut out: impl std::io::Write) -> std::io::Result<()> {
+        writeln!(
+            out,
+            "{},band_from_hz,band_to_hz,band_width_hz,peak_db,error",
+            self.parameters.join(",")
+        )?;
+        for d in &self.designs {
+            let values: Vec<String> = d.values.iter().map(|v| show_value(*v)).collect();
+            writeln!(
+                out,
+                "{},{},{},{},{},{}",
+                values.join(","),
+                d.band_from_hz,
+                d.band_to_hz,
+                d.band_width_hz,
+                d.peak_db,
+                d.error.as_deref().unwrap_or("").replace(',', ";")
+            )?;
+        }
+        out.flush()
+    }
+}
+
+/// A parameter value as a person writes it (no binary-fraction noise): `0.30000000000000004` → `0.3`.
+pub fn show_value(v: f64) -> String {
+    let s = format!("{v:.9}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s.is_empty() || s == "-" {
+        "0".to_string()
+    } else {
+        s.to_string()
+    }
+}
+
 /// The best evaluated design by `metric`.
 pub fn best(designs: &[Design], metric: Metric) -> Option<&Design> {
-    let valid = designs.iter().filter(|d| d.error.is_none());
+    best_index(designs, metric).map(|i| &designs[i])
+}
+
+fn best_index(designs: &[Design], metric: Metric) -> Option<usize> {
+    let valid = designs
+        .iter()
+        .enumerate()
+        .filter(|(_, d)| d.error.is_none());
+    let by = |a: &(usize, &Design), b: &(usize, &Design)| metric.of(a.1).total_cmp(&metric.of(b.1));
     match metric {
-        Metric::Band => valid.max_by(|a, b| a.band_width_hz.total_cmp(&b.band_width_hz)),
-        Metric::Peak => valid.min_by(|a, b| a.peak_db.total_cmp(&b.peak_db)),
+        Metric::Band => valid.max_by(by),
+        Metric::Peak => valid.min_by(by),
     }
+    .map(|(i, _)| i)
 }
 
 /// The SI unit of a configuration value, from its path (`mounts[0].mass` → kg).

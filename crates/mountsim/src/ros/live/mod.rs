@@ -43,25 +43,25 @@ const LOCKSTEP_DISCOVERY: Duration = Duration::from_secs(30);
 #[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct LiveReport {
     pub ticks: u64,
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "mountsim_model::json::nan_if_null")]
     pub wall_s: f64,
     /// Wake-up lateness against the absolute deadline, µs.
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "mountsim_model::json::nan_if_null")]
     pub lateness_p50_us: f64,
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "mountsim_model::json::nan_if_null")]
     pub lateness_p99_us: f64,
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "mountsim_model::json::nan_if_null")]
     pub lateness_p999_us: f64,
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "mountsim_model::json::nan_if_null")]
     pub lateness_max_us: f64,
     /// From a tick's deadline to its messages handed to DDS, µs, and how many took over a period.
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "mountsim_model::json::nan_if_null")]
     pub publish_p50_us: f64,
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "mountsim_model::json::nan_if_null")]
     pub publish_p99_us: f64,
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "mountsim_model::json::nan_if_null")]
     pub publish_p999_us: f64,
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "mountsim_model::json::nan_if_null")]
     pub publish_max_us: f64,
     pub published_late: u64,
     /// Ticks that woke more than one period late (caught up, not skipped; with simulation time,
@@ -69,7 +69,7 @@ pub struct LiveReport {
     pub overruns: u64,
     /// Simulation time: stalls after which the schedule moved on, and the wall time they took, ms.
     pub slips: u64,
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "mountsim_model::json::nan_if_null")]
     pub slipped_ms: f64,
     /// Samples the publisher could not take in time (its pool was exhausted).
     pub dropped: u64,
@@ -83,11 +83,11 @@ pub struct LiveReport {
     /// Actuator commands applied on arrival: ticks from the stamp they carry (the force sample
     /// they answer) to the tick that applied them.
     pub loop_latency_samples: u64,
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "mountsim_model::json::nan_if_null")]
     pub loop_latency_p50_ticks: f64,
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "mountsim_model::json::nan_if_null")]
     pub loop_latency_p99_ticks: f64,
-    #[serde(deserialize_with = "nan_if_null")]
+    #[serde(deserialize_with = "mountsim_model::json::nan_if_null")]
     pub loop_latency_max_ticks: f64,
     pub recording_error: Option<String>,
     pub recorded: Option<u64>,
@@ -107,11 +107,6 @@ pub struct LiveReport {
     pub unacknowledged: Vec<String>,
     /// Each body's largest motion from its unloaded pose.
     pub motion: Vec<crate::engine::BodyMotion>,
-}
-
-/// JSON has no NaN: serde_json writes one (a percentile of nothing) as `null`; read it back so.
-fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-    Ok(<Option<f64> as serde::Deserialize>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// Counters shared between threads (atomics: no locks).
