@@ -296,14 +296,94 @@ pub fn reproduce(
     mut progress: impl FnMut(&str, usize, usize),
 ) -> Result<PaperSummary, PaperError> {
     let out = &options.out;
-    let io = |path: &Path| {
-        let path = path.to_path_buf();
-        move |source| PaperError::Io { path, source }
-    };
     check_output(out, options.overwrite)?;
     std::fs::create_dir_all(out.join("bags")).map_err(io(out))?;
-    let stop = AtomicBool::new(false);
+    let r = simulate(options, &mut progress)?;
+    let mut figures = response_figures(&r, options)?;
+    figures.push(damping_figure(&r, options)?);
+    let summary = PaperSummary {
+        engine: options.engine.name().to_string(),
+        chirp_s: options.chirp_s,
+        nperseg: options.nperseg,
+        resolution_hz: r.grid().get(1).copied().unwrap_or(0.0),
+        quantities: quantities(&r),
+        peaks: peak_rows(&r),
+        figures,
+    };
+    let path = out.join("summary.md");
+    std::fs::write(&path, summary.to_markdown()).map_err(io(&path))?;
+    let path = out.join("summary.json");
+    std::fs::write(
+        &path,
+        serde_json::to_string_pretty(&summary).unwrap_or_default(),
+    )
+    .map_err(io(&path))?;
+    Ok(summary)
+}
+
+/// Every response the summary reads, by model, output and damping.
+struct Results {
+    /// The exact model's grid, 1–1000 Hz in 0.05 Hz steps.
+    fine: Vec<f64>,
+    /// The runs' H1 and the exact ZOH response on the runs' grid, by (model, output, damping).
+    responses: BTreeMap<(String, String, Setting), Response>,
+    /// The exact |H| on `fine` by (model, output, `structural` | `viscous` | `hysteresis`).
+    analytic: BTreeMap<(String, String, &'static str), Vec<f64>>,
+    linear_models: BTreeMap<(String, Setting), LinearModel>,
+}
+
+impl Results {
+    fn run(&self, model: &str, output: &str, setting: Setting) -> &Response {
+        &self.responses[&(model.to_string(), output.to_string(), setting)]
+    }
+
+    /// The run with the launch configs' (viscous) damping.
+    fn measured(&self, model: &str, output: &str) -> &Response {
+        self.run(model, output, Setting::Viscous)
+    }
+
+    fn exact(&self, model: &str, output: &str, damping: &'static str) -> &[f64] {
+        &self.analytic[&(model.to_string(), output.to_string(), damping)]
+    }
+
+    /// The undamped modes, Hz.
+    fn modes(&self, model: &str) -> Vec<f64> {
+        self.linear_models[&(model.to_string(), Setting::Viscous)]
+            .modes()
+            .map(|v| v.iter().map(|x| x.frequency_hz).collect())
+            .unwrap_or_default()
+    }
+
+    /// The damped modes of the hysteretic system, Hz.
+    fn damped_modes(&self, model: &str) -> Vec<f64> {
+        self.linear_models[&(model.to_string(), Setting::Hysteresis)]
+            .damped_modes()
+            .map(|v| v.iter().map(|x| x.frequency_hz).collect())
+            .unwrap_or_default()
+    }
+
+    /// The runs' frequency grid (Welch's), Hz.
+    fn grid(&self) -> &[f64] {
+        &self.measured("a0", "force.z").frequencies_hz
+    }
+}
+
+/// An I/O error on `path`.
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> PaperError {
+    let path = path.to_path_buf();
+    move |source| PaperError::Io { path, source }
+}
+
+/// Runs every model under both dampings, recording each run, and computes what the summary
+/// reads: the runs' H1 beside the exact response on their grid, and the exact model on the fine
+/// grid under each damping.
+fn simulate(
+    options: &PaperOptions,
+    progress: &mut dyn FnMut(&str, usize, usize),
+) -> Result<Results, PaperError> {
+    let out = &options.out;
     let fine = frequency_grid(1.0, 1000.0, 0.05).expect("a fixed, valid grid");
+    let stop = AtomicBool::new(false);
 
     // Measured and exact responses per (model, output, damping of the run).
     let mut responses: BTreeMap<(String, String, Setting), Response> = BTreeMap::new();
@@ -394,25 +474,22 @@ pub fn reproduce(
         }
     }
 
-    let run =
-        |m: &str, o: &str, setting: Setting| &responses[&(m.to_string(), o.to_string(), setting)];
-    let measured = |m: &str, o: &str| run(m, o, Setting::Viscous);
-    let exact = |m: &str, o: &str, d: &'static str| &analytic[&(m.to_string(), o.to_string(), d)];
-    let modes = |m: &str| -> Vec<f64> {
-        linear_models[&(m.to_string(), Setting::Viscous)]
-            .modes()
-            .map(|v| v.iter().map(|x| x.frequency_hz).collect())
-            .unwrap_or_default()
-    };
-    let damped_modes = |m: &str| -> Vec<f64> {
-        linear_models[&(m.to_string(), Setting::Hysteresis)]
-            .damped_modes()
-            .map(|v| v.iter().map(|x| x.frequency_hz).collect())
-            .unwrap_or_default()
-    };
-    let grid = measured("a0", "force.z").frequencies_hz.clone();
-    let resolution = grid.get(1).copied().unwrap_or(0.0);
+    Ok(Results {
+        fine,
+        responses,
+        analytic,
+        linear_models,
+    })
+}
 
+/// The quantities the paper quotes, beside the exact model and the runs.
+fn quantities(r: &Results) -> Vec<Quantity> {
+    let fine = &r.fine;
+    let grid = r.grid();
+    let run = |m: &str, o: &str, setting: Setting| r.run(m, o, setting);
+    let exact = |m: &str, o: &str, d: &'static str| r.exact(m, o, d);
+    let modes = |m: &str| r.modes(m);
+    let damped_modes = |m: &str| r.damped_modes(m);
     let mut quantities = Vec::new();
     let mut add = |key: &str,
                    description: &str,
@@ -443,7 +520,7 @@ pub fn reproduce(
     let exact_band = |a: &str, b: &str, output: &str, lo: f64, hi: f64| {
         all(&|d| {
             widest(&bands_in(
-                &fine,
+                fine,
                 exact(a, output, d),
                 exact(b, output, d),
                 lo,
@@ -454,7 +531,7 @@ pub fn reproduce(
     let run_band = |a: &str, b: &str, output: &str, lo: f64, hi: f64| {
         runs(&|setting| {
             widest(&bands_in(
-                &grid,
+                grid,
                 &run(a, output, setting).measured,
                 &run(b, output, setting).measured,
                 lo,
@@ -516,14 +593,14 @@ pub fn reproduce(
         "Hz",
         all(&|d| {
             band_around(
-                &bands_below(&fine, exact("a1", "force.z", d), exact("a0", "force.z", d)),
+                &bands_below(fine, exact("a1", "force.z", d), exact("a0", "force.z", d)),
                 700.0,
             )
         }),
         runs(&|setting| {
             band_around(
                 &bands_below(
-                    &grid,
+                    grid,
                     &run("a1", "force.z", setting).measured,
                     &run("a0", "force.z", setting).measured,
                 ),
@@ -539,7 +616,7 @@ pub fn reproduce(
         "≈650",
         "Hz",
         all(&|d| {
-            peak_in(&fine, exact("b0", "force.z", d), 300.0, 1000.0)
+            peak_in(fine, exact("b0", "force.z", d), 300.0, 1000.0)
                 .into_iter()
                 .collect()
         }),
@@ -565,7 +642,7 @@ pub fn reproduce(
         "Hz",
         all(&|d| {
             vec![total_width(&bands_in(
-                &fine,
+                fine,
                 exact("b2", "force.z", d),
                 exact("b0", "force.z", d),
                 300.0,
@@ -574,7 +651,7 @@ pub fn reproduce(
         }),
         runs(&|setting| {
             vec![total_width(&bands_in(
-                &grid,
+                grid,
                 &run("b2", "force.z", setting).measured,
                 &run("b0", "force.z", setting).measured,
                 300.0,
@@ -584,7 +661,7 @@ pub fn reproduce(
     );
 
     // C: 4-point.
-    let fine_pick = |v: &[f64], lo: f64, hi: f64| in_band(&fine, v, lo, hi);
+    let fine_pick = |v: &[f64], lo: f64, hi: f64| in_band(fine, v, lo, hi);
     add(
         "c0_fz_below_b0",
         "C0 total F_z below B0's (peaks over 300–1000 Hz)",
@@ -613,7 +690,14 @@ pub fn reproduce(
         run_band("c1", "c0", "force.y", 300.0, 1000.0),
     );
 
-    // Rigid-body and mount peaks under each damping, side by side.
+    quantities
+}
+
+/// Rigid-body and mount peaks of each model under each damping, side by side.
+fn peak_rows(r: &Results) -> Vec<PeakRow> {
+    let fine = &r.fine;
+    let run = |m: &str, o: &str, setting: Setting| r.run(m, o, setting);
+    let exact = |m: &str, o: &str, d: &'static str| r.exact(m, o, d);
     let mut peak_rows = Vec::new();
     for (model, output) in [
         ("a0", "force.z"),
@@ -630,7 +714,7 @@ pub fn reproduce(
                     .map(|p| vec![p.frequency_hz, to_db(p.magnitude)])
                     .unwrap_or_default()
             };
-            let exact_peak = |d| highest(&fine, exact(model, output, d));
+            let exact_peak = |d| highest(fine, exact(model, output, d));
             // Not for the rigid-body peaks: the chirp sweeps past them within the first Welch
             // segment's rising taper while their ring-down fills the segment, so H1 reads them
             // high (A0 with hysteresis: 39.5 dB against the model's 26.1; a 28 Hz sine run gives
@@ -656,7 +740,13 @@ pub fn reproduce(
         }
     }
 
-    // Figures and the CSVs behind them.
+    peak_rows
+}
+
+/// The paper's figures, the runs beside the exact model, and the CSVs behind them; their names.
+fn response_figures(r: &Results, options: &PaperOptions) -> Result<Vec<String>, PaperError> {
+    let out = &options.out;
+    let measured = |m: &str, o: &str| r.measured(m, o);
     let mut figures = Vec::new();
     for PaperFigure {
         file,
@@ -724,108 +814,93 @@ pub fn reproduce(
         figures.push(file.to_string());
     }
 
-    // B0 under the three dampings: the exact model on the fine grid (the largest value of each
-    // 0.5 Hz, so a viscous rigid-body peak 0.08 Hz wide is drawn at its height), and the runs
-    // above the rigid-body band.
-    {
-        let (model, output) = ("b0", "force.z");
-        let envelope = |v: &[f64]| -> (Vec<f64>, Vec<f64>) {
-            fine.chunks(10)
-                .zip(v.chunks(10))
-                .filter(|(f, _)| f[0] >= RIGID_BODY_BAND[0])
-                .map(|(f, v)| {
-                    let (k, x) = v
-                        .iter()
-                        .enumerate()
-                        .max_by(|a, b| a.1.total_cmp(b.1))
-                        .expect("chunks are not empty");
-                    (f[k], to_db(*x))
-                })
-                .unzip()
-        };
-        let mut curves = Vec::new();
-        let mut csv =
-            String::from("frequency_hz,structural_exact,viscous_exact,hysteresis_exact\n");
-        for (k, f) in fine.iter().enumerate() {
-            let _ = writeln!(
-                csv,
-                "{f},{:e},{:e},{:e}",
-                exact(model, output, "structural")[k],
-                exact(model, output, "viscous")[k],
-                exact(model, output, "hysteresis")[k]
-            );
-        }
-        for (color, (label, d)) in [
-            ("ideal structural η (non-causal), exact", "structural"),
-            ("viscous, exact", "viscous"),
-            ("causal hysteresis, exact", "hysteresis"),
-        ]
-        .into_iter()
-        .enumerate()
-        {
-            let (f, db) = envelope(exact(model, output, d));
-            curves.push(Curve::new(label, f, db).dashed().color(color));
-        }
-        for (color, (label, setting)) in [
-            ("viscous", Setting::Viscous),
-            ("causal hysteresis", Setting::Hysteresis),
-        ]
-        .into_iter()
-        .enumerate()
-        {
-            let r = run(model, output, setting);
-            let (f, db): (Vec<f64>, Vec<f64>) = r
-                .frequencies_hz
-                .iter()
-                .zip(&r.measured)
-                // Above the rigid-body band only: below it a chirp's H1 is biased (see the peaks).
-                .filter(|(f, _)| **f >= RIGID_BODY_BAND[1] && **f <= 1000.0)
-                .map(|(f, m)| (*f, to_db(*m)))
-                .unzip();
-            curves.push(
-                Curve::new(
-                    format!("{label}, simulated ({})", options.engine.name()),
-                    f,
-                    db,
-                )
-                .color(color + 1),
-            );
-        }
-        let figure = Figure {
-            x_label: None,
-            title:
-                "B0 total F_z under three dampings: ideal structural, viscous, causal hysteresis"
-                    .to_string(),
-            y_label: "|total.force.z / T_x| (dB re 1 N/N·m)".to_string(),
-            curves,
-            log_x: false,
-        };
-        for ext in ["png", "svg"] {
-            figure.write(&out.join(format!("{DAMPING_FIGURE}.{ext}")))?;
-        }
-        let path = out.join(format!("{DAMPING_FIGURE}.csv"));
-        std::fs::write(&path, csv).map_err(io(&path))?;
-        figures.push(DAMPING_FIGURE.to_string());
-    }
+    Ok(figures)
+}
 
-    let summary = PaperSummary {
-        engine: options.engine.name().to_string(),
-        chirp_s: options.chirp_s,
-        nperseg: options.nperseg,
-        resolution_hz: resolution,
-        quantities,
-        peaks: peak_rows,
-        figures,
+/// B0 under the three dampings: the exact model on the fine grid (the largest value of each
+/// 0.5 Hz, so a viscous rigid-body peak 0.08 Hz wide is drawn at its height), and the runs above
+/// the rigid-body band. Returns the figure's name.
+fn damping_figure(r: &Results, options: &PaperOptions) -> Result<String, PaperError> {
+    let out = &options.out;
+    let fine = &r.fine;
+    let run = |m: &str, o: &str, setting: Setting| r.run(m, o, setting);
+    let exact = |m: &str, o: &str, d: &'static str| r.exact(m, o, d);
+    let (model, output) = ("b0", "force.z");
+    let envelope = |v: &[f64]| -> (Vec<f64>, Vec<f64>) {
+        fine.chunks(10)
+            .zip(v.chunks(10))
+            .filter(|(f, _)| f[0] >= RIGID_BODY_BAND[0])
+            .map(|(f, v)| {
+                let (k, x) = v
+                    .iter()
+                    .enumerate()
+                    .max_by(|a, b| a.1.total_cmp(b.1))
+                    .expect("chunks are not empty");
+                (f[k], to_db(*x))
+            })
+            .unzip()
     };
-    let path = out.join("summary.md");
-    std::fs::write(&path, summary.to_markdown()).map_err(io(&path))?;
-    let path = out.join("summary.json");
-    std::fs::write(
-        &path,
-        serde_json::to_string_pretty(&summary).unwrap_or_default(),
-    )
-    .map_err(io(&path))?;
-    Ok(summary)
+    let mut curves = Vec::new();
+    let mut csv = String::from("frequency_hz,structural_exact,viscous_exact,hysteresis_exact\n");
+    for (k, f) in fine.iter().enumerate() {
+        let _ = writeln!(
+            csv,
+            "{f},{:e},{:e},{:e}",
+            exact(model, output, "structural")[k],
+            exact(model, output, "viscous")[k],
+            exact(model, output, "hysteresis")[k]
+        );
+    }
+    for (color, (label, d)) in [
+        ("ideal structural η (non-causal), exact", "structural"),
+        ("viscous, exact", "viscous"),
+        ("causal hysteresis, exact", "hysteresis"),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let (f, db) = envelope(exact(model, output, d));
+        curves.push(Curve::new(label, f, db).dashed().color(color));
+    }
+    for (color, (label, setting)) in [
+        ("viscous", Setting::Viscous),
+        ("causal hysteresis", Setting::Hysteresis),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let r = run(model, output, setting);
+        let (f, db): (Vec<f64>, Vec<f64>) = r
+            .frequencies_hz
+            .iter()
+            .zip(&r.measured)
+            // Above the rigid-body band only: below it a chirp's H1 is biased (see the peaks).
+            .filter(|(f, _)| **f >= RIGID_BODY_BAND[1] && **f <= 1000.0)
+            .map(|(f, m)| (*f, to_db(*m)))
+            .unzip();
+        curves.push(
+            Curve::new(
+                format!("{label}, simulated ({})", options.engine.name()),
+                f,
+                db,
+            )
+            .color(color + 1),
+        );
+    }
+    let figure = Figure {
+        x_label: None,
+        title: "B0 total F_z under three dampings: ideal structural, viscous, causal hysteresis"
+            .to_string(),
+        y_label: "|total.force.z / T_x| (dB re 1 N/N·m)".to_string(),
+        curves,
+        log_x: false,
+    };
+    for ext in ["png", "svg"] {
+        figure.write(&out.join(format!("{DAMPING_FIGURE}.{ext}")))?;
+    }
+    let path = out.join(format!("{DAMPING_FIGURE}.csv"));
+    std::fs::write(&path, csv).map_err(io(&path))?;
+    Ok(DAMPING_FIGURE.to_string())
 }
 
 /// The first line of summary.md: how an earlier run's summary is told from someone else's.
