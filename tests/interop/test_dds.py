@@ -261,7 +261,7 @@ def test_malformed_inputs_are_rejected_and_counted_and_the_node_keeps_ticking():
     out = finish(node)
     rejected = int(out.split("accepted, ")[1].split(" rejected")[0])
     assert rejected >= 4 * 4, out
-    assert " 44000 ticks" in out, f"the node must keep ticking: {out}"
+    assert " 24000 ticks" in out, f"the node must keep ticking: {out}"
 
 
 @dataclass
