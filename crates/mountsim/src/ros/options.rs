@@ -4,7 +4,8 @@
 use std::path::Path;
 
 use crate::config::Config;
-use crate::engine::EngineKind;
+use crate::engine::{EngineError, EngineKind};
+use crate::rig::{check_input_settings, INPUT_LIMIT, SCHEDULE_HORIZON, STALE_TIMEOUT};
 use crate::run::RunError;
 
 /// Settings of a live run; made by [`LiveOptionsBuilder::build`], so every one is valid.
@@ -129,9 +130,6 @@ impl OptionsError {
     }
 }
 
-const STALE_TIMEOUT: &str = "the stale timeout (s)";
-const INPUT_LIMIT: &str = "the input limit";
-const SCHEDULE_HORIZON: &str = "the schedule horizon (s)";
 const REAL_TIME_FACTOR: &str = "the real-time factor";
 const LOCKSTEP_TIMEOUT: &str = "the lock-step timeout (s)";
 
@@ -282,28 +280,26 @@ impl<'a> LiveOptionsBuilder<'a> {
     /// The options, or the first setting that cannot be run.
     pub fn build(self) -> Result<LiveOptions<'a>, OptionsError> {
         let o = self.options;
+        // The rig's own settings, checked as the rig checks them.
+        if let Err(EngineError::Setting {
+            setting,
+            value,
+            rule,
+        }) = check_input_settings(o.stale_timeout_s, o.schedule_horizon_s, o.input_limit)
+        {
+            return Err(OptionsError::Setting {
+                setting,
+                value,
+                rule,
+            });
+        }
         const POSITIVE: &str = "a positive number";
-        let mut settings = vec![
-            (
-                STALE_TIMEOUT,
-                o.stale_timeout_s,
-                o.stale_timeout_s > 0.0,
-                POSITIVE,
-            ),
-            (INPUT_LIMIT, o.input_limit, o.input_limit > 0.0, POSITIVE),
-            (
-                SCHEDULE_HORIZON,
-                o.schedule_horizon_s,
-                o.schedule_horizon_s >= 0.0,
-                "a number ≥ 0",
-            ),
-            (
-                REAL_TIME_FACTOR,
-                o.real_time_factor,
-                o.real_time_factor > 0.0,
-                POSITIVE,
-            ),
-        ];
+        let mut settings = vec![(
+            REAL_TIME_FACTOR,
+            o.real_time_factor,
+            o.real_time_factor > 0.0,
+            POSITIVE,
+        )];
         if let Some(l) = &o.lockstep {
             settings.push((LOCKSTEP_TIMEOUT, l.timeout_s, l.timeout_s > 0.0, POSITIVE));
         }

@@ -44,6 +44,46 @@ pub struct RigBuilder<'a> {
     repeat_excitation: bool,
 }
 
+/// The names [`EngineError::Setting`] gives the rig's input settings (a front end that sets
+/// them, such as the live node's options, reports them under the same names).
+pub const STALE_TIMEOUT: &str = "the stale timeout (s)";
+pub const SCHEDULE_HORIZON: &str = "the schedule horizon (s)";
+pub const INPUT_LIMIT: &str = "the input limit";
+
+/// The check [`RigBuilder::build`] makes of its input settings: a positive stale timeout (s), a
+/// schedule horizon ≥ 0 (s) and a positive input limit, all finite.
+pub fn check_input_settings(
+    stale_timeout_s: f64,
+    schedule_horizon_s: f64,
+    input_limit: f64,
+) -> Result<(), EngineError> {
+    const POSITIVE: &str = "a positive number";
+    for (setting, value, ok, rule) in [
+        (
+            STALE_TIMEOUT,
+            stale_timeout_s,
+            stale_timeout_s > 0.0,
+            POSITIVE,
+        ),
+        (
+            SCHEDULE_HORIZON,
+            schedule_horizon_s,
+            schedule_horizon_s >= 0.0,
+            "a number ≥ 0",
+        ),
+        (INPUT_LIMIT, input_limit, input_limit > 0.0, POSITIVE),
+    ] {
+        if !(value.is_finite() && ok) {
+            return Err(EngineError::Setting {
+                setting,
+                value,
+                rule,
+            });
+        }
+    }
+    Ok(())
+}
+
 impl<'a> RigBuilder<'a> {
     /// The engine (default rapier) and its substeps (`None`: enough for the highest mode).
     pub fn engine(mut self, kind: EngineKind, substeps: Option<u32>) -> Self {
@@ -92,35 +132,11 @@ impl<'a> RigBuilder<'a> {
     pub fn build(self) -> Result<Rig, EngineError> {
         let config = self.config;
         let rate = config.simulation.rate_hz;
-        const POSITIVE: &str = "a positive number";
-        for (setting, value, ok, rule) in [
-            (
-                "the stale timeout (s)",
-                self.stale_timeout_s,
-                self.stale_timeout_s > 0.0,
-                POSITIVE,
-            ),
-            (
-                "the schedule horizon (s)",
-                self.schedule_horizon_s,
-                self.schedule_horizon_s >= 0.0,
-                "a number ≥ 0",
-            ),
-            (
-                "the input limit",
-                self.input_limit,
-                self.input_limit > 0.0,
-                POSITIVE,
-            ),
-        ] {
-            if !(value.is_finite() && ok) {
-                return Err(EngineError::Setting {
-                    setting,
-                    value,
-                    rule,
-                });
-            }
-        }
+        check_input_settings(
+            self.stale_timeout_s,
+            self.schedule_horizon_s,
+            self.input_limit,
+        )?;
         let engine = engine::build(self.engine, config, self.substeps)?;
         let mounts = engine.mounts();
         let model = Model::new(config);
