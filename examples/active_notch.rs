@@ -36,6 +36,10 @@ use mountsim::rig::schedule::{Command, Target};
 use mountsim::ros::controller::{run_live, LiveControllerOptions};
 use mountsim::run::OfflineRun;
 
+#[path = "support/args.rs"]
+mod args;
+use args::{non_negative, positive};
+
 /// An adaptive notch (LMS) that cancels a tonal force at one mount through its actuator.
 #[derive(clap::Parser)]
 #[command(name = "active_notch")]
@@ -92,20 +96,6 @@ enum Axis {
 enum Engine {
     Rapier,
     Linear,
-}
-
-fn positive(v: &str) -> Result<f64, String> {
-    match v.parse::<f64>() {
-        Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
-        _ => Err(format!("`{v}` is not a positive number")),
-    }
-}
-
-fn non_negative(v: &str) -> Result<f64, String> {
-    match v.parse::<f64>() {
-        Ok(x) if x.is_finite() && x >= 0.0 => Ok(x),
-        _ => Err(format!("`{v}` is not a number ≥ 0")),
-    }
 }
 
 fn main() {
@@ -329,6 +319,11 @@ fn live(args: &Args) -> Result<(), String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn it_explains_itself() {
+        args::assert_explains_itself::<Args>("--frequency");
+    }
 
     fn offline_args(record: PathBuf) -> Args {
         Args {

@@ -16,17 +16,25 @@ use mountsim_model::sensor::Sensor;
 use mountsim_plant::engine::EngineKind;
 use mountsim_plant::rig::Rig;
 
+#[path = "support/args.rs"]
+mod args;
+
 const FREQUENCY_HZ: f64 = 300.0;
 /// N·m about x at the drive unit's centre of mass: inside the small-motion range.
 const AMPLITUDE: f64 = 10.0;
 
+/// The exact model's modes and 300 Hz force, then the same force measured from the plant in time.
+#[derive(clap::Parser)]
+#[command(name = "first_steps")]
+struct Args {
+    /// The model: a YAML file or a built-in name.
+    #[arg(default_value = "b0")]
+    config: String,
+}
+
 fn main() -> Result<(), Box<dyn Error>> {
-    if std::env::args().any(|a| a == "--help" || a == "-h") {
-        println!("usage: first_steps [CONFIG]   (a YAML file or a built-in model; default b0)");
-        return Ok(());
-    }
-    let spec = std::env::args().nth(1).unwrap_or_else(|| "b0".into());
-    let mut config = LinearModel::resolve_config(&spec)?;
+    let args = <Args as clap::Parser>::parse();
+    let mut config = LinearModel::resolve_config(&args.config)?;
 
     // The exact model: modes and the frequency response, from the configuration alone.
     let model = LinearModel::new(&config);
@@ -72,4 +80,12 @@ fn main() -> Result<(), Box<dyn Error>> {
         20.0 * (measured / predicted).log10()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn it_explains_itself() {
+        super::args::assert_explains_itself::<super::Args>("CONFIG");
+    }
 }

@@ -37,6 +37,10 @@ use mountsim::ros::controller::{run_live, LiveControllerOptions};
 use mountsim::run::{OfflineRun, OFFLINE_EPOCH_NS};
 use mountsim::sensor::Sensor;
 
+#[path = "support/args.rs"]
+mod args;
+use args::non_negative;
+
 const MOUNT: &str = "mount_2";
 const RPM: [f64; 2] = [1500.0, 6000.0];
 const RUNUP_S: f64 = 8.0;
@@ -63,13 +67,6 @@ struct Args {
     /// Live: the node's DDS domain.
     #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0)]
     domain_id: u16,
-}
-
-fn non_negative(v: &str) -> Result<f64, String> {
-    match v.parse::<f64>() {
-        Ok(x) if x.is_finite() && x >= 0.0 => Ok(x),
-        _ => Err(format!("`{v}` is not a number ≥ 0")),
-    }
 }
 
 /// b0 driven by the run-up on torque.x.
@@ -372,6 +369,11 @@ fn main() {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn it_explains_itself() {
+        args::assert_explains_itself::<Args>("--passes");
+    }
 
     /// Offline on b0's rapier engine, the run-up twice in-process: FxLMS with the exact model's
     /// secondary path removes most of both orders (measured 42.6 and 29.2 dB).

@@ -361,44 +361,6 @@ fn a_live_run_with_a_bad_setting_names_it_and_its_flag_before_joining_dds() {
 }
 
 #[test]
-fn the_examples_explain_themselves() {
-    // `cargo test` builds the examples beside the binary; a narrower build (`--test cli`) does not.
-    let dir = Path::new(env!("CARGO_BIN_EXE_mountsim"))
-        .parent()
-        .unwrap()
-        .join("examples");
-    for (example, flag) in [
-        ("first_steps", "CONFIG"),
-        ("active_notch", "--frequency"),
-        ("fxlms", "--passes"),
-    ] {
-        let path = dir.join(example);
-        if !path.exists() {
-            assert!(
-                std::env::var("CI").as_deref() != Ok("true"),
-                "{}: not built",
-                path.display()
-            );
-            eprintln!(
-                "SKIPPED: {} is not built (cargo test builds it)",
-                path.display()
-            );
-            continue;
-        }
-        let out = Command::new(&path).arg("--help").output().unwrap();
-        let help = String::from_utf8_lossy(&out.stdout);
-        assert!(out.status.success(), "{example} --help: {out:?}");
-        assert!(help.contains(flag), "{example} --help: {help}");
-        // A mistyped option is refused, not ignored.
-        let out = Command::new(&path)
-            .arg("--no-such-option")
-            .output()
-            .unwrap();
-        assert!(!out.status.success(), "{example} took --no-such-option");
-    }
-}
-
-#[test]
 fn floor_measures_every_cpu_and_refuses_absurd_durations() {
     let out = mountsim(&["floor", "--seconds", "0.2", "--json"]);
     assert!(
