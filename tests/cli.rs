@@ -419,3 +419,69 @@ fn every_plot_path_is_checked_before_the_work() {
         }
     }
 }
+
+/// `bench --json` is the text report's data: every section, and figures that are physics, not
+/// timing (the engines' mode errors against the exact model, the linear engine's form). The
+/// speeds themselves are only checked to be figures: this machine is shared and noisy.
+#[test]
+fn bench_json_holds_every_figure() {
+    let v = json(&[
+        "bench",
+        "--quick",
+        "--configs",
+        "a0,b0h",
+        "--seconds",
+        "0.05",
+        "--repeat",
+        "1",
+        "--json",
+    ]);
+    let figure = |x: &serde_json::Value| x.as_f64().is_some_and(|x| x.is_finite() && x > 0.0);
+    let configs = v["configs"].as_array().unwrap();
+    assert_eq!(
+        configs
+            .iter()
+            .map(|c| c["config"].as_str().unwrap())
+            .collect::<Vec<_>>(),
+        ["a0", "b0h"]
+    );
+    for c in configs {
+        assert!(figure(&c["rapier_rt"]) && figure(&c["linear_rt"]), "{c}");
+        assert!(c["linear_mode_error"].as_f64().unwrap() < 1e-6, "{c}");
+        assert!(
+            c["linear_form"].as_str().unwrap().starts_with("modal"),
+            "{c}"
+        );
+    }
+    // a0 is viscous; b0h has rubber: no one-step map of rapier's, and a viscous counterpart.
+    assert!(configs[0]["rapier_mode_error"].as_f64().unwrap() < 2e-3);
+    assert!(configs[0]["viscous"].is_null());
+    assert!(configs[1]["rapier_mode_error"].is_null());
+    assert!(figure(&configs[1]["viscous"]["rapier_rt"]));
+    let alone = v["linear_alone"].as_array().unwrap();
+    assert_eq!(alone.len(), 2);
+    for row in alone {
+        assert!(
+            figure(&row["offline_run_rt"]) && figure(&row["default_rt"]),
+            "{row}"
+        );
+        let read = row["read_share"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&read), "{row}");
+    }
+    let rings = v["mount_counts"].as_array().unwrap();
+    assert_eq!(
+        rings
+            .iter()
+            .map(|r| r["mounts"].as_u64().unwrap())
+            .collect::<Vec<_>>(),
+        [2, 3, 4, 6, 8]
+    );
+    assert!(rings
+        .iter()
+        .all(|r| r["rapier_mode_error"].as_f64().unwrap() < 2e-3));
+    assert_eq!(
+        v["memory"].as_array().unwrap().len(),
+        0,
+        "--quick skips memory"
+    );
+}

@@ -226,7 +226,7 @@ pub const FLOOR_MAX_SECONDS: f64 = 600.0;
 /// How late one thread that only sleeps to absolute deadlines woke (1 µs timer slack, as the
 /// tick thread). On a virtual machine whose CPUs the host stalls, every thread on a stalled
 /// CPU is late, real-time or not: no live run on it can do better.
-#[derive(Debug, Clone, Default, serde::Serialize)]
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
 pub struct TimerFloor {
     /// The CPU the sleeper was pinned to (`None`: wherever the scheduler put it).
     pub cpu: Option<usize>,
