@@ -39,8 +39,18 @@ fn paper_summary_from_shortened_runs() {
         .status()
         .unwrap();
     assert!(status.success());
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let text = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    let summary: serde_json::Value = serde_json::from_str(&text).unwrap();
+    // The file reads back as the library's report, NaN (written as null) included.
+    let typed: mountsim::report::paper::PaperSummary = serde_json::from_str(&text).unwrap();
+    assert_eq!(
+        typed.quantities.len(),
+        summary["quantities"].as_array().unwrap().len()
+    );
+    assert_eq!(
+        typed.peaks.len(),
+        summary["peaks"].as_array().unwrap().len()
+    );
     let df = summary["resolution_hz"].as_f64().unwrap();
     assert!((df - 4000.0 / 4096.0).abs() < 1e-9);
 

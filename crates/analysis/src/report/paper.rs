@@ -7,7 +7,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::plot::{Curve, Figure};
 use mountsim_bag::bag::Bag;
@@ -142,21 +142,26 @@ struct Response {
 }
 
 /// One line of the summary: a quantity the paper quotes, beside the exact model and the runs.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Quantity {
     pub key: String,
     pub description: String,
     pub paper: String,
     /// The exact model with the paper's structural damping (η), on a 0.05 Hz grid.
+    #[serde(deserialize_with = "mountsim_model::json::nans_if_null")]
     pub exact_structural: Vec<f64>,
     /// The exact model with the simulation's viscous damping, on a 0.05 Hz grid.
+    #[serde(deserialize_with = "mountsim_model::json::nans_if_null")]
     pub exact_viscous: Vec<f64>,
     /// From the recorded runs with viscous damping (Welch H1).
+    #[serde(deserialize_with = "mountsim_model::json::nans_if_null")]
     pub simulated: Vec<f64>,
     /// The exact model with the causal hysteresis ([`HYSTERESIS`]: the fitted rubber the
     /// hysteretic runs step), on a 0.05 Hz grid; modes are its damped modes.
+    #[serde(deserialize_with = "mountsim_model::json::nans_if_null")]
     pub exact_hysteresis: Vec<f64>,
     /// From the recorded runs with the causal hysteresis.
+    #[serde(deserialize_with = "mountsim_model::json::nans_if_null")]
     pub simulated_hysteresis: Vec<f64>,
     pub unit: String,
 }
@@ -165,22 +170,27 @@ pub struct Quantity {
 /// η (non-causal, frequency domain only), viscous dashpots (the paper's multibody setting) and
 /// the causal hysteresis, exact and simulated. Each entry is `[frequency Hz, height dB]`, empty
 /// where no peak was found.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct PeakRow {
     pub model: String,
     /// `total.force.z` and the like.
     pub output: String,
     /// `rigid-body` or `mount`.
     pub kind: String,
+    #[serde(deserialize_with = "mountsim_model::json::nans_if_null")]
     pub structural: Vec<f64>,
+    #[serde(deserialize_with = "mountsim_model::json::nans_if_null")]
     pub viscous: Vec<f64>,
+    #[serde(deserialize_with = "mountsim_model::json::nans_if_null")]
     pub simulated_viscous: Vec<f64>,
+    #[serde(deserialize_with = "mountsim_model::json::nans_if_null")]
     pub hysteresis: Vec<f64>,
+    #[serde(deserialize_with = "mountsim_model::json::nans_if_null")]
     pub simulated_hysteresis: Vec<f64>,
 }
 
 /// Everything `paper` produced.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct PaperSummary {
     pub engine: String,
     pub chirp_s: f64,
