@@ -5,9 +5,6 @@
 //! (rapier's pipeline allocated 2 to 3 times per substep; the rapier engine no longer runs it, see
 //! `engine::rapier`.)
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use mountsim::config::{builtin, Excitation, ForceTorque, LoadCell, Signal};
 use mountsim::engine::{build, EngineKind, Sample};
 use mountsim::rig::control::{ClosedLoop, Commands, Controller};
@@ -15,35 +12,10 @@ use mountsim::rig::schedule::{Command, Target};
 use mountsim::rig::LoadCells;
 use mountsim::rig::Rig;
 
-struct Counting;
-
-thread_local! {
-    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator; the counter is thread-local and never allocates.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.with(|a| a.set(a.get() + 1));
-        unsafe { System.alloc(layout) }
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.with(|a| a.set(a.get() + 1));
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: mountsim_testkit::CountingAllocator = mountsim_testkit::CountingAllocator;
 
-fn allocations() -> u64 {
-    ALLOCATIONS.with(|a| a.get())
-}
+use mountsim_testkit::allocations;
 
 const SUBSTEPS: u32 = 8;
 

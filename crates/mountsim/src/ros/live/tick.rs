@@ -261,6 +261,45 @@ impl Gate {
     }
 }
 
+/// What a tick borrows beside the rig, owned by a test ([`TickShared`] is all references).
+#[cfg(test)]
+struct Owned {
+    controls: RuntimeControls,
+    counters: Counters,
+    loop_latency: Histogram,
+    stop: AtomicBool,
+}
+
+#[cfg(test)]
+impl Owned {
+    /// Actuator gains on or off; the loop latency over 4000 ticks.
+    fn new(gains_on: bool) -> Owned {
+        Owned {
+            controls: RuntimeControls::new(gains_on),
+            counters: Counters::default(),
+            loop_latency: Histogram::new(4001),
+            stop: AtomicBool::new(false),
+        }
+    }
+
+    /// No publisher thread to wake.
+    fn shared<'a>(
+        &'a self,
+        commands: &'a Receiver<Command>,
+        lockstep: Option<&'a Lockstep>,
+    ) -> TickShared<'a> {
+        TickShared {
+            commands,
+            publisher: None,
+            controls: &self.controls,
+            counters: &self.counters,
+            loop_latency: &self.loop_latency,
+            stop: &self.stop,
+            lockstep,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use std::sync::mpsc::{sync_channel, SyncSender};
@@ -300,19 +339,8 @@ mod tests {
             .unwrap();
         let (to_tick, commands) = sync_channel(64);
         let (mut tick_side, mut samples) = pool(ticks as usize, &Sample::new(rig.mounts()));
-        let controls = RuntimeControls::new(!gain_off);
-        let counters = Counters::default();
-        let loop_latency = Histogram::new(4001);
-        let stop = AtomicBool::new(false);
-        let shared = TickShared {
-            commands: &commands,
-            publisher: None,
-            controls: &controls,
-            counters: &counters,
-            loop_latency: &loop_latency,
-            stop: &stop,
-            lockstep: None,
-        };
+        let owned = Owned::new(!gain_off);
+        let shared = owned.shared(&commands, None);
         let mut clock = Scripted { script, to_tick };
         let period = Duration::from_micros(250);
         let report = run_ticks(
@@ -339,7 +367,7 @@ mod tests {
             values.push(sample.mounts[1][2]);
         }
         assert_eq!(values.len() as u64, ticks);
-        (values, counters)
+        (values, owned.counters)
     }
 
     fn actuator(tick: u64, fz: f64) -> Command {
@@ -417,24 +445,13 @@ mod tests {
         let (to_tick, commands) = sync_channel(64);
         let (mut tick_side, samples) = pool(ticks as usize, &Sample::new(rig.mounts()));
         let controller = std::thread::spawn(move || answer(samples, to_tick, delay, answers));
-        let controls = RuntimeControls::new(true);
-        let counters = Counters::default();
-        let loop_latency = Histogram::new(4001);
-        let stop = AtomicBool::new(false);
+        let owned = Owned::new(true);
         let lockstep = Lockstep {
             actuators: vec![(1, "mount_2".into())],
             delay,
             timeout: Duration::from_millis(300),
         };
-        let shared = TickShared {
-            commands: &commands,
-            publisher: None,
-            controls: &controls,
-            counters: &counters,
-            loop_latency: &loop_latency,
-            stop: &stop,
-            lockstep: Some(&lockstep),
-        };
+        let shared = owned.shared(&commands, Some(&lockstep));
         let period = Duration::from_micros(250);
         let result = run_ticks(
             &mut rig,
@@ -445,7 +462,7 @@ mod tests {
             &shared,
         );
         drop(tick_side);
-        (result, controller.join().unwrap(), loop_latency)
+        (result, controller.join().unwrap(), owned.loop_latency)
     }
 
     /// The controller of [`lockstep_run`]: each sample's mount_2 force.z, answered `answers` times.
@@ -519,8 +536,6 @@ mod tests {
 /// engines alone: tests/no_allocation.rs).
 #[cfg(test)]
 mod no_allocation {
-    use std::alloc::{GlobalAlloc, Layout, System};
-    use std::cell::Cell;
     use std::sync::mpsc::{sync_channel, SyncSender};
     use std::time::Instant;
 
@@ -529,31 +544,9 @@ mod no_allocation {
     use crate::engine::{EngineKind, Sample};
     use crate::ros::live::pool::pool;
 
-    struct Counting;
-
-    thread_local! {
-        static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
-    }
-
-    // SAFETY: forwards to the system allocator; the counter is thread-local and never allocates.
-    unsafe impl GlobalAlloc for Counting {
-        unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-            ALLOCATIONS.with(|a| a.set(a.get() + 1));
-            unsafe { System.alloc(layout) }
-        }
-
-        unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-            unsafe { System.dealloc(ptr, layout) }
-        }
-
-        unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-            ALLOCATIONS.with(|a| a.set(a.get() + 1));
-            unsafe { System.realloc(ptr, layout, new_size) }
-        }
-    }
-
     #[global_allocator]
-    static GLOBAL: Counting = Counting;
+    static GLOBAL: mountsim_testkit::CountingAllocator = mountsim_testkit::CountingAllocator;
+    use mountsim_testkit::allocations as thread_allocations;
 
     /// As the input thread would: each tick, an answer for a later tick from mount_2's controller
     /// (it keeps the lock-step gate open) and, now and then, an excitation input.
@@ -596,27 +589,16 @@ mod no_allocation {
         // ticks find it exhausted and drop theirs, as a stalled publisher would make them.
         let (mut tick_side, _publisher) = pool(64, &Sample::new(rig.mounts()));
         let (to_tick, commands) = sync_channel(256);
-        let controls = RuntimeControls::new(true);
-        let counters = Counters::default();
-        let loop_latency = Histogram::new(4001);
-        let stop = AtomicBool::new(false);
+        let owned = Owned::new(true);
         let gate = Lockstep {
             actuators: vec![(1, "mount_2".into())],
             delay: 2,
             timeout: Duration::from_secs(5),
         };
-        let shared = TickShared {
-            commands: &commands,
-            publisher: None,
-            controls: &controls,
-            counters: &counters,
-            loop_latency: &loop_latency,
-            stop: &stop,
-            lockstep: lockstep.then_some(&gate),
-        };
+        let shared = owned.shared(&commands, lockstep.then_some(&gate));
         let mut clock = Answering { to_tick, delay: 2 };
         let period = Duration::from_micros(250);
-        let before = ALLOCATIONS.with(|a| a.get());
+        let before = thread_allocations();
         let report = run_ticks(
             &mut rig,
             &mut clock,
@@ -626,10 +608,10 @@ mod no_allocation {
             &shared,
         )
         .unwrap();
-        let counted = ALLOCATIONS.with(|a| a.get()) - before;
+        let counted = thread_allocations() - before;
         assert_eq!(report.ticks, ticks);
         assert!(report.dropped > 0, "the exhausted pool was exercised");
-        assert_eq!(counters.rejected.load(Ordering::Relaxed), 0);
+        assert_eq!(owned.counters.rejected.load(Ordering::Relaxed), 0);
         counted
     }
 
