@@ -86,14 +86,14 @@ pub struct RunArgs {
     #[arg(long)]
     no_excitation: bool,
     /// Live: an input not refreshed for this long is released to zero, s.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = mountsim::rig::DEFAULT_STALE_TIMEOUT_S)]
     stale_timeout: f64,
     /// Live: inputs with a component beyond this magnitude are rejected (N, N·m).
-    #[arg(long, default_value_t = 1.0e5)]
+    #[arg(long, default_value_t = mountsim::rig::DEFAULT_INPUT_LIMIT)]
     input_limit: f64,
     /// Live: inputs stamped up to this far ahead of the current tick wait for their tick (a
     /// controller can send commands ahead of time, free of transport jitter), s.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = mountsim::rig::DEFAULT_SCHEDULE_HORIZON_S)]
     schedule_horizon: f64,
     /// Live: SCHED_FIFO priority (1–99) for the tick thread and locked memory, when permitted.
     #[arg(long, value_parser = clap::value_parser!(i32).range(1..=99))]

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use crate::config::Config;
 use crate::engine::{EngineError, EngineKind};
-use crate::rig::{check_input_settings, INPUT_LIMIT, SCHEDULE_HORIZON, STALE_TIMEOUT};
+use crate::rig::{self, check_input_settings, INPUT_LIMIT, SCHEDULE_HORIZON, STALE_TIMEOUT};
 use crate::run::RunError;
 
 /// Settings of a live run; made by [`LiveOptionsBuilder::build`], so every one is valid.
@@ -150,9 +150,9 @@ impl<'a> LiveOptions<'a> {
                 namespace: String::new(),
                 node_name: "mount_sim".into(),
                 excitation_topics: vec![crate::msg::topic::EXCITATION_TORQUE.into()],
-                stale_timeout_s: 0.5,
-                input_limit: 1.0e5,
-                schedule_horizon_s: 1.0,
+                stale_timeout_s: rig::DEFAULT_STALE_TIMEOUT_S,
+                input_limit: rig::DEFAULT_INPUT_LIMIT,
+                schedule_horizon_s: rig::DEFAULT_SCHEDULE_HORIZON_S,
                 rt_priority: None,
                 builtin_excitation: true,
                 per_mount_topics: false,

@@ -50,6 +50,12 @@ pub const STALE_TIMEOUT: &str = "the stale timeout (s)";
 pub const SCHEDULE_HORIZON: &str = "the schedule horizon (s)";
 pub const INPUT_LIMIT: &str = "the input limit";
 
+/// The input settings' defaults, for every front end that sets them (the rig builder, the live
+/// options, the command line).
+pub const DEFAULT_STALE_TIMEOUT_S: f64 = 0.5;
+pub const DEFAULT_SCHEDULE_HORIZON_S: f64 = 1.0;
+pub const DEFAULT_INPUT_LIMIT: f64 = 1e5;
+
 /// The check [`RigBuilder::build`] makes of its input settings: a positive stale timeout (s), a
 /// schedule horizon ≥ 0 (s) and a positive input limit, all finite.
 pub fn check_input_settings(
@@ -97,20 +103,20 @@ impl<'a> RigBuilder<'a> {
         self
     }
 
-    /// An input not refreshed for this long is released to zero, s (default 0.5).
+    /// An input not refreshed for this long is released to zero, s (default [`DEFAULT_STALE_TIMEOUT_S`]).
     pub fn stale_timeout_s(mut self, seconds: f64) -> Self {
         self.stale_timeout_s = seconds;
         self
     }
 
     /// Commands stamped up to this far ahead wait for their tick; further is another clock and
-    /// applies on arrival, s (default 1).
+    /// applies on arrival, s (default [`DEFAULT_SCHEDULE_HORIZON_S`]).
     pub fn schedule_horizon_s(mut self, seconds: f64) -> Self {
         self.schedule_horizon_s = seconds;
         self
     }
 
-    /// Commands with a component beyond this magnitude are refused, N and N·m (default 1e5).
+    /// Commands with a component beyond this magnitude are refused, N and N·m (default [`DEFAULT_INPUT_LIMIT`]).
     pub fn input_limit(mut self, limit: f64) -> Self {
         self.input_limit = limit;
         self
@@ -221,9 +227,9 @@ impl Rig {
             engine: EngineKind::Rapier,
             substeps: Some(config.simulation.substeps),
             external_excitations: 0,
-            stale_timeout_s: 0.5,
-            schedule_horizon_s: 1.0,
-            input_limit: 1e5,
+            stale_timeout_s: DEFAULT_STALE_TIMEOUT_S,
+            schedule_horizon_s: DEFAULT_SCHEDULE_HORIZON_S,
+            input_limit: DEFAULT_INPUT_LIMIT,
             start_ns: OFFLINE_EPOCH_NS,
             repeat_excitation: false,
         }
