@@ -11,9 +11,11 @@ use mountsim::msg::topic::{EXCITATION_APPLIED, MOUNT_FORCE, TOTAL_FORCE};
 use mountsim::report::plot::{Curve, Figure};
 use mountsim::report::response::FftReport;
 use mountsim::sensor::{Location, Sensor};
-use mountsim::spectrum::from_bag::{exact_response, welch_from_bag, BandError, Signal};
+use mountsim::spectrum::from_bag::{
+    exact_response, welch_from_bag, BagSpectra, BandError, InBand, Signal,
+};
 use mountsim::spectrum::to_db;
-use mountsim::spectrum::welch::MAX_NPERSEG;
+use mountsim::spectrum::welch::{Spectra, MAX_NPERSEG};
 
 #[derive(Debug, clap::Args)]
 #[command(allow_negative_numbers = true)]
@@ -89,7 +91,6 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
     for warning in &result.warnings {
         eprintln!("warning: {warning}");
     }
-    let s = &result.spectra;
     let band = args.band.as_ref().map(|b| [b[0], b[1]]);
     let lines = result.in_band(band, args.input.is_some()).map_err(|e| {
         let hint = match e {
@@ -101,9 +102,7 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
             None => anyhow::anyhow!("the spectrum: {e}{hint}"),
         }
     })?;
-    let [f0, f1] = lines.band;
     let in_band = &lines.lines;
-    let (freqs, magnitude) = (&lines.frequencies_hz, &lines.magnitude);
     let sensor = Sensor {
         location: if total {
             Location::Total
@@ -123,102 +122,136 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
     let unit = &report.unit;
 
     if let Some(path) = &args.csv {
-        let mut out = std::io::BufWriter::new(
-            std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
-        );
-        if args.input.is_some() {
-            writeln!(out, "frequency_hz,magnitude,phase_deg,coherence")?;
-            for &k in in_band {
-                let h = s.h1[k];
-                writeln!(
-                    out,
-                    "{},{:e},{},{}",
-                    s.frequencies_hz[k],
-                    h.norm(),
-                    h.arg().to_degrees(),
-                    s.coherence[k]
-                )?;
-            }
-        } else {
-            writeln!(out, "frequency_hz,psd")?;
-            for &k in in_band {
-                writeln!(out, "{},{:e}", s.frequencies_hz[k], s.output_psd[k])?;
-            }
-        }
-        out.flush()?;
+        write_csv(path, &result.spectra, in_band, args.input.is_some())?;
     }
 
     if let Some(path) = &args.plot {
-        let mut curves = vec![Curve::new(
-            format!(
-                "{} (Welch, {} segments)",
-                if args.input.is_some() {
-                    "H1 from the bag"
-                } else {
-                    "spectrum"
-                },
-                s.segments
-            ),
-            freqs.clone(),
-            magnitude.iter().map(|m| to_db(*m)).collect(),
-        )];
-        if let (Some(input), Some(config)) = (args.input, &result.config) {
-            let (exact, through_cell) = exact_response(
-                config,
-                result.rate_hz,
-                &input.into(),
-                &sensor,
-                &output.topic,
-                freqs,
-            )?;
-            curves.push(
-                Curve::new(
-                    format!(
-                        "exact model of {} (viscous, ZOH){}",
-                        config.name,
-                        if through_cell { " × load cell" } else { "" }
-                    ),
-                    freqs.clone(),
-                    exact.iter().map(|m| to_db(*m)).collect(),
-                )
-                .dashed(),
-            );
-        }
-        let name = result
-            .config
-            .as_ref()
-            .map(|c| c.name.clone())
-            .unwrap_or_else(|| args.bag.display().to_string());
-        let (title, y_label) = match args.input {
-            Some(input) => (
-                format!("{name}: {input} → {sensor}, from the recorded run"),
-                format!("|{sensor} / {input}| (dB re 1 {unit})"),
-            ),
-            None => (
-                format!("{name}: spectrum of {sensor}"),
-                format!("{sensor} (dB re 1 {unit})"),
-            ),
-        };
-        Figure {
-            x_label: None,
-            title,
-            y_label,
-            curves,
-            log_x: false,
-        }
-        .write(path)?;
+        plot(path, args, &result, &lines, &sensor, &output, unit)?;
     }
 
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
-        return Ok(());
+    } else {
+        print_text(args, &result, &report);
     }
+    Ok(())
+}
+
+/// The lines in the band: |H1|, phase and coherence with an input, else the output's PSD.
+fn write_csv(
+    path: &std::path::Path,
+    s: &Spectra,
+    in_band: &[usize],
+    with_input: bool,
+) -> anyhow::Result<()> {
+    let mut out = std::io::BufWriter::new(
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
+    );
+    if with_input {
+        writeln!(out, "frequency_hz,magnitude,phase_deg,coherence")?;
+        for &k in in_band {
+            let h = s.h1[k];
+            writeln!(
+                out,
+                "{},{:e},{},{}",
+                s.frequencies_hz[k],
+                h.norm(),
+                h.arg().to_degrees(),
+                s.coherence[k]
+            )?;
+        }
+    } else {
+        writeln!(out, "frequency_hz,psd")?;
+        for &k in in_band {
+            writeln!(out, "{},{:e}", s.frequencies_hz[k], s.output_psd[k])?;
+        }
+    }
+    out.flush()?;
+    Ok(())
+}
+
+/// The spectrum in dB, with the exact model of the bag's embedded configuration over it when
+/// there is an input.
+fn plot(
+    path: &std::path::Path,
+    args: &FftArgs,
+    result: &BagSpectra,
+    lines: &InBand,
+    sensor: &Sensor,
+    output: &Signal,
+    unit: &str,
+) -> anyhow::Result<()> {
+    let (freqs, magnitude) = (&lines.frequencies_hz, &lines.magnitude);
+    let mut curves = vec![Curve::new(
+        format!(
+            "{} (Welch, {} segments)",
+            if args.input.is_some() {
+                "H1 from the bag"
+            } else {
+                "spectrum"
+            },
+            result.spectra.segments
+        ),
+        freqs.clone(),
+        magnitude.iter().map(|m| to_db(*m)).collect(),
+    )];
+    if let (Some(input), Some(config)) = (args.input, &result.config) {
+        let (exact, through_cell) = exact_response(
+            config,
+            result.rate_hz,
+            &input.into(),
+            sensor,
+            &output.topic,
+            freqs,
+        )?;
+        curves.push(
+            Curve::new(
+                format!(
+                    "exact model of {} (viscous, ZOH){}",
+                    config.name,
+                    if through_cell { " × load cell" } else { "" }
+                ),
+                freqs.clone(),
+                exact.iter().map(|m| to_db(*m)).collect(),
+            )
+            .dashed(),
+        );
+    }
+    let name = result
+        .config
+        .as_ref()
+        .map(|c| c.name.clone())
+        .unwrap_or_else(|| args.bag.display().to_string());
+    let (title, y_label) = match args.input {
+        Some(input) => (
+            format!("{name}: {input} → {sensor}, from the recorded run"),
+            format!("|{sensor} / {input}| (dB re 1 {unit})"),
+        ),
+        None => (
+            format!("{name}: spectrum of {sensor}"),
+            format!("{sensor} (dB re 1 {unit})"),
+        ),
+    };
+    Figure {
+        x_label: None,
+        title,
+        y_label,
+        curves,
+        log_x: false,
+    }
+    .write(path)?;
+    Ok(())
+}
+
+/// The report as text: what was read, the peaks and dips, the coherence, the memory taken.
+fn print_text(args: &FftArgs, result: &BagSpectra, report: &FftReport) {
+    let unit = &report.unit;
     println!(
         "{}: {} samples at {:.1} Hz, {} segments of {}{}",
         args.bag.display(),
         result.samples,
         result.rate_hz,
-        s.segments,
+        result.spectra.segments,
         args.nperseg,
         if result.irregular_steps > 0 {
             format!(", {} irregular stamp steps", result.irregular_steps)
@@ -239,10 +272,10 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
         );
     }
     if let Some(c) = report.coherence_min_in_band {
+        let [f0, f1] = report.band;
         println!("  coherence ≥ {c:.4} over {f0}–{f1} Hz");
     }
     if let Some(rss) = mountsim::run::peak_rss_mib() {
         println!("peak RSS {rss:.1} MiB");
     }
-    Ok(())
 }

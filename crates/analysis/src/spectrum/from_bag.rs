@@ -1,4 +1,5 @@
-//! Signals of a recorded bag paired by header stamp and fed to a [`Welch`] estimator, streaming.
+//! Signals of a recorded bag paired by header stamp ([`read_paired`]) and fed to a [`Welch`]
+//! estimator, streaming.
 //! Works on any rosbag2 MCAP bag with `geometry_msgs/msg/WrenchStamped` topics.
 
 use std::collections::BTreeMap;
@@ -151,6 +152,72 @@ pub fn welch_from_bag(
         )));
     }
     let mut welch = Welch::new(nperseg);
+    let read = read_paired(bag, input, output, mode, |_, u, y| welch.push(u, y))?;
+    if welch.segments() == 0 {
+        return Err(FftError::Signals(format!(
+            "{} samples: fewer than one segment of {nperseg}",
+            read.samples
+        )));
+    }
+    welch.finish();
+    let mut warnings = read.warnings;
+    if let Some(config) = &read.config {
+        warnings.extend(uncovered_sweeps(config, read.samples as f64 / read.rate_hz));
+    }
+    let spectra = welch.spectra(read.rate_hz);
+    let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+    if !(finite(&spectra.output_psd)
+        && finite(&spectra.coherence)
+        && spectra
+            .h1
+            .iter()
+            .all(|h| h.re.is_finite() && h.im.is_finite()))
+    {
+        // Every sample was bounded; a spectrum that is still not finite is a bug, never a result.
+        return Err(FftError::Signals(format!(
+            "the spectrum of {} is not finite although every sample is within ±{MAX_ANALYSABLE:e}",
+            output.topic
+        )));
+    }
+    Ok(BagSpectra {
+        spectra,
+        rate_hz: read.rate_hz,
+        samples: read.samples,
+        irregular_steps: read.irregular_steps,
+        config: read.config,
+        files: read.files,
+        warnings,
+    })
+}
+
+/// What [`read_paired`] read besides the samples it handed on.
+#[derive(Debug, Clone)]
+pub struct PairedRead {
+    /// Samples paired (or output samples, without an input).
+    pub samples: u64,
+    /// From the first stamp step.
+    pub rate_hz: f64,
+    /// Stamp steps that differ from the first one (gaps, duplicates).
+    pub irregular_steps: u64,
+    /// The configuration embedded by mountsim, if the bag has one that parses.
+    pub config: Option<Config>,
+    /// What each file's pass saw (with [`ReadMode::SkipDamaged`], what it skipped).
+    pub files: Vec<FileSummary>,
+    /// An embedded configuration that does not parse, for one.
+    pub warnings: Vec<String>,
+}
+
+/// Streams the samples of `output` through a bag, each paired by header stamp with `input`'s
+/// sample of the same stamp (0 without an input), to `each(stamp_ns, u, y)` in the order they
+/// pair. A value that is not finite or beyond [`MAX_ANALYSABLE`] is refused by its message; so
+/// are messages of another type, stamps that never pair, and fewer than two samples.
+pub fn read_paired(
+    bag: &Bag,
+    input: Option<&Signal>,
+    output: &Signal,
+    mode: ReadMode,
+    mut each: impl FnMut(u64, f64, f64),
+) -> Result<PairedRead, FftError> {
     let mut pending_u: BTreeMap<u64, f64> = BTreeMap::new();
     let mut pending_y: BTreeMap<u64, f64> = BTreeMap::new();
     let mut samples = 0u64;
@@ -160,7 +227,6 @@ pub fn welch_from_bag(
     let mut seen_output = false;
     // Messages of each signal so far: a bad value is named by its index.
     let (mut input_messages, mut output_messages) = (0u64, 0u64);
-    let mut config_yaml = None;
 
     let mut push = |stamp: u64, u: f64, y: f64| {
         if let Some(last) = last_stamp {
@@ -172,7 +238,7 @@ pub fn welch_from_bag(
             }
         }
         last_stamp = Some(stamp);
-        welch.push(u, y);
+        each(stamp, u, y);
         samples += 1;
     };
 
@@ -255,9 +321,6 @@ pub fn welch_from_bag(
         return Err(failure);
     }
     let summaries = summaries?;
-    if let Some(run) = summaries.first().and_then(|s| s.metadata.get(RUN_METADATA)) {
-        config_yaml = run.get("config").cloned();
-    }
     if !seen_output {
         let frame = output
             .frame_id
@@ -275,53 +338,28 @@ pub fn welch_from_bag(
             "samples share one stamp: no sample rate".into(),
         ));
     }
-    if welch.segments() == 0 {
-        return Err(FftError::Signals(format!(
-            "{samples} samples: fewer than one segment of {nperseg}"
-        )));
-    }
-    welch.finish();
-    let rate_hz = 1e9 / step as f64;
-    let mut warnings = Vec::new();
-    let config = match config_yaml {
-        Some(text) => {
-            match LinearModel::config_from_yaml(&text, "the bag's embedded configuration") {
-                Ok(config) => Some(config),
-                Err(e) => {
-                    warnings.push(format!("no model overlay: {e}"));
-                    None
-                }
-            }
-        }
-        None => None,
-    };
-    if let Some(config) = &config {
-        warnings.extend(uncovered_sweeps(config, samples as f64 / rate_hz));
-    }
-    let spectra = welch.spectra(rate_hz);
-    let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
-    if !(finite(&spectra.output_psd)
-        && finite(&spectra.coherence)
-        && spectra
-            .h1
-            .iter()
-            .all(|h| h.re.is_finite() && h.im.is_finite()))
-    {
-        // Every sample was bounded; a spectrum that is still not finite is a bug, never a result.
-        return Err(FftError::Signals(format!(
-            "the spectrum of {} is not finite although every sample is within ±{MAX_ANALYSABLE:e}",
-            output.topic
-        )));
-    }
-    Ok(BagSpectra {
-        spectra,
-        rate_hz,
+    let (config, warnings) = embedded_config(&summaries);
+    Ok(PairedRead {
         samples,
+        rate_hz: 1e9 / step as f64,
         irregular_steps: irregular,
         config,
         files: summaries,
         warnings,
     })
+}
+
+/// The configuration mountsim embedded in the bag's first file, if any, or why it does not parse.
+fn embedded_config(files: &[FileSummary]) -> (Option<Config>, Vec<String>) {
+    let yaml = files
+        .first()
+        .and_then(|s| s.metadata.get(RUN_METADATA))
+        .and_then(|run| run.get("config"));
+    match yaml.map(|text| LinearModel::config_from_yaml(text, "the bag's embedded configuration")) {
+        Some(Ok(config)) => (Some(config), Vec::new()),
+        Some(Err(e)) => (None, vec![format!("no model overlay: {e}")]),
+        None => (None, Vec::new()),
+    }
 }
 
 /// Sweeping excitations of `config` that the analysed `seconds` cut short: the response above the
