@@ -1,0 +1,492 @@
+//! Order tracking of a run-up: one motor order's amplitude against shaft speed (an order cut),
+//! and what the exact model says it is.
+//!
+//! The method is the angle-domain Fourier coefficient evaluated on the time samples (the
+//! time-variant DFT of Blough): over a window of `R` shaft revolutions centred on θ_c,
+//!
+//!   c = Σ w(θ_n) (y_n − ȳ) e^{−i2π·o·θ_n} Δθ_n,   amplitude = 2|c| / Σ w(θ_n) Δθ_n,
+//!
+//! with θ_n the shaft's revolutions at sample n, Δθ_n = speed·Δt, a Hann window w over the R
+//! revolutions and ȳ the window's weighted mean. It is what resampling to the shaft angle and a DFT over R revolutions compute,
+//! without the interpolation: the kernel follows the shaft exactly. The order resolution is 1/R
+//! (orders 2/R apart are separated by the Hann main lobe); windows overlap by half.
+//!
+//! The shaft is the run-up the bag's own configuration drove (`motor_runup`), so its angle is
+//! exact; a bag from elsewhere would need a speed signal.
+
+use std::f64::consts::PI;
+
+use nalgebra::Complex;
+use serde::{Deserialize, Serialize};
+
+use mountsim_model::config::{Config, Excitation, Input, Signal};
+use mountsim_model::linear::LinearError;
+use mountsim_model::sensor::Sensor;
+use mountsim_plant::excitation::{runup_revolutions, runup_speed};
+
+/// The shaft of a configured run-up (`motor_runup`): a linear speed ramp from its first speed,
+/// starting at t = 0 (tick 0).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Runup {
+    /// The wrench component the run-up drives.
+    pub input: Input,
+    /// From, to; rpm.
+    pub speed_rpm: [f64; 2],
+    /// s.
+    pub duration_s: f64,
+    /// (order, amplitude in the input's unit).
+    pub orders: Vec<(f64, f64)>,
+}
+
+/// Why an order cut cannot be taken.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum OrderError {
+    /// No shaft speed to track against.
+    #[error("no speed information: {0}")]
+    NoSpeed(String),
+    #[error("order {order}: must be a positive number")]
+    BadOrder { order: f64 },
+    #[error(
+        "order {order} is at or above the Nyquist frequency ({nyquist_hz} Hz) for the whole run: \
+         at its lowest speed, {lowest_rpm} rpm, it is at {lowest_hz} Hz"
+    )]
+    AboveNyquist {
+        order: f64,
+        nyquist_hz: f64,
+        lowest_rpm: f64,
+        lowest_hz: f64,
+    },
+    #[error("{revolutions} revolutions per window: must be a finite number > 0")]
+    BadWindow { revolutions: f64 },
+    #[error(
+        "the run-up covers {covered:.2} revolutions in the record: fewer than one window of \
+         {revolutions}"
+    )]
+    TooShort { covered: f64, revolutions: f64 },
+    #[error("the sample rate {rate_hz} Hz: must be a finite number > 0")]
+    BadRate { rate_hz: f64 },
+    #[error("sample {index} is {value}: an order cut of it would be meaningless")]
+    NotFinite { index: usize, value: f64 },
+    #[error(transparent)]
+    Model(#[from] LinearError),
+}
+
+impl Runup {
+    /// The configuration's run-up: its one `motor_runup` excitation term on the drive unit.
+    pub fn of(config: &Config) -> Result<Runup, OrderError> {
+        let mut runups = config
+            .excitation
+            .iter()
+            .filter_map(|e: &Excitation| match &e.signal {
+                Signal::MotorRunup {
+                    speed_rpm,
+                    duration_s,
+                    orders,
+                } if e.component.actuator.is_none() => Some(Runup {
+                    input: e.component.clone(),
+                    speed_rpm: *speed_rpm,
+                    duration_s: *duration_s,
+                    orders: orders.iter().map(|o| (o.order, o.amplitude)).collect(),
+                }),
+                _ => None,
+            });
+        match (runups.next(), runups.next()) {
+            (Some(runup), None) => Ok(runup),
+            (None, _) => Err(OrderError::NoSpeed(format!(
+                "{} has no motor_runup excitation on the drive unit",
+                config.name
+            ))),
+            (Some(_), Some(_)) => Err(OrderError::NoSpeed(format!(
+                "{} has more than one motor_runup excitation: which shaft is meant?",
+                config.name
+            ))),
+        }
+    }
+
+    fn rev_per_s(&self) -> [f64; 2] {
+        [self.speed_rpm[0] / 60.0, self.speed_rpm[1] / 60.0]
+    }
+
+    /// Shaft revolutions at `t` s.
+    pub fn revolutions(&self, t: f64) -> f64 {
+        runup_revolutions(self.rev_per_s(), self.duration_s, t)
+    }
+
+    /// Shaft speed at `t` s, rpm.
+    pub fn speed_rpm(&self, t: f64) -> f64 {
+        60.0 * runup_speed(self.rev_per_s(), self.duration_s, t)
+    }
+
+    /// Whether the speed is the same from start to end (a stationary tone, not a run-up).
+    pub fn is_constant_speed(&self) -> bool {
+        self.speed_rpm[0] == self.speed_rpm[1]
+    }
+}
+
+/// One order's amplitude and phase against shaft speed.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct OrderCut {
+    pub order: f64,
+    /// Shaft revolutions per window (the order resolution is 1/this).
+    pub revolutions: f64,
+    /// Window centres: s into the run-up.
+    pub time_s: Vec<f64>,
+    /// The shaft speed at each centre, rpm.
+    pub speed_rpm: Vec<f64>,
+    /// order × speed / 60, Hz.
+    pub frequency_hz: Vec<f64>,
+    /// The speed span each window covers, rpm: the cut's speed resolution there.
+    pub speed_span_rpm: Vec<f64>,
+    /// Amplitude of the order, in the signal's unit.
+    pub amplitude: Vec<f64>,
+    /// Phase against sin(2π·order·revolutions), degrees.
+    pub phase_deg: Vec<f64>,
+}
+
+/// The order cut of `order` in `samples` (sample n at n / `rate_hz` s into the run-up), with
+/// windows of `revolutions` shaft revolutions overlapping by half, over the run-up's duration.
+/// Windows whose order frequency reaches the Nyquist frequency are left out.
+pub fn order_cut(
+    samples: &[f64],
+    rate_hz: f64,
+    runup: &Runup,
+    order: f64,
+    revolutions: f64,
+) -> Result<OrderCut, OrderError> {
+    if !(order.is_finite() && order > 0.0) {
+        return Err(OrderError::BadOrder { order });
+    }
+    if !(revolutions.is_finite() && revolutions > 0.0) {
+        return Err(OrderError::BadWindow { revolutions });
+    }
+    if !(rate_hz.is_finite() && rate_hz > 0.0) {
+        return Err(OrderError::BadRate { rate_hz });
+    }
+    if let Some((index, &value)) = samples.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        return Err(OrderError::NotFinite { index, value });
+    }
+    let nyquist_hz = 0.5 * rate_hz;
+    let lowest_rpm = runup.speed_rpm[0].min(runup.speed_rpm[1]);
+    if order * lowest_rpm / 60.0 >= nyquist_hz {
+        return Err(OrderError::AboveNyquist {
+            order,
+            nyquist_hz,
+            lowest_rpm,
+            lowest_hz: order * lowest_rpm / 60.0,
+        });
+    }
+    // The samples inside the run-up, and the shaft angle at each.
+    let end = samples
+        .len()
+        .min((runup.duration_s * rate_hz).floor() as usize + 1);
+    let time = |n: usize| n as f64 / rate_hz;
+    let theta: Vec<f64> = (0..end).map(|n| runup.revolutions(time(n))).collect();
+    let covered = theta.last().copied().unwrap_or(0.0);
+    if covered < revolutions {
+        return Err(OrderError::TooShort {
+            covered,
+            revolutions,
+        });
+    }
+
+    let mut cut = OrderCut {
+        order,
+        revolutions,
+        time_s: Vec::new(),
+        speed_rpm: Vec::new(),
+        frequency_hz: Vec::new(),
+        speed_span_rpm: Vec::new(),
+        amplitude: Vec::new(),
+        phase_deg: Vec::new(),
+    };
+    let half = 0.5 * revolutions;
+    let mut from = 0.0;
+    while from + revolutions <= covered {
+        let centre = from + half;
+        let first = theta.partition_point(|&th| th < from);
+        let last = theta.partition_point(|&th| th <= from + revolutions);
+        // Σ w·y·K·Δθ less the window's weighted mean times Σ w·K·Δθ: a static force (the
+        // weight the mounts carry, 10⁵ times a high order's amplitude) leaks nothing.
+        let (mut sum, mut leak, mut mean, mut weight) =
+            (Complex::new(0.0, 0.0), Complex::new(0.0, 0.0), 0.0, 0.0);
+        for n in first..last {
+            let w = 0.5 * (1.0 - (2.0 * PI * (theta[n] - from) / revolutions).cos());
+            let w = w * runup.speed_rpm(time(n)) / 60.0 / rate_hz;
+            let kernel = Complex::from_polar(1.0, -2.0 * PI * order * theta[n]);
+            sum += kernel * (w * samples[n]);
+            leak += kernel * w;
+            mean += w * samples[n];
+            weight += w;
+        }
+        let sum = sum - leak * (mean / weight.max(f64::MIN_POSITIVE));
+        let t = time_at(runup, centre);
+        let speed = runup.speed_rpm(t);
+        let frequency = order * speed / 60.0;
+        if frequency < nyquist_hz && weight > 0.0 {
+            // y = a·sin(2πoθ + φ) gives c = (a/2i)·e^{iφ}·Σ wΔθ.
+            let c = sum * 2.0 / weight;
+            let span = runup.speed_rpm(time_at(runup, from + revolutions))
+                - runup.speed_rpm(time_at(runup, from));
+            cut.time_s.push(t);
+            cut.speed_rpm.push(speed);
+            cut.frequency_hz.push(frequency);
+            cut.speed_span_rpm.push(span.abs());
+            cut.amplitude.push(c.norm());
+            cut.phase_deg.push((c * Complex::i()).arg().to_degrees());
+        }
+        from += half;
+    }
+    Ok(cut)
+}
+
+/// The time at which the shaft has turned `revolutions` (the run-up's angle is a quadratic in t).
+fn time_at(runup: &Runup, revolutions: f64) -> f64 {
+    let [n0, n1] = runup.rev_per_s();
+    let slope = (n1 - n0) / runup.duration_s;
+    if slope.abs() < 1e-12 * n0.abs().max(1e-300) {
+        return revolutions / n0;
+    }
+    // n0·t + slope·t²/2 = revolutions, the root with t ≥ 0 (stable form).
+    let disc = (n0 * n0 + 2.0 * slope * revolutions).max(0.0);
+    2.0 * revolutions / (n0 + disc.sqrt())
+}
+
+/// What the exact model says `cut` is: the order's amplitude in the run-up times the exact
+/// discrete (ZOH at `rate_hz`) response from the run-up's input to `sensor` at each window's order
+/// frequency — the steady-state order response, which a slow enough run-up approaches.
+pub fn exact_order_cut(
+    config: &Config,
+    rate_hz: f64,
+    runup: &Runup,
+    sensor: &Sensor,
+    topic: &str,
+    cut: &OrderCut,
+) -> Result<Vec<f64>, OrderError> {
+    let amplitude = runup
+        .orders
+        .iter()
+        .filter(|(o, _)| *o == cut.order)
+        .map(|(_, a)| a)
+        .sum::<f64>();
+    let (magnitude, _) = super::from_bag::exact_response(
+        config,
+        rate_hz,
+        &runup.input,
+        sensor,
+        topic,
+        &cut.frequency_hz,
+    )?;
+    Ok(magnitude.iter().map(|m| m * amplitude).collect())
+}
+
+/// Run-ups on the exact linear engine, for the tests.
+#[cfg(test)]
+mod tests_support {
+    use super::*;
+    use mountsim_model::config::{builtin, Order};
+    use mountsim_plant::engine::EngineKind;
+    use mountsim_plant::rig::Rig;
+
+    pub fn with_runup(
+        name: &str,
+        speed_rpm: [f64; 2],
+        duration_s: f64,
+        orders: &[(f64, f64)],
+    ) -> Config {
+        let mut config = builtin(name).unwrap().unwrap();
+        config.excitation = vec![Excitation {
+            component: "torque.x".parse().unwrap(),
+            signal: Signal::MotorRunup {
+                speed_rpm,
+                duration_s,
+                orders: orders
+                    .iter()
+                    .map(|&(order, amplitude)| Order { order, amplitude })
+                    .collect(),
+            },
+        }];
+        config
+    }
+
+    /// `config` stepped by the exact linear engine for `seconds`: total F_z per tick.
+    pub fn total_fz(config: &Config, seconds: f64) -> Vec<f64> {
+        let mut rig = Rig::builder(config)
+            .engine(EngineKind::Linear, None)
+            .build()
+            .unwrap();
+        let ticks = (seconds * config.simulation.rate_hz) as usize;
+        (0..ticks).map(|_| rig.step().unwrap().total[2]).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::tests_support::{total_fz, with_runup};
+    use super::*;
+    use mountsim_model::config::builtin;
+    use mountsim_model::linear::LinearModel;
+
+    fn db(x: f64) -> f64 {
+        20.0 * x.log10()
+    }
+
+    /// b0 run up from 1500 to 6000 rpm in 8 s on orders 6 and 12: each cut agrees with the exact
+    /// model's order response within 1 dB away from ±2 % of each resonance, and order 12's peak
+    /// is where 12·rpm/60 meets the mount resonance, within the cut's speed resolution.
+    #[test]
+    fn a_runup_on_the_linear_engine_agrees_with_the_exact_order_response() {
+        let config = with_runup("b0", [1500.0, 6000.0], 8.0, &[(6.0, 10.0), (12.0, 5.0)]);
+        let rate = config.simulation.rate_hz;
+        let runup = Runup::of(&config).unwrap();
+        let y = total_fz(&config, 8.0);
+        let sensor: Sensor = "total.force.z".parse().unwrap();
+        let modes: Vec<f64> = LinearModel::new(&config)
+            .modes()
+            .unwrap()
+            .iter()
+            .map(|m| m.frequency_hz)
+            .collect();
+        let near_a_mode = |f: f64| modes.iter().any(|m| (f - m).abs() <= 0.02 * m);
+        for order in [6.0, 12.0] {
+            let cut = order_cut(&y, rate, &runup, order, 4.0).unwrap();
+            let exact =
+                exact_order_cut(&config, rate, &runup, &sensor, "/total/force", &cut).unwrap();
+            assert!(cut.amplitude.len() > 100, "{} windows", cut.amplitude.len());
+            let mut compared = 0;
+            // The first windows hold the start's transient (the run-up starts at full amplitude).
+            for k in (0..cut.amplitude.len()).filter(|&k| cut.time_s[k] > 0.5) {
+                if near_a_mode(cut.frequency_hz[k]) {
+                    continue;
+                }
+                let error = db(cut.amplitude[k]) - db(exact[k]);
+                assert!(
+                    error.abs() < 1.0,
+                    "order {order} at {:.0} rpm ({:.1} Hz): {:.2} dB from the exact model",
+                    cut.speed_rpm[k],
+                    cut.frequency_hz[k],
+                    error
+                );
+                compared += 1;
+            }
+            assert!(compared > 100, "order {order}: {compared} windows compared");
+        }
+        // Order 12 crosses the mount resonance (the highest peak of b0's F_z in 300–1000 Hz).
+        let cut = order_cut(&y, rate, &runup, 12.0, 4.0).unwrap();
+        let k = (0..cut.amplitude.len())
+            .filter(|&k| (300.0..1000.0).contains(&cut.frequency_hz[k]))
+            .max_by(|&a, &b| cut.amplitude[a].total_cmp(&cut.amplitude[b]))
+            .unwrap();
+        let grid: Vec<f64> = (0..=14000).map(|i| 300.0 + 0.05 * i as f64).collect();
+        let (exact, _) = super::super::from_bag::exact_response(
+            &config,
+            rate,
+            &runup.input,
+            &sensor,
+            "/total/force",
+            &grid,
+        )
+        .unwrap();
+        let peak = (0..grid.len())
+            .max_by(|&a, &b| exact[a].total_cmp(&exact[b]))
+            .unwrap();
+        let resonance_rpm = 60.0 * grid[peak] / 12.0;
+        assert!(
+            (cut.speed_rpm[k] - resonance_rpm).abs() <= cut.speed_span_rpm[k],
+            "order 12 peaks at {:.0} rpm, the resonance ({:.1} Hz) is met at {resonance_rpm:.0} rpm, \
+             the cut resolves {:.0} rpm",
+            cut.speed_rpm[k],
+            grid[peak],
+            cut.speed_span_rpm[k]
+        );
+    }
+
+    /// At constant speed the "run-up" is a stationary tone: its order cut is flat and equals
+    /// |H| times the amplitude at order × rpm / 60.
+    #[test]
+    fn a_constant_speed_gives_a_flat_cut_equal_to_the_frf() {
+        let config = with_runup("b0", [3000.0, 3000.0], 3.0, &[(6.0, 10.0)]);
+        let rate = config.simulation.rate_hz;
+        let runup = Runup::of(&config).unwrap();
+        assert!(runup.is_constant_speed());
+        let y = total_fz(&config, 3.0);
+        let cut = order_cut(&y, rate, &runup, 6.0, 10.0).unwrap();
+        let sensor: Sensor = "total.force.z".parse().unwrap();
+        let exact = exact_order_cut(&config, rate, &runup, &sensor, "/total/force", &cut).unwrap();
+        let settled: Vec<usize> = (0..cut.time_s.len())
+            .filter(|&k| cut.time_s[k] > 1.0)
+            .collect();
+        assert!(settled.len() > 10);
+        for &k in &settled {
+            assert!((cut.frequency_hz[k] - 300.0).abs() < 1e-9);
+            let error = db(cut.amplitude[k]) - db(exact[k]);
+            assert!(
+                error.abs() < 0.01,
+                "{:.4} dB at {:.2} s",
+                error,
+                cut.time_s[k]
+            );
+        }
+    }
+
+    /// A sine of known amplitude and phase on the shaft angle is read back exactly, and a
+    /// neighbouring order 2/R away does not leak into it.
+    #[test]
+    fn a_pure_order_reads_back_its_amplitude_and_phase() {
+        let runup = Runup {
+            input: "torque.x".parse().unwrap(),
+            speed_rpm: [600.0, 3000.0],
+            duration_s: 4.0,
+            orders: vec![(3.0, 2.0)],
+        };
+        let rate = 4000.0;
+        let y: Vec<f64> = (0..16000)
+            .map(|n| {
+                let th = runup.revolutions(n as f64 / rate);
+                2.0 * (2.0 * PI * 3.0 * th + 0.5).sin() + 7.0 * (2.0 * PI * 4.0 * th).sin()
+            })
+            .collect();
+        let cut = order_cut(&y, rate, &runup, 3.0, 4.0).unwrap();
+        for k in 0..cut.amplitude.len() {
+            assert!(
+                (cut.amplitude[k] - 2.0).abs() < 1e-3,
+                "{}",
+                cut.amplitude[k]
+            );
+            assert!((cut.phase_deg[k] - 0.5f64.to_degrees()).abs() < 0.05);
+        }
+        // The speed rises through each window: its span is the speed change over R revolutions.
+        assert!(cut.speed_span_rpm.iter().all(|&s| s > 0.0));
+        assert!((cut.speed_rpm[0] - runup.speed_rpm(cut.time_s[0])).abs() < 1e-9);
+    }
+
+    #[test]
+    fn bad_input_is_named() {
+        let runup = Runup {
+            input: "torque.x".parse().unwrap(),
+            speed_rpm: [1500.0, 6000.0],
+            duration_s: 8.0,
+            orders: vec![(6.0, 1.0)],
+        };
+        let y = vec![0.0; 32000];
+        let err = |order: f64, revs: f64, y: &[f64]| {
+            order_cut(y, 4000.0, &runup, order, revs)
+                .unwrap_err()
+                .to_string()
+        };
+        // 100 × 1500 rpm = 2500 Hz, above the 2000 Hz Nyquist from the start.
+        assert!(err(100.0, 8.0, &y).contains("order 100 is at or above the Nyquist"));
+        assert!(err(-1.0, 8.0, &y).contains("order -1"));
+        assert!(err(6.0, f64::NAN, &y).contains("revolutions per window"));
+        assert!(err(6.0, 8.0, &y[..10]).contains("fewer than one window"));
+        let mut nan = y.clone();
+        nan[17] = f64::NAN;
+        assert!(err(6.0, 8.0, &nan).contains("sample 17 is NaN"));
+        let mut config = builtin("b0").unwrap().unwrap();
+        config.excitation.clear();
+        let e = Runup::of(&config).unwrap_err().to_string();
+        assert!(
+            e.contains("no speed information") && e.contains("motor_runup"),
+            "{e}"
+        );
+    }
+}
