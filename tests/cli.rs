@@ -484,4 +484,6 @@ fn bench_json_holds_every_figure() {
         0,
         "--quick skips memory"
     );
+    assert_eq!(v["runup"]["seconds"], 60.0);
+    assert!(figure(&v["runup"]["read_s"]) && figure(&v["runup"]["analyse_s"]));
 }

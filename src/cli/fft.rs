@@ -65,15 +65,7 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
     let mut inputs = bag.files.clone();
     inputs.push(args.bag.join("metadata.yaml"));
     super::check_outputs(&[&args.csv, &args.plot], &inputs)?;
-    let total = args.mount == "total";
-    let output = Signal {
-        topic: args
-            .output_topic
-            .clone()
-            .unwrap_or_else(|| if total { TOTAL_FORCE } else { MOUNT_FORCE }.to_string()),
-        frame_id: (!total).then(|| args.mount.clone()),
-        component: args.output,
-    };
+    let (output, sensor) = output_signal(&args.mount, args.output, args.output_topic.as_deref());
     let input = args.input.map(|component| Signal {
         topic: args.input_topic.clone(),
         frame_id: None,
@@ -103,14 +95,6 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
         }
     })?;
     let in_band = &lines.lines;
-    let sensor = Sensor {
-        location: if total {
-            Location::Total
-        } else {
-            Location::Mount(args.mount.clone())
-        },
-        component: args.output,
-    };
     let report = FftReport::new(
         &args.bag.display().to_string(),
         &sensor,
@@ -135,6 +119,33 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
         print_text(args, &result, &report);
     }
     Ok(())
+}
+
+/// The signal `mount` (`total` or a mount's name) gives on `topic` (by default
+/// /mount/total_force for `total`, else /mount/force with the mount's frame_id), and the sensor
+/// the exact model reads for it.
+pub(super) fn output_signal(
+    mount: &str,
+    component: Component,
+    topic: Option<&str>,
+) -> (Signal, Sensor) {
+    let total = mount == "total";
+    let signal = Signal {
+        topic: topic
+            .map(str::to_string)
+            .unwrap_or_else(|| if total { TOTAL_FORCE } else { MOUNT_FORCE }.to_string()),
+        frame_id: (!total).then(|| mount.to_string()),
+        component,
+    };
+    let sensor = Sensor {
+        location: if total {
+            Location::Total
+        } else {
+            Location::Mount(mount.to_string())
+        },
+        component,
+    };
+    (signal, sensor)
 }
 
 /// The lines in the band: |H1|, phase and coherence with an input, else the output's PSD.

@@ -7,6 +7,7 @@ mod measure;
 mod paper;
 mod simulate;
 mod sweep;
+mod waterfall;
 
 use clap::{Parser, Subcommand};
 
@@ -64,6 +65,9 @@ enum Command {
     Run(simulate::RunArgs),
     /// Frequency response (Welch H1) or spectrum of a recorded bag, with peaks and anti-resonances.
     Fft(fft::FftArgs),
+    /// A recorded run-up: waterfall against shaft speed with the orders and modes over it
+    /// (Campbell), and order cuts beside the exact model's order response.
+    Waterfall(waterfall::WaterfallArgs),
     /// Republish a bag's WrenchStamped topics over DDS with the recorded timing and stamps.
     Replay(simulate::ReplayArgs),
     /// Inspect or repair a recorded bag.
@@ -322,6 +326,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(Command::Bag(bag)) => simulate::bag(&bag),
         Some(Command::Replay(args)) => simulate::replay(&args),
         Some(Command::Fft(args)) => fft::fft(&args),
+        Some(Command::Waterfall(args)) => waterfall::waterfall(&args),
         Some(Command::Bench(args)) => bench::bench(&args),
         Some(Command::Paper(args)) => paper::paper(&args),
         Some(Command::Sweep(args)) => sweep::run(&args),

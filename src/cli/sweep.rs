@@ -135,6 +135,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
                 xs,
                 ys,
                 values,
+                overlay: Vec::new(),
             }
             .write(path)?;
         } else {

@@ -16,7 +16,7 @@ use mountsim::engine::EngineKind;
 use mountsim::run::OfflineRun;
 pub use report::{
     ConfigRow, EngineBench, ExtraTime, LinearAloneRow, LiveRun, MemoryRow, MountCountRow,
-    RealtimeBench, ViscousSpeed,
+    RealtimeBench, RunupTiming, ViscousSpeed,
 };
 
 #[derive(Debug, clap::Args)]
@@ -347,6 +347,8 @@ fn engines(args: &BenchArgs) -> anyhow::Result<EngineBench> {
             us_per_tick_linear: 1e6 * linear.0 / (linear_seconds * rate),
         });
     }
+    eprintln!("timing the run-up analysis");
+    let runup = runup_analysis(&scratch.path().join("runup"), args.repeat)?;
     let memory = if args.quick {
         Vec::new()
     } else {
@@ -361,6 +363,73 @@ fn engines(args: &BenchArgs) -> anyhow::Result<EngineBench> {
         linear_alone: linear,
         mount_counts,
         memory,
+        runup,
+    })
+}
+
+/// Records a 60 s run-up of b0 (linear engine) into `bag`, then times what `waterfall` does
+/// with it: reading the signal, and the waterfall with three order cuts against the exact model.
+fn runup_analysis(bag: &Path, repeat: u32) -> anyhow::Result<RunupTiming> {
+    use mountsim::report::runup::RunupReport;
+    use mountsim::spectrum::from_bag::Signal;
+    use mountsim::spectrum::runup::read_runup;
+    let seconds = 60.0;
+    let mut config = super::load(Some("b0"))?;
+    config.excitation = vec![mountsim::config::Excitation {
+        component: "torque.x".parse()?,
+        signal: mountsim::config::Signal::MotorRunup {
+            speed_rpm: [1500.0, 6000.0],
+            duration_s: seconds,
+            orders: [(6.0, 10.0), (12.0, 5.0), (24.0, 2.0)]
+                .iter()
+                .map(|&(order, amplitude)| mountsim::config::Order { order, amplitude })
+                .collect(),
+        },
+    }];
+    OfflineRun {
+        config: &config,
+        engine: EngineKind::Linear,
+        substeps: None,
+        duration_s: seconds,
+        record: Some(bag),
+        overwrite: true,
+    }
+    .run(&AtomicBool::new(false), |_, _| {})?;
+    let signal = Signal {
+        topic: mountsim::msg::topic::TOTAL_FORCE.into(),
+        frame_id: None,
+        component: "force.z".parse()?,
+    };
+    let sensor: mountsim::sensor::Sensor = "total.force.z".parse()?;
+    let (mut read_s, mut analyse_s) = (f64::INFINITY, f64::INFINITY);
+    for _ in 0..repeat.max(1) {
+        let started = std::time::Instant::now();
+        let recorded = read_runup(
+            &mountsim::bag::Bag::open(bag)?,
+            &signal,
+            mountsim::bag::ReadMode::Strict,
+        )?;
+        read_s = read_s.min(started.elapsed().as_secs_f64());
+        let started = std::time::Instant::now();
+        let report = RunupReport::new(
+            "bench",
+            &recorded,
+            &sensor,
+            &signal,
+            &[6.0, 12.0, 24.0],
+            8.0,
+            2.0,
+        )?;
+        analyse_s = analyse_s.min(started.elapsed().as_secs_f64());
+        anyhow::ensure!(
+            report.orders.len() == 3,
+            "the run-up analysis lost an order"
+        );
+    }
+    Ok(RunupTiming {
+        seconds,
+        read_s,
+        analyse_s,
     })
 }
 

@@ -27,6 +27,19 @@ pub struct EngineBench {
     pub mount_counts: Vec<MountCountRow>,
     /// Empty with `--quick`.
     pub memory: Vec<MemoryRow>,
+    pub runup: RunupTiming,
+}
+
+/// `mountsim waterfall`'s work on a recorded 60 s run-up of b0 at 4 kHz (a waterfall at 2 Hz,
+/// orders 6, 12 and 24 at 8 revolutions), on one core: best of the repeats, s.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+pub struct RunupTiming {
+    /// Simulated seconds of the recording.
+    pub seconds: f64,
+    /// Reading the signal from the bag.
+    pub read_s: f64,
+    /// The waterfall, the order cuts and the exact model's order responses.
+    pub analyse_s: f64,
 }
 
 /// One launch config on both engines.
@@ -312,6 +325,16 @@ impl fmt::Display for EngineBench {
                 row.us_per_tick_linear,
             )?;
         }
+        let r = &self.runup;
+        writeln!(
+            f,
+            "\nrun-up analysis (b0, {} s recorded at 4 kHz; a 2 Hz waterfall and orders 6, 12, 24 \
+             against the exact model, one core): read {:.3} s + analyse {:.3} s = {:.3} s",
+            r.seconds,
+            r.read_s,
+            r.analyse_s,
+            r.read_s + r.analyse_s
+        )?;
         if !self.memory.is_empty() {
             writeln!(
                 f,

@@ -3,6 +3,7 @@
 pub mod paper;
 pub mod plot;
 pub mod response;
+pub mod runup;
 
 use std::io::Write;
 use std::path::Path;

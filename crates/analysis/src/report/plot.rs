@@ -344,6 +344,9 @@ pub struct HeatMap {
     pub ys: Vec<f64>,
     /// `values[iy][ix]`; non-finite cells are drawn grey.
     pub values: Vec<Vec<f64>>,
+    /// Lines drawn over the cells in white (x in `frequencies_hz`, y in `magnitude_db`), each
+    /// labelled at its last point inside the map: e.g. a Campbell diagram's orders and modes.
+    pub overlay: Vec<Curve>,
 }
 
 /// A perceptually ordered blue → yellow ramp for t in [0, 1].
@@ -424,6 +427,25 @@ impl Drawing for HeatMap {
             };
             Rectangle::new([(xe[ix], ye[iy]), (xe[ix + 1], ye[iy + 1])], color.filled())
         }))?;
+        let (x_range, y_range) = (xe[0]..=xe[xe.len() - 1], ye[0]..=ye[ye.len() - 1]);
+        for line in &self.overlay {
+            let points: Vec<(f64, f64)> = line
+                .frequencies_hz
+                .iter()
+                .zip(&line.magnitude_db)
+                .map(|(x, y)| (*x, *y))
+                .filter(|(x, y)| x_range.contains(x) && y_range.contains(y))
+                .collect();
+            let style = ShapeStyle::from(&WHITE).stroke_width(if line.dashed { 1 } else { 2 });
+            chart.draw_series(LineSeries::new(points.iter().copied(), style))?;
+            if let Some(&end) = points.last() {
+                chart.draw_series(std::iter::once(Text::new(
+                    line.label.clone(),
+                    end,
+                    ("sans-serif", 14).into_font().color(&WHITE),
+                )))?;
+            }
+        }
         // The colour scale, labelled at both ends.
         let mut bar = ChartBuilder::on(&scale)
             .margin_top(60)

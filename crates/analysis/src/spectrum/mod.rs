@@ -3,7 +3,7 @@
 //! Peak finding is shared by the analytic FRF and the FFT of recorded runs.
 
 pub mod from_bag;
-pub mod order;
+pub mod runup;
 pub mod welch;
 
 use serde::{Deserialize, Serialize};

@@ -1,18 +1,24 @@
-//! Order tracking of a run-up: one motor order's amplitude against shaft speed (an order cut),
-//! and what the exact model says it is.
+//! Run-ups as NVH engineers read them: a waterfall (short-time spectra against shaft speed), and
+//! order cuts (one motor order's amplitude against speed) beside the exact model's order
+//! response.
 //!
-//! The method is the angle-domain Fourier coefficient evaluated on the time samples (the
+//! Order cuts are the angle-domain Fourier coefficient evaluated on the time samples (the
 //! time-variant DFT of Blough): over a window of `R` shaft revolutions centred on θ_c,
 //!
 //!   c = Σ w(θ_n) (y_n − ȳ) e^{−i2π·o·θ_n} Δθ_n,   amplitude = 2|c| / Σ w(θ_n) Δθ_n,
 //!
 //! with θ_n the shaft's revolutions at sample n, Δθ_n = speed·Δt, a Hann window w over the R
-//! revolutions and ȳ the window's weighted mean. It is what resampling to the shaft angle and a DFT over R revolutions compute,
-//! without the interpolation: the kernel follows the shaft exactly. The order resolution is 1/R
-//! (orders 2/R apart are separated by the Hann main lobe); windows overlap by half.
+//! revolutions and ȳ the window's weighted mean. It is what resampling to the shaft angle and a
+//! DFT over R revolutions compute, without the interpolation: the kernel follows the shaft
+//! exactly. The order resolution is 1/R (orders 2/R apart are separated by the Hann main lobe);
+//! windows overlap by half.
+//!
+//! The waterfall is a short-time spectrum in time: Hann segments of `fs / resolution` samples,
+//! overlapping by half, each scaled so that a sine reads its amplitude, and placed at the speed
+//! of its centre.
 //!
 //! The shaft is the run-up the bag's own configuration drove (`motor_runup`), so its angle is
-//! exact; a bag from elsewhere would need a speed signal.
+//! exact; t = 0 is the first recorded sample (tick 0).
 
 use std::f64::consts::PI;
 
@@ -63,6 +69,20 @@ pub enum OrderError {
          {revolutions}"
     )]
     TooShort { covered: f64, revolutions: f64 },
+    #[error(
+        "the run holds {rpm} rpm from start to end: a waterfall against speed needs a run-up \
+         (an order cut of it is the order's steady response)"
+    )]
+    ConstantSpeed { rpm: f64 },
+    #[error(
+        "a resolution of {resolution_hz} Hz: must be between {finest_hz:.3} Hz (one segment over \
+         the whole run-up) and {coarsest_hz} Hz (16 samples per segment)"
+    )]
+    BadResolution {
+        resolution_hz: f64,
+        finest_hz: f64,
+        coarsest_hz: f64,
+    },
     #[error("the sample rate {rate_hz} Hz: must be a finite number > 0")]
     BadRate { rate_hz: f64 },
     #[error("sample {index} is {value}: an order cut of it would be meaningless")]
@@ -249,6 +269,159 @@ fn time_at(runup: &Runup, revolutions: f64) -> f64 {
     // n0·t + slope·t²/2 = revolutions, the root with t ≥ 0 (stable form).
     let disc = (n0 * n0 + 2.0 * slope * revolutions).max(0.0);
     2.0 * revolutions / (n0 + disc.sqrt())
+}
+
+/// Short-time spectra of a run-up against shaft speed.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Waterfall {
+    /// Samples per segment (Hann window, overlapping by half).
+    pub nperseg: usize,
+    /// Line spacing, Hz.
+    pub resolution_hz: f64,
+    /// Segment centres, s into the run-up.
+    pub time_s: Vec<f64>,
+    /// The shaft speed at each centre, rpm.
+    pub speed_rpm: Vec<f64>,
+    pub frequencies_hz: Vec<f64>,
+    /// `amplitude[segment][line]`: the amplitude a sine at that line would have, in the signal's
+    /// unit.
+    pub amplitude: Vec<Vec<f64>>,
+}
+
+/// The waterfall of `samples` (sample n at n / `rate_hz` s into the run-up) over the run-up's
+/// duration, with lines `resolution_hz` apart.
+pub fn waterfall(
+    samples: &[f64],
+    rate_hz: f64,
+    runup: &Runup,
+    resolution_hz: f64,
+) -> Result<Waterfall, OrderError> {
+    use rustfft::FftPlanner;
+    if !(rate_hz.is_finite() && rate_hz > 0.0) {
+        return Err(OrderError::BadRate { rate_hz });
+    }
+    if runup.is_constant_speed() {
+        return Err(OrderError::ConstantSpeed {
+            rpm: runup.speed_rpm[0],
+        });
+    }
+    let nperseg = (rate_hz / resolution_hz).round();
+    let end = samples
+        .len()
+        .min((runup.duration_s * rate_hz).floor() as usize + 1);
+    if !(resolution_hz.is_finite() && resolution_hz > 0.0 && nperseg >= 16.0) {
+        return Err(OrderError::BadResolution {
+            resolution_hz,
+            finest_hz: rate_hz / end.max(1) as f64,
+            coarsest_hz: rate_hz / 16.0,
+        });
+    }
+    let nperseg = nperseg as usize;
+    if nperseg > end {
+        return Err(OrderError::BadResolution {
+            resolution_hz,
+            finest_hz: rate_hz / end.max(1) as f64,
+            coarsest_hz: rate_hz / 16.0,
+        });
+    }
+    if let Some((index, &value)) = samples[..end]
+        .iter()
+        .enumerate()
+        .find(|(_, v)| !v.is_finite())
+    {
+        return Err(OrderError::NotFinite { index, value });
+    }
+    let window: Vec<f64> = (0..nperseg)
+        .map(|n| 0.5 * (1.0 - (2.0 * PI * n as f64 / nperseg as f64).cos()))
+        .collect();
+    let gain = 2.0 / window.iter().sum::<f64>();
+    let fft = FftPlanner::new().plan_fft_forward(nperseg);
+    let lines = nperseg / 2 + 1;
+    let resolution_hz = rate_hz / nperseg as f64;
+    let mut buffer = vec![Complex::new(0.0, 0.0); nperseg];
+    let mut fall = Waterfall {
+        nperseg,
+        resolution_hz,
+        time_s: Vec::new(),
+        speed_rpm: Vec::new(),
+        frequencies_hz: (0..lines).map(|k| k as f64 * resolution_hz).collect(),
+        amplitude: Vec::new(),
+    };
+    let hop = nperseg / 2;
+    let mut start = 0;
+    while start + nperseg <= end {
+        let segment = &samples[start..start + nperseg];
+        // The window's weighted mean: the static load leaks nothing, not even into line 0.
+        let mean = segment.iter().zip(&window).map(|(y, w)| y * w).sum::<f64>() * gain / 2.0;
+        for ((b, y), w) in buffer.iter_mut().zip(segment).zip(&window) {
+            *b = Complex::new((y - mean) * w, 0.0);
+        }
+        fft.process(&mut buffer);
+        let t = (start as f64 + 0.5 * (nperseg - 1) as f64) / rate_hz;
+        fall.time_s.push(t);
+        fall.speed_rpm.push(runup.speed_rpm(t));
+        fall.amplitude
+            .push(buffer[..lines].iter().map(|x| x.norm() * gain).collect());
+        start += hop;
+    }
+    Ok(fall)
+}
+
+/// A run-up recorded in a bag: one signal's samples from tick 0, and the shaft from the bag's
+/// own configuration.
+#[derive(Debug, Clone)]
+pub struct RecordedRunup {
+    pub samples: Vec<f64>,
+    pub rate_hz: f64,
+    pub runup: Runup,
+    pub config: Config,
+    /// What each file's pass saw.
+    pub files: Vec<mountsim_bag::bag::FileSummary>,
+}
+
+/// Reads `output` from `bag` for run-up analysis: every tick must be there (an order cut needs
+/// the shaft angle of each sample), and the bag must embed the configuration that drove it.
+pub fn read_runup(
+    bag: &mountsim_bag::bag::Bag,
+    output: &super::from_bag::Signal,
+    mode: mountsim_bag::bag::ReadMode,
+) -> Result<RecordedRunup, RunupReadError> {
+    let mut samples = Vec::new();
+    let read = super::from_bag::read_paired(bag, None, output, mode, |_, _, y| samples.push(y))?;
+    if read.irregular_steps > 0 {
+        return Err(RunupReadError::Gaps {
+            irregular: read.irregular_steps,
+        });
+    }
+    let config = read.config.ok_or_else(|| {
+        OrderError::NoSpeed(match read.warnings.first() {
+            Some(why) => format!("the bag's configuration does not parse ({why})"),
+            None => {
+                "the bag embeds no configuration, so no motor_runup to take the shaft from".into()
+            }
+        })
+    })?;
+    Ok(RecordedRunup {
+        samples,
+        rate_hz: read.rate_hz,
+        runup: Runup::of(&config)?,
+        config,
+        files: read.files,
+    })
+}
+
+/// Why a bag's run-up cannot be read.
+#[derive(Debug, thiserror::Error)]
+pub enum RunupReadError {
+    #[error(transparent)]
+    Bag(#[from] super::from_bag::FftError),
+    #[error(transparent)]
+    Order(#[from] OrderError),
+    #[error(
+        "{irregular} stamp steps differ from the first: an order cut needs every tick of the run \
+         (a bag with gaps, or one recorded with dropped samples)"
+    )]
+    Gaps { irregular: u64 },
 }
 
 /// What the exact model says `cut` is: the order's amplitude in the run-up times the exact
@@ -457,6 +630,47 @@ mod tests {
         // The speed rises through each window: its span is the speed change over R revolutions.
         assert!(cut.speed_span_rpm.iter().all(|&s| s > 0.0));
         assert!((cut.speed_rpm[0] - runup.speed_rpm(cut.time_s[0])).abs() < 1e-9);
+    }
+
+    /// A slow run-up of one pure order: each segment's highest line is the order's frequency
+    /// within a line, reading its amplitude within the Hann window's scalloping (1.42 dB).
+    #[test]
+    fn the_waterfall_reads_an_order_at_its_frequency_and_amplitude() {
+        let runup = Runup {
+            input: "torque.x".parse().unwrap(),
+            speed_rpm: [3000.0, 3600.0],
+            duration_s: 4.0,
+            orders: vec![(6.0, 3.0)],
+        };
+        let rate = 4000.0;
+        let y: Vec<f64> = (0..16000)
+            .map(|n| 50.0 + 3.0 * (2.0 * PI * 6.0 * runup.revolutions(n as f64 / rate)).sin())
+            .collect();
+        let fall = waterfall(&y, rate, &runup, 4.0).unwrap();
+        assert_eq!((fall.nperseg, fall.resolution_hz), (1000, 4.0));
+        assert_eq!(fall.time_s.len(), 31);
+        for (s, spectrum) in fall.amplitude.iter().enumerate() {
+            let (k, a) = spectrum
+                .iter()
+                .enumerate()
+                .max_by(|a, b| a.1.total_cmp(b.1))
+                .unwrap();
+            let expected_hz = 6.0 * fall.speed_rpm[s] / 60.0;
+            assert!((fall.frequencies_hz[k] - expected_hz).abs() <= 4.0);
+            assert!((3.0 * 0.84..=3.0 * 1.001).contains(a), "{a} at segment {s}");
+            // The static 50 is removed, not leaked.
+            assert!(spectrum[0] < 1e-9, "{}", spectrum[0]);
+        }
+        let steady = Runup {
+            speed_rpm: [3000.0, 3000.0],
+            ..runup.clone()
+        };
+        let e = waterfall(&y, rate, &steady, 4.0).unwrap_err().to_string();
+        assert!(e.contains("3000 rpm from start to end"), "{e}");
+        let e = waterfall(&y, rate, &runup, 0.0).unwrap_err().to_string();
+        assert!(e.contains("a resolution of 0 Hz"), "{e}");
+        let e = waterfall(&y, rate, &runup, 0.01).unwrap_err().to_string();
+        assert!(e.contains("a resolution of 0.01 Hz"), "{e}");
     }
 
     #[test]
