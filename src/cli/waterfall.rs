@@ -10,14 +10,23 @@ use mountsim::bag::Bag;
 use mountsim::config::Component;
 use mountsim::report::plot::{Curve, Figure, HeatMap};
 use mountsim::report::runup::RunupReport;
-use mountsim::spectrum::runup::read_runup;
+use mountsim::spectrum::runup::{read_runup, ShaftTopic};
 use mountsim::spectrum::to_db;
 
 #[derive(Debug, clap::Args)]
+#[command(allow_negative_numbers = true)]
 pub struct WaterfallArgs {
-    /// A bag of a run-up (`motor_runup` excitation) recorded by mountsim: the shaft's speed is
-    /// taken from the configuration it embeds.
+    /// A bag of a run-up: recorded by mountsim (the shaft is the `motor_runup` of the
+    /// configuration it embeds), or any rosbag2 bag with a shaft topic (--shaft-topic).
     bag: PathBuf,
+    /// The shaft from this topic's `sensor_msgs/msg/JointState` messages instead: the angle
+    /// (`position`, rad) where every message has one, else the speed (`velocity`, rad/s)
+    /// integrated; their header stamps on the signal's clock.
+    #[arg(long)]
+    shaft_topic: Option<String>,
+    /// With --shaft-topic: the joint by name (default: each message's first).
+    #[arg(long, requires = "shaft_topic")]
+    joint: Option<String>,
     /// Transmitted-force component: force|torque.x|y|z.
     #[arg(long, default_value = "force.z")]
     output: Component,
@@ -60,13 +69,29 @@ pub fn waterfall(args: &WaterfallArgs) -> anyhow::Result<()> {
     super::check_outputs(&[&args.csv, &args.plot, &args.orders_plot], &inputs)?;
     let (signal, sensor) =
         super::fft::output_signal(&args.mount, args.output, args.output_topic.as_deref());
-    let recorded = read_runup(&bag, &signal, super::simulate::read_mode(args.skip_damaged))
-        .with_context(|| format!("reading {}", args.bag.display()))?;
+    let shaft_topic = args.shaft_topic.as_ref().map(|topic| ShaftTopic {
+        topic: topic.clone(),
+        joint: args.joint.clone(),
+    });
+    let recorded = read_runup(
+        &bag,
+        &signal,
+        shaft_topic.as_ref(),
+        super::simulate::read_mode(args.skip_damaged),
+    )
+    .with_context(|| format!("reading {}", args.bag.display()))?;
     super::simulate::report_damage(&recorded.files, &bag.files);
-    let orders: Vec<f64> = match args.orders.is_empty() {
-        true => recorded.runup.orders.iter().map(|(o, _)| *o).collect(),
-        false => args.orders.clone(),
+    let orders: Vec<f64> = match (args.orders.is_empty(), &recorded.runup) {
+        (false, _) => args.orders.clone(),
+        (true, Some(runup)) => runup.orders.iter().map(|(o, _)| *o).collect(),
+        (true, None) => {
+            anyhow::bail!("--orders: the bag names no orders of its own; say which to cut")
+        }
     };
+    let model = recorded
+        .config
+        .as_ref()
+        .map_or_else(|| args.bag.display().to_string(), |c| c.name.clone());
     let report = RunupReport::new(
         &args.bag.display().to_string(),
         &recorded,
@@ -91,10 +116,10 @@ pub fn waterfall(args: &WaterfallArgs) -> anyhow::Result<()> {
         write_csv(path, &report)?;
     }
     if let Some(path) = &args.plot {
-        campbell(&report, &recorded.config.name).write(path)?;
+        campbell(&report, &model).write(path)?;
     }
     if let Some(path) = &args.orders_plot {
-        order_cuts(&report, &recorded.config.name).write(path)?;
+        order_cuts(&report, &model).write(path)?;
     }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -115,15 +140,12 @@ fn write_csv(path: &std::path::Path, report: &RunupReport) -> anyhow::Result<()>
     for o in &report.orders {
         let c = &o.cut;
         for k in 0..c.amplitude.len() {
+            // Without the bag's configuration there is no exact model: the column is empty.
+            let exact = o.exact.get(k).map(|e| format!("{e:e}")).unwrap_or_default();
             writeln!(
                 out,
-                "{},{},{},{:e},{:e},{}",
-                c.order,
-                c.speed_rpm[k],
-                c.frequency_hz[k],
-                c.amplitude[k],
-                o.exact[k],
-                c.phase_deg[k]
+                "{},{},{},{:e},{exact},{}",
+                c.order, c.speed_rpm[k], c.frequency_hz[k], c.amplitude[k], c.phase_deg[k]
             )?;
         }
     }
@@ -138,10 +160,7 @@ fn campbell(report: &RunupReport, model: &str) -> HeatMap {
     let values = (0..fall.frequencies_hz.len())
         .map(|line| fall.amplitude.iter().map(|s| to_db(s[line])).collect())
         .collect();
-    let (lo, hi) = (
-        report.speed_rpm[0].min(report.speed_rpm[1]),
-        report.speed_rpm[0].max(report.speed_rpm[1]),
-    );
+    let [lo, hi] = report.speed_rpm;
     let mut overlay: Vec<Curve> = report
         .orders
         .iter()
@@ -165,11 +184,15 @@ fn campbell(report: &RunupReport, model: &str) -> HeatMap {
     }
     HeatMap {
         title: format!(
-            "{model}: {} in a run-up on {}, {:.0}–{:.0} rpm (Hann, {:.2} Hz lines)",
+            "{model}: {} in a run-up{}, {:.0}–{:.0} rpm (Hann, {:.2} Hz lines)",
             report.output,
-            report.input,
-            report.speed_rpm[0],
-            report.speed_rpm[1],
+            report
+                .input
+                .as_ref()
+                .map(|i| format!(" on {i}"))
+                .unwrap_or_default(),
+            lo,
+            hi,
             fall.resolution_hz
         ),
         x_label: "shaft speed (rpm)".into(),
@@ -196,7 +219,7 @@ fn order_cuts(report: &RunupReport, model: &str) -> Figure {
             )
             .color(i),
         );
-        if o.input_amplitude > 0.0 {
+        if o.input_amplitude > 0.0 && !o.exact.is_empty() {
             curves.push(
                 Curve::new(
                     format!("order {}: exact model × {}", c.order, o.input_amplitude),
@@ -223,10 +246,14 @@ fn order_cuts(report: &RunupReport, model: &str) -> Figure {
 fn print_text(report: &RunupReport) {
     let fall = &report.waterfall;
     println!(
-        "{}: {} in a run-up on {}, {:.0}–{:.0} rpm over {} s",
+        "{}: {} in a run-up{}, {:.0}–{:.0} rpm over {:.3} s",
         report.bag,
         report.output,
-        report.input,
+        report
+            .input
+            .as_ref()
+            .map(|i| format!(" on {i}"))
+            .unwrap_or_default(),
         report.speed_rpm[0],
         report.speed_rpm[1],
         report.duration_s
@@ -248,14 +275,16 @@ fn print_text(report: &RunupReport) {
         );
         if let Some(p) = &o.peak {
             print!(
-                "; peak {:.4e} {} at {:.0} rpm ({:.1} Hz, ±{:.0} rpm), exact model {:.4e}",
+                "; peak {:.4e} {} at {:.0} rpm ({:.1} Hz, ±{:.0} rpm)",
                 p.amplitude,
                 report.unit,
                 p.speed_rpm,
                 p.frequency_hz,
                 0.5 * p.speed_span_rpm,
-                p.exact
             );
+            if let Some(exact) = p.exact {
+                print!(", exact model {exact:.4e}");
+            }
         }
         match o.worst_db_off_resonance {
             Some(db) => println!(

@@ -220,3 +220,78 @@ def test_mountsim_analyses_a_bag_that_another_writer_recorded(tmp_path):
               "--band", "100", "1000", "--nperseg", "2048", "--json").stdout
     peaks = [p["frequency_hz"] for p in json.loads(out)["peaks"]]
     assert any(abs(f - TONE_HZ) < 2.0 for f in peaks), peaks
+
+
+def write_foreign_runup(path: Path, by_angle: bool = True) -> None:
+    """A run-up written by rosbags: a 4 kHz load cell (/rig/load_cell, frame cell_a) carrying a
+    static 20 N and orders 6 (2 N) and 12 (0.5 N) of a shaft run up from 1200 to 4800 rpm in
+    4 s, and the shaft as sensor_msgs/msg/JointState at 500 Hz on /motor/joint_states (joint
+    `rotor`): its angle wrapped to ±π, as an encoder gives it, or only its speed."""
+    import numpy as np
+    from rosbags.rosbag2 import Writer
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    W = store.types["geometry_msgs/msg/WrenchStamped"]
+    J = store.types["sensor_msgs/msg/JointState"]
+    H, T, V = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"], store.types["geometry_msgs/msg/Vector3"]
+    Wr = store.types["geometry_msgs/msg/Wrench"]
+    n0, n1, duration = 1200 / 60, 4800 / 60, 4.0
+    revolutions = lambda t: n0 * t + (n1 - n0) * t * t / (2 * duration)
+    speed = lambda t: n0 + (n1 - n0) * t / duration
+    start = 1_765_000_000_000_000_000
+    with Writer(path, version=9) as writer:
+        cell = writer.add_connection("/rig/load_cell", W.__msgtype__, typestore=store)
+        shaft = writer.add_connection("/motor/joint_states", J.__msgtype__, typestore=store)
+        for k in range(int(duration * 4000)):
+            t_ns = start + k * 250_000
+            t = k / 4000.0
+            theta = revolutions(t)
+            fz = 20.0 + 2.0 * math.sin(2 * math.pi * 6 * theta) + 0.5 * math.sin(2 * math.pi * 12 * theta)
+            msg = W(H(T(t_ns // 10**9, t_ns % 10**9), "cell_a"), Wr(V(0.0, 0.0, fz), V(0.0, 0.0, 0.0)))
+            writer.write(cell, t_ns, store.serialize_cdr(msg, W.__msgtype__))
+            if k % 8 == 0:
+                angle = math.remainder(2 * math.pi * theta, 2 * math.pi)
+                position = np.array([angle] if by_angle else [], dtype=np.float64)
+                velocity = np.array([] if by_angle else [2 * math.pi * speed(t)], dtype=np.float64)
+                state = J(H(T(t_ns // 10**9, t_ns % 10**9), ""), ["rotor"], position, velocity,
+                          np.array([], dtype=np.float64))
+                writer.write(shaft, t_ns, store.serialize_cdr(state, J.__msgtype__))
+
+
+@pytest.mark.parametrize("by_angle", [True, False], ids=["angle", "speed"])
+def test_mountsim_cuts_the_orders_of_a_run_up_another_writer_recorded(tmp_path, by_angle):
+    import json
+
+    bag = tmp_path / "foreign_runup"
+    write_foreign_runup(bag, by_angle)
+    common = ["waterfall", str(bag), "--output-topic", "/rig/load_cell", "--mount", "cell_a",
+              "--shaft-topic", "/motor/joint_states"]
+    report = json.loads(run(*common, "--joint", "rotor", "--orders", "6,12", "--revolutions", "4",
+                            "--resolution-hz", "8", "--json").stdout)
+    assert report["input"] is None and report["modes_hz"] == []
+    assert abs(report["speed_rpm"][0] - 1200) < 1 and abs(report["speed_rpm"][1] - 4800) < 1
+    for order, amplitude in zip(report["orders"], [2.0, 0.5]):
+        assert order["exact"] == [] and len(order["amplitude"]) > 50
+        worst = max(abs(20 * math.log10(a / amplitude)) for a in order["amplitude"])
+        assert worst < 0.1, f"order {order['order']}: {worst} dB from {amplitude}"
+    # The waterfall's ridge in each segment is order 6 at that segment's speed (the sweep smears
+    # its height over lines), and the static 20 N leaks into no line.
+    fall = report["waterfall"]
+    for segment, spectrum in enumerate(fall["amplitude"]):
+        line = round(6 * fall["speed_rpm"][segment] / 60 / fall["resolution_hz"])
+        ridge = max(range(len(spectrum)), key=lambda k: spectrum[k])
+        assert abs(ridge - line) <= 2, (segment, ridge, line)
+        assert spectrum[0] < 1e-6, spectrum[0]
+
+    def refused(*args: str, expect: list) -> None:
+        done = subprocess.run([mountsim(), *args], capture_output=True, text=True, timeout=120)
+        assert done.returncode != 0, args
+        for e in expect:
+            assert e in done.stderr, done.stderr
+        assert "panicked" not in done.stderr, done.stderr
+
+    refused(*common, "--joint", "stator", "--orders", "6", expect=["/motor/joint_states message 0", "no joint `stator`"])
+    refused(*common, expect=["--orders"])
+    refused(*common[:6], "--orders", "6", expect=["no speed information"])
+    refused(*common[:6], "--shaft-topic", "/rig/load_cell", "--orders", "6",
+            expect=["/rig/load_cell message 0", "sensor_msgs/msg/JointState"])

@@ -407,6 +407,7 @@ fn runup_analysis(bag: &Path, repeat: u32) -> anyhow::Result<RunupTiming> {
         let recorded = read_runup(
             &mountsim::bag::Bag::open(bag)?,
             &signal,
+            None,
             mountsim::bag::ReadMode::Strict,
         )?;
         read_s = read_s.min(started.elapsed().as_secs_f64());

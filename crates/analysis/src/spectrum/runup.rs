@@ -50,6 +50,8 @@ pub enum OrderError {
     /// No shaft speed to track against.
     #[error("no speed information: {0}")]
     NoSpeed(String),
+    #[error("the shaft's message {index}: {reason}")]
+    BadShaft { index: usize, reason: String },
     #[error("order {order}: must be a positive number")]
     BadOrder { order: f64 },
     #[error(
@@ -137,9 +139,175 @@ impl Runup {
         60.0 * runup_speed(self.rev_per_s(), self.duration_s, t)
     }
 
-    /// Whether the speed is the same from start to end (a stationary tone, not a run-up).
+    /// The amplitude the run-up drives `order` with (0: not one of its orders).
+    pub fn amplitude_of(&self, order: f64) -> f64 {
+        self.orders
+            .iter()
+            .filter(|(o, _)| *o == order)
+            .map(|(_, a)| a)
+            .sum()
+    }
+}
+
+/// A shaft's angle against time: the configured run-up's exact ramp, or one measured in the bag.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Shaft {
+    Ramp(Runup),
+    Measured(MeasuredShaft),
+}
+
+/// A shaft's revolutions and speed at message times (s from the first analysed sample),
+/// interpolated linearly between them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MeasuredShaft {
+    /// Ascending.
+    pub time_s: Vec<f64>,
+    /// Strictly ascending: the shaft turns one way.
+    pub revolutions: Vec<f64>,
+    /// > 0.
+    pub speed_rpm: Vec<f64>,
+}
+
+impl MeasuredShaft {
+    /// From messages `(t s, angle rad, speed rad/s)` in time order: the angle where every
+    /// message has one (unwrapped, as an encoder gives it; the speed from its differences where
+    /// a message gives none), else the speed integrated (trapezoidal).
+    pub fn new(messages: &[(f64, Option<f64>, Option<f64>)]) -> Result<MeasuredShaft, OrderError> {
+        let bad = |index: usize, why: &str| OrderError::BadShaft {
+            index,
+            reason: why.to_string(),
+        };
+        if messages.len() < 2 {
+            return Err(bad(messages.len(), "fewer than two shaft messages"));
+        }
+        let time_s: Vec<f64> = messages.iter().map(|m| m.0).collect();
+        for (i, w) in time_s.windows(2).enumerate() {
+            if w[1].partial_cmp(&w[0]) != Some(std::cmp::Ordering::Greater) {
+                return Err(bad(i + 1, "its stamp does not follow the one before"));
+            }
+        }
+        let turn = 2.0 * PI;
+        let finite = |v: Option<f64>| v.filter(|x| x.is_finite());
+        let revolutions: Vec<f64> = if messages.iter().all(|m| finite(m.1).is_some()) {
+            let mut unwrapped: Vec<f64> = Vec::with_capacity(messages.len());
+            let mut raw_before = 0.0;
+            for m in messages {
+                let angle = m.1.unwrap_or_default();
+                let total = match unwrapped.last() {
+                    None => 0.0,
+                    Some(total) => total + ((angle - raw_before + PI).rem_euclid(turn) - PI) / turn,
+                };
+                raw_before = angle;
+                unwrapped.push(total);
+            }
+            unwrapped
+        } else {
+            let mut revs = vec![0.0];
+            for (i, w) in messages.windows(2).enumerate() {
+                let (Some(a), Some(b)) = (finite(w[0].2), finite(w[1].2)) else {
+                    return Err(bad(
+                        i,
+                        "neither an angle on every message nor a finite speed",
+                    ));
+                };
+                revs.push(revs[i] + 0.5 * (a + b) / turn * (w[1].0 - w[0].0));
+            }
+            revs
+        };
+        let speed_rpm: Vec<f64> = (0..messages.len())
+            .map(|i| match finite(messages[i].2) {
+                Some(v) => 60.0 * v / turn,
+                None => {
+                    let (a, b) = (i.saturating_sub(1), (i + 1).min(messages.len() - 1));
+                    60.0 * (revolutions[b] - revolutions[a]) / (time_s[b] - time_s[a])
+                }
+            })
+            .collect();
+        for i in 1..messages.len() {
+            if revolutions[i].partial_cmp(&revolutions[i - 1]) != Some(std::cmp::Ordering::Greater)
+            {
+                return Err(bad(i, "the shaft stands or turns backwards"));
+            }
+        }
+        if let Some(i) = speed_rpm
+            .iter()
+            .position(|v| v.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater))
+        {
+            return Err(bad(i, "its speed is not positive"));
+        }
+        Ok(MeasuredShaft {
+            time_s,
+            revolutions,
+            speed_rpm,
+        })
+    }
+
+    /// `values` (one per message) interpolated linearly at `t`, clamped to the ends.
+    fn at(&self, values: &[f64], t: f64) -> f64 {
+        interpolate(&self.time_s, values, t)
+    }
+}
+
+/// `ys` over ascending `xs` (at least two), linearly at `x`, clamped to the ends.
+fn interpolate(xs: &[f64], ys: &[f64], x: f64) -> f64 {
+    let i = xs.partition_point(|&v| v <= x).clamp(1, xs.len() - 1);
+    let f = ((x - xs[i - 1]) / (xs[i] - xs[i - 1])).clamp(0.0, 1.0);
+    ys[i - 1] + f * (ys[i] - ys[i - 1])
+}
+
+impl Shaft {
+    /// Revolutions at `t` s.
+    pub fn revolutions(&self, t: f64) -> f64 {
+        match self {
+            Shaft::Ramp(r) => r.revolutions(t),
+            Shaft::Measured(m) => m.at(&m.revolutions, t),
+        }
+    }
+
+    /// Speed at `t` s, rpm.
+    pub fn speed_rpm(&self, t: f64) -> f64 {
+        match self {
+            Shaft::Ramp(r) => r.speed_rpm(t),
+            Shaft::Measured(m) => m.at(&m.speed_rpm, t),
+        }
+    }
+
+    /// The time at which the shaft has turned `revolutions`.
+    pub fn time_at(&self, revolutions: f64) -> f64 {
+        match self {
+            Shaft::Ramp(r) => time_at(r, revolutions),
+            Shaft::Measured(m) => interpolate(&m.revolutions, &m.time_s, revolutions),
+        }
+    }
+
+    /// `[first, last]` s the shaft is known over.
+    pub fn span_s(&self) -> [f64; 2] {
+        match self {
+            Shaft::Ramp(r) => [0.0, r.duration_s],
+            Shaft::Measured(m) => [m.time_s[0], m.time_s[m.time_s.len() - 1]],
+        }
+    }
+
+    /// The lowest and highest speed, rpm.
+    pub fn speed_range_rpm(&self) -> [f64; 2] {
+        match self {
+            Shaft::Ramp(r) => [
+                r.speed_rpm[0].min(r.speed_rpm[1]),
+                r.speed_rpm[0].max(r.speed_rpm[1]),
+            ],
+            Shaft::Measured(m) => m
+                .speed_rpm
+                .iter()
+                .fold([f64::INFINITY, f64::NEG_INFINITY], |[a, b], &v| {
+                    [a.min(v), b.max(v)]
+                }),
+        }
+    }
+
+    /// Whether the speed stays within 0.1 % of one value: a stationary tone, not a run-up.
     pub fn is_constant_speed(&self) -> bool {
-        self.speed_rpm[0] == self.speed_rpm[1]
+        let [lo, hi] = self.speed_range_rpm();
+        hi - lo <= 1e-3 * hi
     }
 }
 
@@ -169,7 +337,7 @@ pub struct OrderCut {
 pub fn order_cut(
     samples: &[f64],
     rate_hz: f64,
-    runup: &Runup,
+    shaft: &Shaft,
     order: f64,
     revolutions: f64,
 ) -> Result<OrderCut, OrderError> {
@@ -186,7 +354,7 @@ pub fn order_cut(
         return Err(OrderError::NotFinite { index, value });
     }
     let nyquist_hz = 0.5 * rate_hz;
-    let lowest_rpm = runup.speed_rpm[0].min(runup.speed_rpm[1]);
+    let [lowest_rpm, _] = shaft.speed_range_rpm();
     if order * lowest_rpm / 60.0 >= nyquist_hz {
         return Err(OrderError::AboveNyquist {
             order,
@@ -195,13 +363,12 @@ pub fn order_cut(
             lowest_hz: order * lowest_rpm / 60.0,
         });
     }
-    // The samples inside the run-up, and the shaft angle at each.
-    let end = samples
-        .len()
-        .min((runup.duration_s * rate_hz).floor() as usize + 1);
+    // The samples the shaft is known over, and its angle at each.
+    let (first, end) = sample_span(samples.len(), rate_hz, shaft);
     let time = |n: usize| n as f64 / rate_hz;
-    let theta: Vec<f64> = (0..end).map(|n| runup.revolutions(time(n))).collect();
-    let covered = theta.last().copied().unwrap_or(0.0);
+    let theta: Vec<f64> = (first..end).map(|n| shaft.revolutions(time(n))).collect();
+    let start = theta.first().copied().unwrap_or(0.0);
+    let covered = theta.last().copied().unwrap_or(0.0) - start;
     if covered < revolutions {
         return Err(OrderError::TooShort {
             covered,
@@ -220,33 +387,34 @@ pub fn order_cut(
         phase_deg: Vec::new(),
     };
     let half = 0.5 * revolutions;
-    let mut from = 0.0;
-    while from + revolutions <= covered {
+    let mut from = start;
+    while from + revolutions <= start + covered {
         let centre = from + half;
-        let first = theta.partition_point(|&th| th < from);
-        let last = theta.partition_point(|&th| th <= from + revolutions);
+        let lo = theta.partition_point(|&th| th < from);
+        let hi = theta.partition_point(|&th| th <= from + revolutions);
         // Σ w·y·K·Δθ less the window's weighted mean times Σ w·K·Δθ: a static force (the
         // weight the mounts carry, 10⁵ times a high order's amplitude) leaks nothing.
         let (mut sum, mut leak, mut mean, mut weight) =
             (Complex::new(0.0, 0.0), Complex::new(0.0, 0.0), 0.0, 0.0);
-        for n in first..last {
-            let w = 0.5 * (1.0 - (2.0 * PI * (theta[n] - from) / revolutions).cos());
-            let w = w * runup.speed_rpm(time(n)) / 60.0 / rate_hz;
-            let kernel = Complex::from_polar(1.0, -2.0 * PI * order * theta[n]);
+        for (i, &th) in theta.iter().enumerate().take(hi).skip(lo) {
+            let n = first + i;
+            let w = 0.5 * (1.0 - (2.0 * PI * (th - from) / revolutions).cos());
+            let w = w * shaft.speed_rpm(time(n)) / 60.0 / rate_hz;
+            let kernel = Complex::from_polar(1.0, -2.0 * PI * order * th);
             sum += kernel * (w * samples[n]);
             leak += kernel * w;
             mean += w * samples[n];
             weight += w;
         }
         let sum = sum - leak * (mean / weight.max(f64::MIN_POSITIVE));
-        let t = time_at(runup, centre);
-        let speed = runup.speed_rpm(t);
+        let t = shaft.time_at(centre);
+        let speed = shaft.speed_rpm(t);
         let frequency = order * speed / 60.0;
         if frequency < nyquist_hz && weight > 0.0 {
             // y = a·sin(2πoθ + φ) gives c = (a/2i)·e^{iφ}·Σ wΔθ.
             let c = sum * 2.0 / weight;
-            let span = runup.speed_rpm(time_at(runup, from + revolutions))
-                - runup.speed_rpm(time_at(runup, from));
+            let span = shaft.speed_rpm(shaft.time_at(from + revolutions))
+                - shaft.speed_rpm(shaft.time_at(from));
             cut.time_s.push(t);
             cut.speed_rpm.push(speed);
             cut.frequency_hz.push(frequency);
@@ -257,6 +425,14 @@ pub fn order_cut(
         from += half;
     }
     Ok(cut)
+}
+
+/// The samples `[first, end)` of a record of `len` at `rate_hz` that lie where `shaft` is known.
+fn sample_span(len: usize, rate_hz: f64, shaft: &Shaft) -> (usize, usize) {
+    let [from, to] = shaft.span_s();
+    let first = (from * rate_hz).ceil().max(0.0) as usize;
+    let end = len.min((to * rate_hz).floor() as usize + 1);
+    (first.min(end), end)
 }
 
 /// The time at which the shaft has turned `revolutions` (the run-up's angle is a quadratic in t).
@@ -293,42 +469,38 @@ pub struct Waterfall {
 pub fn waterfall(
     samples: &[f64],
     rate_hz: f64,
-    runup: &Runup,
+    shaft: &Shaft,
     resolution_hz: f64,
 ) -> Result<Waterfall, OrderError> {
     use rustfft::FftPlanner;
     if !(rate_hz.is_finite() && rate_hz > 0.0) {
         return Err(OrderError::BadRate { rate_hz });
     }
-    if runup.is_constant_speed() {
+    if shaft.is_constant_speed() {
         return Err(OrderError::ConstantSpeed {
-            rpm: runup.speed_rpm[0],
+            rpm: shaft.speed_range_rpm()[0],
         });
     }
     let nperseg = (rate_hz / resolution_hz).round();
-    let end = samples
-        .len()
-        .min((runup.duration_s * rate_hz).floor() as usize + 1);
+    let (first, end) = sample_span(samples.len(), rate_hz, shaft);
+    let samples = &samples[..end];
+    let available = end - first;
     if !(resolution_hz.is_finite() && resolution_hz > 0.0 && nperseg >= 16.0) {
         return Err(OrderError::BadResolution {
             resolution_hz,
-            finest_hz: rate_hz / end.max(1) as f64,
+            finest_hz: rate_hz / available.max(1) as f64,
             coarsest_hz: rate_hz / 16.0,
         });
     }
     let nperseg = nperseg as usize;
-    if nperseg > end {
+    if nperseg > available {
         return Err(OrderError::BadResolution {
             resolution_hz,
-            finest_hz: rate_hz / end.max(1) as f64,
+            finest_hz: rate_hz / available.max(1) as f64,
             coarsest_hz: rate_hz / 16.0,
         });
     }
-    if let Some((index, &value)) = samples[..end]
-        .iter()
-        .enumerate()
-        .find(|(_, v)| !v.is_finite())
-    {
+    if let Some((index, &value)) = samples.iter().enumerate().find(|(_, v)| !v.is_finite()) {
         return Err(OrderError::NotFinite { index, value });
     }
     let window: Vec<f64> = (0..nperseg)
@@ -348,7 +520,7 @@ pub fn waterfall(
         amplitude: Vec::new(),
     };
     let hop = nperseg / 2;
-    let mut start = 0;
+    let mut start = first;
     while start + nperseg <= end {
         let segment = &samples[start..start + nperseg];
         // The window's weighted mean: the static load leaks nothing, not even into line 0.
@@ -359,7 +531,7 @@ pub fn waterfall(
         fft.process(&mut buffer);
         let t = (start as f64 + 0.5 * (nperseg - 1) as f64) / rate_hz;
         fall.time_s.push(t);
-        fall.speed_rpm.push(runup.speed_rpm(t));
+        fall.speed_rpm.push(shaft.speed_rpm(t));
         fall.amplitude
             .push(buffer[..lines].iter().map(|x| x.norm() * gain).collect());
         start += hop;
@@ -367,47 +539,137 @@ pub fn waterfall(
     Ok(fall)
 }
 
-/// A run-up recorded in a bag: one signal's samples from tick 0, and the shaft from the bag's
-/// own configuration.
+/// A run-up recorded in a bag: one signal's samples from its first, and the shaft.
 #[derive(Debug, Clone)]
 pub struct RecordedRunup {
     pub samples: Vec<f64>,
     pub rate_hz: f64,
-    pub runup: Runup,
-    pub config: Config,
+    pub shaft: Shaft,
+    /// The configuration the bag embeds (mountsim's bags): the exact model to compare with.
+    pub config: Option<Config>,
+    /// Its run-up, when it has one: the input and each order's amplitude.
+    pub runup: Option<Runup>,
     /// What each file's pass saw.
     pub files: Vec<mountsim_bag::bag::FileSummary>,
 }
 
+/// Where a bag made elsewhere keeps its shaft: `sensor_msgs/msg/JointState` messages on `topic`,
+/// the joint named `joint` (or each message's first). The angle is `position` (rad) where every
+/// message has one, else `velocity` (rad/s) integrated; their header stamps share the analysed
+/// signal's clock.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ShaftTopic {
+    pub topic: String,
+    pub joint: Option<String>,
+}
+
 /// Reads `output` from `bag` for run-up analysis: every tick must be there (an order cut needs
-/// the shaft angle of each sample), and the bag must embed the configuration that drove it.
+/// the shaft angle of each sample). The shaft is `shaft_topic`'s, or else the `motor_runup` of
+/// the configuration the bag embeds.
 pub fn read_runup(
     bag: &mountsim_bag::bag::Bag,
     output: &super::from_bag::Signal,
+    shaft_topic: Option<&ShaftTopic>,
     mode: mountsim_bag::bag::ReadMode,
 ) -> Result<RecordedRunup, RunupReadError> {
     let mut samples = Vec::new();
-    let read = super::from_bag::read_paired(bag, None, output, mode, |_, _, y| samples.push(y))?;
+    let mut first_stamp = None;
+    let read = super::from_bag::read_paired(bag, None, output, mode, |stamp, _, y| {
+        first_stamp.get_or_insert(stamp);
+        samples.push(y)
+    })?;
     if read.irregular_steps > 0 {
         return Err(RunupReadError::Gaps {
             irregular: read.irregular_steps,
         });
     }
-    let config = read.config.ok_or_else(|| {
-        OrderError::NoSpeed(match read.warnings.first() {
-            Some(why) => format!("the bag's configuration does not parse ({why})"),
-            None => {
-                "the bag embeds no configuration, so no motor_runup to take the shaft from".into()
+    let runup = read.config.as_ref().map(Runup::of);
+    let shaft = match shaft_topic {
+        Some(topic) => Shaft::Measured(read_shaft(bag, topic, first_stamp.unwrap_or(0), mode)?),
+        None => match (&read.config, &runup) {
+            (Some(_), Some(runup)) => Shaft::Ramp(runup.clone()?),
+            _ => {
+                return Err(OrderError::NoSpeed(match read.warnings.first() {
+                    Some(why) => format!("the bag's configuration does not parse ({why})"),
+                    None => "the bag embeds no configuration to take a motor_runup from; name a \
+                             shaft topic (sensor_msgs/msg/JointState)"
+                        .into(),
+                })
+                .into())
             }
-        })
-    })?;
+        },
+    };
     Ok(RecordedRunup {
         samples,
         rate_hz: read.rate_hz,
-        runup: Runup::of(&config)?,
-        config,
+        shaft,
+        config: read.config,
+        runup: runup.and_then(Result::ok),
         files: read.files,
     })
+}
+
+/// The shaft from `topic`'s JointState messages, in seconds from `t0_ns`.
+fn read_shaft(
+    bag: &mountsim_bag::bag::Bag,
+    topic: &ShaftTopic,
+    t0_ns: u64,
+    mode: mountsim_bag::bag::ReadMode,
+) -> Result<MeasuredShaft, RunupReadError> {
+    use mountsim_bag::msg::schema::JOINT_STATE;
+    use mountsim_bag::msg::JointState;
+    let mut messages = Vec::new();
+    let mut failure: Option<RunupReadError> = None;
+    let result = bag.for_each_message_in(mode, |m| {
+        if m.topic() != topic.topic {
+            return Ok(());
+        }
+        let mut visit = || -> Result<(), RunupReadError> {
+            let bad = |reason: String| RunupReadError::ShaftMessage {
+                topic: topic.topic.clone(),
+                index: messages.len(),
+                reason,
+            };
+            if m.type_name() != JOINT_STATE || m.channel.message_encoding != "cdr" {
+                return Err(bad(format!(
+                    "type {} ({}), expected {JOINT_STATE} (cdr)",
+                    m.type_name(),
+                    m.channel.message_encoding
+                )));
+            }
+            let msg = JointState::decode_cdr(m.data).map_err(|e| bad(e.to_string()))?;
+            let i =
+                match &topic.joint {
+                    None => 0,
+                    Some(name) => msg.name.iter().position(|n| n == name).ok_or_else(|| {
+                        bad(format!("no joint `{name}` (it names {:?})", msg.name))
+                    })?,
+                };
+            let (position, velocity) = (msg.position.get(i).copied(), msg.velocity.get(i).copied());
+            if position.is_none() && velocity.is_none() {
+                return Err(bad(format!(
+                    "joint {i} has neither a position nor a velocity"
+                )));
+            }
+            let t = (msg.stamp.to_ns() as f64 - t0_ns as f64) * 1e-9;
+            messages.push((t, position, velocity));
+            Ok(())
+        };
+        visit().map_err(|e| {
+            failure = Some(e);
+            mountsim_bag::bag::BagError::Stopped
+        })
+    });
+    if let Some(failure) = failure {
+        return Err(failure);
+    }
+    result.map_err(super::from_bag::FftError::from)?;
+    if messages.is_empty() {
+        return Err(OrderError::NoSpeed(format!("no messages on {}", topic.topic)).into());
+    }
+    // Messages in stamp order, whatever order they were logged in.
+    messages.sort_by(|a, b| a.0.total_cmp(&b.0));
+    Ok(MeasuredShaft::new(&messages)?)
 }
 
 /// Why a bag's run-up cannot be read.
@@ -422,6 +684,12 @@ pub enum RunupReadError {
          (a bag with gaps, or one recorded with dropped samples)"
     )]
     Gaps { irregular: u64 },
+    #[error("{topic} message {index}: {reason}")]
+    ShaftMessage {
+        topic: String,
+        index: usize,
+        reason: String,
+    },
 }
 
 /// What the exact model says `cut` is: the order's amplitude in the run-up times the exact
@@ -435,12 +703,7 @@ pub fn exact_order_cut(
     topic: &str,
     cut: &OrderCut,
 ) -> Result<Vec<f64>, OrderError> {
-    let amplitude = runup
-        .orders
-        .iter()
-        .filter(|(o, _)| *o == cut.order)
-        .map(|(_, a)| a)
-        .sum::<f64>();
+    let amplitude = runup.amplitude_of(cut.order);
     let (magnitude, _) = super::from_bag::exact_response(
         config,
         rate_hz,
@@ -521,7 +784,7 @@ mod tests {
             .collect();
         let near_a_mode = |f: f64| modes.iter().any(|m| (f - m).abs() <= 0.02 * m);
         for order in [6.0, 12.0] {
-            let cut = order_cut(&y, rate, &runup, order, 4.0).unwrap();
+            let cut = order_cut(&y, rate, &Shaft::Ramp(runup.clone()), order, 4.0).unwrap();
             let exact =
                 exact_order_cut(&config, rate, &runup, &sensor, "/total/force", &cut).unwrap();
             assert!(cut.amplitude.len() > 100, "{} windows", cut.amplitude.len());
@@ -544,7 +807,7 @@ mod tests {
             assert!(compared > 100, "order {order}: {compared} windows compared");
         }
         // Order 12 crosses the mount resonance (the highest peak of b0's F_z in 300–1000 Hz).
-        let cut = order_cut(&y, rate, &runup, 12.0, 4.0).unwrap();
+        let cut = order_cut(&y, rate, &Shaft::Ramp(runup.clone()), 12.0, 4.0).unwrap();
         let k = (0..cut.amplitude.len())
             .filter(|&k| (300.0..1000.0).contains(&cut.frequency_hz[k]))
             .max_by(|&a, &b| cut.amplitude[a].total_cmp(&cut.amplitude[b]))
@@ -580,9 +843,9 @@ mod tests {
         let config = with_runup("b0", [3000.0, 3000.0], 3.0, &[(6.0, 10.0)]);
         let rate = config.simulation.rate_hz;
         let runup = Runup::of(&config).unwrap();
-        assert!(runup.is_constant_speed());
+        assert!(Shaft::Ramp(runup.clone()).is_constant_speed());
         let y = total_fz(&config, 3.0);
-        let cut = order_cut(&y, rate, &runup, 6.0, 10.0).unwrap();
+        let cut = order_cut(&y, rate, &Shaft::Ramp(runup.clone()), 6.0, 10.0).unwrap();
         let sensor: Sensor = "total.force.z".parse().unwrap();
         let exact = exact_order_cut(&config, rate, &runup, &sensor, "/total/force", &cut).unwrap();
         let settled: Vec<usize> = (0..cut.time_s.len())
@@ -618,7 +881,7 @@ mod tests {
                 2.0 * (2.0 * PI * 3.0 * th + 0.5).sin() + 7.0 * (2.0 * PI * 4.0 * th).sin()
             })
             .collect();
-        let cut = order_cut(&y, rate, &runup, 3.0, 4.0).unwrap();
+        let cut = order_cut(&y, rate, &Shaft::Ramp(runup.clone()), 3.0, 4.0).unwrap();
         for k in 0..cut.amplitude.len() {
             assert!(
                 (cut.amplitude[k] - 2.0).abs() < 1e-3,
@@ -646,7 +909,7 @@ mod tests {
         let y: Vec<f64> = (0..16000)
             .map(|n| 50.0 + 3.0 * (2.0 * PI * 6.0 * runup.revolutions(n as f64 / rate)).sin())
             .collect();
-        let fall = waterfall(&y, rate, &runup, 4.0).unwrap();
+        let fall = waterfall(&y, rate, &Shaft::Ramp(runup.clone()), 4.0).unwrap();
         assert_eq!((fall.nperseg, fall.resolution_hz), (1000, 4.0));
         assert_eq!(fall.time_s.len(), 31);
         for (s, spectrum) in fall.amplitude.iter().enumerate() {
@@ -665,12 +928,57 @@ mod tests {
             speed_rpm: [3000.0, 3000.0],
             ..runup.clone()
         };
-        let e = waterfall(&y, rate, &steady, 4.0).unwrap_err().to_string();
+        let e = waterfall(&y, rate, &Shaft::Ramp(steady.clone()), 4.0)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("3000 rpm from start to end"), "{e}");
-        let e = waterfall(&y, rate, &runup, 0.0).unwrap_err().to_string();
+        let e = waterfall(&y, rate, &Shaft::Ramp(runup.clone()), 0.0)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("a resolution of 0 Hz"), "{e}");
-        let e = waterfall(&y, rate, &runup, 0.01).unwrap_err().to_string();
+        let e = waterfall(&y, rate, &Shaft::Ramp(runup.clone()), 0.01)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("a resolution of 0.01 Hz"), "{e}");
+    }
+
+    /// A shaft measured at 1 kHz — by its angle (an encoder, wrapped to ±π) or by its speed
+    /// alone — gives the order cut the exact ramp gives, within 0.01 dB.
+    #[test]
+    fn a_measured_shaft_gives_the_ramp_s_cut() {
+        let config = with_runup("b0", [1500.0, 6000.0], 4.0, &[(6.0, 10.0)]);
+        let rate = config.simulation.rate_hz;
+        let runup = Runup::of(&config).unwrap();
+        let y = total_fz(&config, 4.0);
+        let ramp = order_cut(&y, rate, &Shaft::Ramp(runup.clone()), 6.0, 4.0).unwrap();
+        let times: Vec<f64> = (0..=4000).map(|i| i as f64 * 1e-3).collect();
+        let angle = |t: f64| {
+            let a = 2.0 * PI * runup.revolutions(t);
+            (a + PI).rem_euclid(2.0 * PI) - PI
+        };
+        let speed = |t: f64| 2.0 * PI * runup.speed_rpm(t) / 60.0;
+        let by_angle: Vec<_> = times.iter().map(|&t| (t, Some(angle(t)), None)).collect();
+        let by_speed: Vec<_> = times.iter().map(|&t| (t, None, Some(speed(t)))).collect();
+        for messages in [by_angle, by_speed] {
+            let shaft = Shaft::Measured(MeasuredShaft::new(&messages).unwrap());
+            let cut = order_cut(&y, rate, &shaft, 6.0, 4.0).unwrap();
+            assert_eq!(cut.amplitude.len(), ramp.amplitude.len());
+            for k in 0..cut.amplitude.len() {
+                let db = 20.0 * (cut.amplitude[k] / ramp.amplitude[k]).log10();
+                assert!(db.abs() < 0.01, "{db} dB at {} rpm", ramp.speed_rpm[k]);
+                assert!((cut.speed_rpm[k] - ramp.speed_rpm[k]).abs() < 0.5);
+            }
+        }
+        // What cannot be a shaft is named by its message.
+        let err =
+            |m: &[(f64, Option<f64>, Option<f64>)]| MeasuredShaft::new(m).unwrap_err().to_string();
+        assert!(err(&[(0.0, None, Some(1.0))]).contains("fewer than two"));
+        assert!(
+            err(&[(0.0, None, Some(1.0)), (0.0, None, Some(1.0))]).contains("message 1: its stamp")
+        );
+        assert!(err(&[(0.0, None, Some(1.0)), (1.0, None, Some(-5.0))]).contains("message 1"));
+        assert!(err(&[(0.0, None, Some(1.0)), (1.0, None, None)]).contains("neither an angle"));
+        assert!(err(&[(0.0, None, Some(f64::NAN)), (1.0, None, Some(1.0))]).contains("message 0"));
     }
 
     #[test]
@@ -683,7 +991,7 @@ mod tests {
         };
         let y = vec![0.0; 32000];
         let err = |order: f64, revs: f64, y: &[f64]| {
-            order_cut(y, 4000.0, &runup, order, revs)
+            order_cut(y, 4000.0, &Shaft::Ramp(runup.clone()), order, revs)
                 .unwrap_err()
                 .to_string()
         };

@@ -21,6 +21,38 @@ pub enum CdrError {
     FrameId,
     #[error("stamp {0} ns does not fit builtin_interfaces/Time")]
     Stamp(u64),
+    #[error("not a {type_name}: {reason}")]
+    Malformed {
+        type_name: &'static str,
+        reason: String,
+    },
+}
+
+/// A payload's body and byte order, from its 4-byte encapsulation header.
+fn encapsulated(data: &[u8]) -> Result<(&[u8], bool), CdrError> {
+    match data {
+        [0x00, 0x01, _, _, body @ ..] => Ok((body, true)),
+        [0x00, 0x00, _, _, body @ ..] => Ok((body, false)),
+        [a, b, _, _, ..] => Err(CdrError::Encapsulation(*a, *b)),
+        _ => Err(CdrError::Truncated(data.len())),
+    }
+}
+
+impl super::JointState {
+    /// Decodes a payload in either byte order (serde's CDR, as ros2-client reads it).
+    pub fn decode_cdr(data: &[u8]) -> Result<super::JointState, CdrError> {
+        let (body, little) = encapsulated(data)?;
+        let decoded = match little {
+            true => cdr_encoding::from_bytes::<super::JointState, byteorder::LittleEndian>(body),
+            false => cdr_encoding::from_bytes::<super::JointState, byteorder::BigEndian>(body),
+        };
+        decoded
+            .map(|(message, _)| message)
+            .map_err(|e| CdrError::Malformed {
+                type_name: super::schema::JOINT_STATE,
+                reason: e.to_string(),
+            })
+    }
 }
 
 impl WrenchStamped<'_> {

@@ -45,6 +45,19 @@ impl Time {
     }
 }
 
+/// `sensor_msgs/msg/JointState`: joints' positions (rad), velocities (rad/s) and efforts, by
+/// name; for a run-up recorded elsewhere, the shaft's angle or speed. Header flattened, fields in
+/// `.msg` order.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JointState {
+    pub stamp: Time,
+    pub frame_id: String,
+    pub name: Vec<String>,
+    pub position: Vec<f64>,
+    pub velocity: Vec<f64>,
+    pub effort: Vec<f64>,
+}
+
 /// `geometry_msgs/msg/WrenchStamped`, the message of every force topic, over DDS and in bags.
 ///
 /// The header is flattened: CDR is positional, so `stamp`, `frame_id`, then the wrench's six

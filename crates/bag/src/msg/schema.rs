@@ -31,6 +31,9 @@ const DEFINITIONS: [(&str, &str); 5] = [
 /// The ROS 2 type name of the messages we write.
 pub const WRENCH_STAMPED: &str = "geometry_msgs/msg/WrenchStamped";
 
+/// The ROS 2 type name of a shaft's angle and speed, read from bags made elsewhere.
+pub const JOINT_STATE: &str = "sensor_msgs/msg/JointState";
+
 const PRIMITIVES: [&str; 17] = [
     "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32",
     "uint32", "int64", "uint64", "string", "wstring", "time", "duration",
