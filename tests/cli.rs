@@ -434,6 +434,8 @@ fn bench_json_holds_every_figure() {
         "0.05",
         "--repeat",
         "1",
+        "--runup-seconds",
+        "2",
         "--json",
     ]);
     let figure = |x: &serde_json::Value| x.as_f64().is_some_and(|x| x.is_finite() && x > 0.0);
@@ -484,6 +486,6 @@ fn bench_json_holds_every_figure() {
         0,
         "--quick skips memory"
     );
-    assert_eq!(v["runup"]["seconds"], 60.0);
+    assert_eq!(v["runup"]["seconds"], 2.0);
     assert!(figure(&v["runup"]["read_s"]) && figure(&v["runup"]["analyse_s"]));
 }

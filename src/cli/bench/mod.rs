@@ -47,6 +47,9 @@ pub struct BenchArgs {
     /// Simulated length of the --realtime lock-step run (with a loop-back controller), s.
     #[arg(long, default_value_t = 5.0)]
     lockstep_seconds: f64,
+    /// Length of the recorded run-up whose analysis is timed, s.
+    #[arg(long, default_value_t = 60.0)]
+    runup_seconds: f64,
     /// Print the figures as JSON (the report's own fields) instead of text.
     #[arg(long)]
     json: bool,
@@ -285,6 +288,7 @@ pub fn bench(args: &BenchArgs) -> anyhow::Result<()> {
         ("--realtime-seconds", args.realtime_seconds),
         ("--loop-seconds", args.loop_seconds),
         ("--lockstep-seconds", args.lockstep_seconds),
+        ("--runup-seconds", args.runup_seconds),
     ] {
         anyhow::ensure!(
             value.is_finite() && value > 0.0 && value <= MAX_BENCH_SECONDS,
@@ -348,7 +352,11 @@ fn engines(args: &BenchArgs) -> anyhow::Result<EngineBench> {
         });
     }
     eprintln!("timing the run-up analysis");
-    let runup = runup_analysis(&scratch.path().join("runup"), args.repeat)?;
+    let runup = runup_analysis(
+        &scratch.path().join("runup"),
+        args.runup_seconds,
+        args.repeat,
+    )?;
     let memory = if args.quick {
         Vec::new()
     } else {
@@ -367,13 +375,12 @@ fn engines(args: &BenchArgs) -> anyhow::Result<EngineBench> {
     })
 }
 
-/// Records a 60 s run-up of b0 (linear engine) into `bag`, then times what `waterfall` does
+/// Records a `seconds` run-up of b0 (linear engine) into `bag`, then times what `waterfall` does
 /// with it: reading the signal, and the waterfall with three order cuts against the exact model.
-fn runup_analysis(bag: &Path, repeat: u32) -> anyhow::Result<RunupTiming> {
+fn runup_analysis(bag: &Path, seconds: f64, repeat: u32) -> anyhow::Result<RunupTiming> {
     use mountsim::report::runup::RunupReport;
     use mountsim::spectrum::from_bag::Signal;
     use mountsim::spectrum::runup::read_runup;
-    let seconds = 60.0;
     let mut config = super::load(Some("b0"))?;
     config.excitation = vec![mountsim::config::Excitation {
         component: "torque.x".parse()?,

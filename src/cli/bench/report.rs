@@ -30,8 +30,9 @@ pub struct EngineBench {
     pub runup: RunupTiming,
 }
 
-/// `mountsim waterfall`'s work on a recorded 60 s run-up of b0 at 4 kHz (a waterfall at 2 Hz,
-/// orders 6, 12 and 24 at 8 revolutions), on one core: best of the repeats, s.
+/// `mountsim waterfall`'s work on a recorded run-up of b0 at 4 kHz (`--runup-seconds`, 60 by
+/// default; a waterfall at 2 Hz, orders 6, 12 and 24 at 8 revolutions), on one core: best of the
+/// repeats, s.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize)]
 pub struct RunupTiming {
     /// Simulated seconds of the recording.
