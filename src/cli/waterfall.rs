@@ -153,12 +153,26 @@ fn write_csv(path: &std::path::Path, report: &RunupReport) -> anyhow::Result<()>
     Ok(())
 }
 
+/// The colour scale of the waterfall plot, dB below its highest line.
+const DYNAMIC_RANGE_DB: f64 = 80.0;
+
 /// The waterfall in dB over speed and frequency, the orders as lines through the origin and
 /// the model's modes across (dashed).
 fn campbell(report: &RunupReport, model: &str) -> HeatMap {
     let fall = &report.waterfall;
+    // 80 dB below the highest line, as a waterfall is read: deeper is round-off.
+    let top = fall
+        .amplitude
+        .iter()
+        .flatten()
+        .fold(f64::NEG_INFINITY, |a, &b| a.max(to_db(b)));
     let values = (0..fall.frequencies_hz.len())
-        .map(|line| fall.amplitude.iter().map(|s| to_db(s[line])).collect())
+        .map(|line| {
+            fall.amplitude
+                .iter()
+                .map(|s| to_db(s[line]).max(top - DYNAMIC_RANGE_DB))
+                .collect()
+        })
         .collect();
     let [lo, hi] = report.speed_rpm;
     let mut overlay: Vec<Curve> = report

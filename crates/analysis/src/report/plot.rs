@@ -4,6 +4,7 @@ use std::path::Path;
 use std::sync::Once;
 
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 /// One labelled curve: frequencies in Hz (or the figure's x quantity), magnitudes in dB.
 #[derive(Debug, Clone)]
@@ -429,21 +430,32 @@ impl Drawing for HeatMap {
         }))?;
         let (x_range, y_range) = (xe[0]..=xe[xe.len() - 1], ye[0]..=ye[ye.len() - 1]);
         for line in &self.overlay {
-            let points: Vec<(f64, f64)> = line
+            // Each segment in 256 steps, so that a line from beyond the map is drawn inside it.
+            let vertices: Vec<(f64, f64)> = line
                 .frequencies_hz
                 .iter()
                 .zip(&line.magnitude_db)
                 .map(|(x, y)| (*x, *y))
+                .collect();
+            let points: Vec<(f64, f64)> = vertices
+                .windows(2)
+                .flat_map(|w| {
+                    let ((x0, y0), (x1, y1)) = (w[0], w[1]);
+                    (0..=256).map(move |i| {
+                        let f = i as f64 / 256.0;
+                        (x0 + f * (x1 - x0), y0 + f * (y1 - y0))
+                    })
+                })
                 .filter(|(x, y)| x_range.contains(x) && y_range.contains(y))
                 .collect();
-            let style = ShapeStyle::from(&WHITE).stroke_width(if line.dashed { 1 } else { 2 });
+            // Thin, so that a ridge of the data under a line stays visible.
+            let style = ShapeStyle::from(&WHITE).stroke_width(1);
             chart.draw_series(LineSeries::new(points.iter().copied(), style))?;
             if let Some(&end) = points.last() {
-                chart.draw_series(std::iter::once(Text::new(
-                    line.label.clone(),
-                    end,
-                    ("sans-serif", 14).into_font().color(&WHITE),
-                )))?;
+                // Left of and above its end, inside the map.
+                let anchor = Pos::new(HPos::Right, VPos::Bottom);
+                let font = ("sans-serif", 14).into_font().color(&WHITE).pos(anchor);
+                chart.draw_series(std::iter::once(Text::new(line.label.clone(), end, font)))?;
             }
         }
         // The colour scale, labelled at both ends.
