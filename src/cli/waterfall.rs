@@ -22,7 +22,7 @@ pub struct WaterfallArgs {
     /// The shaft from this topic's `sensor_msgs/msg/JointState` messages instead: the angle
     /// (`position`, rad) where every message has one, else the speed (`velocity`, rad/s)
     /// integrated; their header stamps on the signal's clock.
-    #[arg(long)]
+    #[arg(long, visible_alias = "speed-topic")]
     shaft_topic: Option<String>,
     /// With --shaft-topic: the joint by name (default: each message's first).
     #[arg(long, requires = "shaft_topic")]
