@@ -13,7 +13,7 @@ use crate::bag::recorder::{motion_record, Recorder, RecorderThread};
 use crate::bag::BagError;
 use mountsim_model::config::Config;
 use mountsim_plant::engine::{BodyMotion, EngineError, EngineKind};
-use mountsim_plant::rig::clock::VirtualClock;
+use mountsim_plant::rig::clock::UntimedClock;
 use mountsim_plant::rig::control::{ClosedLoop, Controller, LoopCounts, ZeroDelay};
 use mountsim_plant::rig::runtime::{Runtime, Stage, Timing};
 use mountsim_plant::rig::Rig;
@@ -243,7 +243,7 @@ impl OfflineRun<'_> {
                 stages.push(r);
             }
             stages.push(&mut reporting);
-            Runtime::new(&mut VirtualClock, stop)
+            Runtime::new(&mut UntimedClock::new(), stop)
                 .until_tick(Some(total))
                 .run(&mut rig, &mut stages)
         };

@@ -12,6 +12,12 @@ pub trait Clock {
     fn slipped(&self) -> (u64, Duration) {
         (0, Duration::ZERO)
     }
+
+    /// Whether ticks wait for wall time. A clock that never does is never late, and the runtime
+    /// does not time its wake-ups.
+    fn keeps_wall_time(&self) -> bool {
+        true
+    }
 }
 
 /// Ticks on absolute deadlines of the monotonic clock: `start + tick × period` (no drift), plus
@@ -106,13 +112,51 @@ pub fn set_realtime(priority: Option<i32>) -> bool {
     unsafe { libc::sched_setscheduler(0, policy, &param) == 0 }
 }
 
-/// Every tick is due at once and never late: as fast as the work goes, deterministic.
+/// Every tick is due at once and never late: as fast as the work goes, deterministic. Each
+/// deadline is the moment the tick is reached, so that stages can time what follows it (lock-step
+/// measures its publishing from there).
 #[derive(Debug, Clone, Copy, Default)]
 pub struct VirtualClock;
 
 impl Clock for VirtualClock {
     fn wait_for(&mut self, _tick: u64) -> (Instant, Duration) {
         (Instant::now(), Duration::ZERO)
+    }
+
+    fn keeps_wall_time(&self) -> bool {
+        false
+    }
+}
+
+/// As [`VirtualClock`], without reading the time at all: every deadline is the moment the clock
+/// was made. For runs whose stages time nothing per tick (offline), where reading the clock
+/// each tick cost a quarter of a small model's step.
+#[derive(Debug, Clone, Copy)]
+pub struct UntimedClock {
+    start: Instant,
+}
+
+impl UntimedClock {
+    pub fn new() -> UntimedClock {
+        UntimedClock {
+            start: Instant::now(),
+        }
+    }
+}
+
+impl Default for UntimedClock {
+    fn default() -> Self {
+        UntimedClock::new()
+    }
+}
+
+impl Clock for UntimedClock {
+    fn wait_for(&mut self, _tick: u64) -> (Instant, Duration) {
+        (self.start, Duration::ZERO)
+    }
+
+    fn keeps_wall_time(&self) -> bool {
+        false
     }
 }
 

@@ -98,8 +98,11 @@ impl<'a> Runtime<'a> {
         stages: &mut [&mut dyn Stage<E>],
     ) -> Result<RuntimeReport, E> {
         let lateness = Histogram::new(LATENESS_EXACT_US);
+        // A clock without wall time is never late: nothing to count per tick.
+        let timed = self.clock.keeps_wall_time();
         let mut overruns = 0;
-        let mut tick = rig.tick();
+        let first = rig.tick();
+        let mut tick = first;
         let mut stopped = false;
         while self.until.is_none_or(|end| tick < end) {
             if self.stop.load(Ordering::Relaxed) {
@@ -107,9 +110,11 @@ impl<'a> Runtime<'a> {
                 break;
             }
             let (deadline, late) = self.clock.wait_for(tick);
-            lateness.add(late.as_secs_f64() * 1e6);
-            let overrun = late > self.overrun_after;
-            overruns += u64::from(overrun);
+            let overrun = timed && late > self.overrun_after;
+            if timed {
+                lateness.add(late.as_secs_f64() * 1e6);
+                overruns += u64::from(overrun);
+            }
             for stage in stages.iter_mut() {
                 stage.before_tick(tick, rig)?;
             }
@@ -125,13 +130,18 @@ impl<'a> Runtime<'a> {
             tick += 1;
         }
         let (slips, slipped) = self.clock.slipped();
+        let untimed = |measured: f64| match (timed, tick > first) {
+            (true, _) => measured,
+            (false, true) => 0.0,
+            (false, false) => f64::NAN,
+        };
         Ok(RuntimeReport {
             ticks: tick,
             stopped,
-            lateness_p50_us: lateness.percentile(0.5),
-            lateness_p99_us: lateness.percentile(0.99),
-            lateness_p999_us: lateness.percentile(0.999),
-            lateness_max_us: lateness.max(),
+            lateness_p50_us: untimed(lateness.percentile(0.5)),
+            lateness_p99_us: untimed(lateness.percentile(0.99)),
+            lateness_p999_us: untimed(lateness.percentile(0.999)),
+            lateness_max_us: untimed(lateness.max()),
             overruns,
             slips,
             slipped,
