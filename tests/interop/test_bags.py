@@ -269,7 +269,9 @@ def test_mountsim_cuts_the_orders_of_a_run_up_another_writer_recorded(tmp_path, 
     report = json.loads(run(*common, "--joint", "rotor", "--orders", "6,12", "--revolutions", "4",
                             "--resolution-hz", "8", "--json").stdout)
     assert report["input"] is None and report["modes_hz"] == []
-    assert abs(report["speed_rpm"][0] - 1200) < 1 and abs(report["speed_rpm"][1] - 4800) < 1
+    # The shaft's last message is 2 ms before the end of the 4 s ramp: 4798.2 rpm. From the
+    # angle, the end speeds are one-sided differences (within 1 rpm).
+    assert abs(report["speed_rpm"][0] - 1200) < 1.5 and abs(report["speed_rpm"][1] - 4798.2) < 1.5
     for order, amplitude in zip(report["orders"], [2.0, 0.5]):
         assert order["exact"] == [] and len(order["amplitude"]) > 50
         worst = max(abs(20 * math.log10(a / amplitude)) for a in order["amplitude"])
