@@ -187,6 +187,15 @@ fn percent(x: Option<f64>, digits: usize) -> String {
 
 impl fmt::Display for EngineBench {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        self.fmt_configs(f)?;
+        self.fmt_linear_alone(f)?;
+        self.fmt_mount_counts_and_more(f)
+    }
+}
+
+impl EngineBench {
+    /// Speed and accuracy per config, the linear engine's forms, rubber against viscous.
+    fn fmt_configs(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let (seconds, linear_seconds, repeat) = (self.seconds, self.linear_seconds, self.repeat);
         writeln!(
             f,
@@ -264,6 +273,12 @@ impl fmt::Display for EngineBench {
                 rubber.join("\n  ")
             )?;
         }
+        Ok(())
+    }
+
+    /// The linear engine alone against the offline run.
+    fn fmt_linear_alone(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let (linear_seconds, repeat) = (self.linear_seconds, self.repeat);
         writeln!(
             f,
             "\nlinear engine stepping alone ({linear_seconds} s, the excitation repeated as live, best of \
@@ -299,6 +314,12 @@ impl fmt::Display for EngineBench {
                 100.0 * row.runtime_overhead(),
             )?;
         }
+        Ok(())
+    }
+
+    /// The cost against the number of mounts, the run-up analysis, memory.
+    fn fmt_mount_counts_and_more(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let (seconds, repeat) = (self.seconds, self.repeat);
         writeln!(
             f,
             "\ncost against the number of mounts (b0's unit and mount on a ring of N, {seconds} s per run, \
