@@ -190,6 +190,27 @@ pub fn welch_from_bag(
     })
 }
 
+/// Every message of `bag` to `visit`. The visitor's own error ends the pass (as
+/// `BagError::Stopped` inside the reader) and is returned as itself, never confused with the
+/// bag's.
+pub(crate) fn visit_messages<E: From<BagError>>(
+    bag: &Bag,
+    mode: ReadMode,
+    mut visit: impl FnMut(&mountsim_bag::bag::reader::MessageRef<'_>) -> Result<(), E>,
+) -> Result<Vec<FileSummary>, E> {
+    let mut failure: Option<E> = None;
+    let summaries = bag.for_each_message_in(mode, |m| {
+        visit(&m).map_err(|e| {
+            failure = Some(e);
+            BagError::Stopped
+        })
+    });
+    match failure {
+        Some(failure) => Err(failure),
+        None => Ok(summaries?),
+    }
+}
+
 /// What [`read_paired`] read besides the samples it handed on.
 #[derive(Debug, Clone)]
 pub struct PairedRead {
@@ -242,85 +263,72 @@ pub fn read_paired(
         samples += 1;
     };
 
-    // The visitor's own errors end the pass as `BagError::Stopped` and are kept here, so that
-    // they are never confused with the bag's.
-    let mut failure: Option<FftError> = None;
-    let summaries = bag.for_each_message_in(mode, |m| {
-        let mut visit = || -> Result<(), FftError> {
-            let is_input = input.is_some_and(|s| s.topic == m.topic());
-            let is_output = output.topic == m.topic();
-            if !(is_input || is_output) {
-                return Ok(());
-            }
-            if m.type_name() != WRENCH_STAMPED || m.channel.message_encoding != "cdr" {
-                return Err(FftError::Signals(format!(
-                    "{}: type {} ({}), expected {WRENCH_STAMPED} (cdr)",
-                    m.topic(),
-                    m.type_name(),
-                    m.channel.message_encoding
-                )));
-            }
-            let msg = WrenchStamped::decode_cdr(m.data).map_err(|e| {
-                FftError::Signals(format!("{} at log time {} ns: {e}", m.topic(), m.log_time))
-            })?;
-            let stamp = msg.stamp_ns();
-            let value = |signal: &Signal, index: u64| {
-                let v = msg.wrench[signal.component.index()];
-                let why = if !v.is_finite() {
-                    "a spectrum of it would be meaningless".to_string()
-                } else if v.abs() > MAX_ANALYSABLE {
-                    format!("beyond ±{MAX_ANALYSABLE:e}, where its spectrum overflows")
-                } else {
-                    return Ok(v);
-                };
-                Err(FftError::Signals(format!(
-                    "{} message {index} (stamp {stamp} ns, log time {} ns): {} is {v}: {why}",
-                    m.topic(),
-                    m.log_time,
-                    signal.component
-                )))
+    let summaries = visit_messages(bag, mode, |m| -> Result<(), FftError> {
+        let is_input = input.is_some_and(|s| s.topic == m.topic());
+        let is_output = output.topic == m.topic();
+        if !(is_input || is_output) {
+            return Ok(());
+        }
+        if m.type_name() != WRENCH_STAMPED || m.channel.message_encoding != "cdr" {
+            return Err(FftError::Signals(format!(
+                "{}: type {} ({}), expected {WRENCH_STAMPED} (cdr)",
+                m.topic(),
+                m.type_name(),
+                m.channel.message_encoding
+            )));
+        }
+        let msg = WrenchStamped::decode_cdr(m.data).map_err(|e| {
+            FftError::Signals(format!("{} at log time {} ns: {e}", m.topic(), m.log_time))
+        })?;
+        let stamp = msg.stamp_ns();
+        let value = |signal: &Signal, index: u64| {
+            let v = msg.wrench[signal.component.index()];
+            let why = if !v.is_finite() {
+                "a spectrum of it would be meaningless".to_string()
+            } else if v.abs() > MAX_ANALYSABLE {
+                format!("beyond ±{MAX_ANALYSABLE:e}, where its spectrum overflows")
+            } else {
+                return Ok(v);
             };
-            if let Some(s) = input.filter(|s| s.matches(m.topic(), &msg.frame_id)) {
-                let u = value(s, input_messages)?;
-                input_messages += 1;
-                match pending_y.remove(&stamp) {
-                    Some(y) => push(stamp, u, y),
-                    None => {
-                        pending_u.insert(stamp, u);
-                    }
-                }
-            }
-            if output.matches(m.topic(), &msg.frame_id) {
-                seen_output = true;
-                let y = value(output, output_messages)?;
-                output_messages += 1;
-                match input {
-                    None => push(stamp, 0.0, y),
-                    Some(_) => match pending_u.remove(&stamp) {
-                        Some(u) => push(stamp, u, y),
-                        None => {
-                            pending_y.insert(stamp, y);
-                        }
-                    },
-                }
-            }
-            if pending_u.len().max(pending_y.len()) > MAX_PENDING {
-                return Err(FftError::Signals(
-                    "the input and output stamps do not line up (over a million unmatched samples)"
-                        .into(),
-                ));
-            }
-            Ok(())
+            Err(FftError::Signals(format!(
+                "{} message {index} (stamp {stamp} ns, log time {} ns): {} is {v}: {why}",
+                m.topic(),
+                m.log_time,
+                signal.component
+            )))
         };
-        visit().map_err(|e| {
-            failure = Some(e);
-            BagError::Stopped
-        })
-    });
-    if let Some(failure) = failure {
-        return Err(failure);
-    }
-    let summaries = summaries?;
+        if let Some(s) = input.filter(|s| s.matches(m.topic(), &msg.frame_id)) {
+            let u = value(s, input_messages)?;
+            input_messages += 1;
+            match pending_y.remove(&stamp) {
+                Some(y) => push(stamp, u, y),
+                None => {
+                    pending_u.insert(stamp, u);
+                }
+            }
+        }
+        if output.matches(m.topic(), &msg.frame_id) {
+            seen_output = true;
+            let y = value(output, output_messages)?;
+            output_messages += 1;
+            match input {
+                None => push(stamp, 0.0, y),
+                Some(_) => match pending_u.remove(&stamp) {
+                    Some(u) => push(stamp, u, y),
+                    None => {
+                        pending_y.insert(stamp, y);
+                    }
+                },
+            }
+        }
+        if pending_u.len().max(pending_y.len()) > MAX_PENDING {
+            return Err(FftError::Signals(
+                "the input and output stamps do not line up (over a million unmatched samples)"
+                    .into(),
+            ));
+        }
+        Ok(())
+    })?;
     if !seen_output {
         let frame = output
             .frame_id

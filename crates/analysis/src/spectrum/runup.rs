@@ -619,57 +619,53 @@ fn read_shaft(
     use mountsim_bag::msg::schema::JOINT_STATE;
     use mountsim_bag::msg::JointState;
     let mut messages = Vec::new();
-    let mut failure: Option<RunupReadError> = None;
-    let result = bag.for_each_message_in(mode, |m| {
+    super::from_bag::visit_messages(bag, mode, |m| -> Result<(), RunupReadError> {
         if m.topic() != topic.topic {
             return Ok(());
         }
-        let mut visit = || -> Result<(), RunupReadError> {
-            let bad = |reason: String| RunupReadError::ShaftMessage {
-                topic: topic.topic.clone(),
-                index: messages.len(),
-                reason,
-            };
-            if m.type_name() != JOINT_STATE || m.channel.message_encoding != "cdr" {
-                return Err(bad(format!(
-                    "type {} ({}), expected {JOINT_STATE} (cdr)",
-                    m.type_name(),
-                    m.channel.message_encoding
-                )));
-            }
-            let msg = JointState::decode_cdr(m.data).map_err(|e| bad(e.to_string()))?;
-            let i =
-                match &topic.joint {
-                    None => 0,
-                    Some(name) => msg.name.iter().position(|n| n == name).ok_or_else(|| {
-                        bad(format!("no joint `{name}` (it names {:?})", msg.name))
-                    })?,
-                };
-            let (position, velocity) = (msg.position.get(i).copied(), msg.velocity.get(i).copied());
-            if position.is_none() && velocity.is_none() {
-                return Err(bad(format!(
-                    "joint {i} has neither a position nor a velocity"
-                )));
-            }
-            let t = (msg.stamp.to_ns() as f64 - t0_ns as f64) * 1e-9;
-            messages.push((t, position, velocity));
-            Ok(())
+        let bad = |reason: String| RunupReadError::ShaftMessage {
+            topic: topic.topic.clone(),
+            index: messages.len(),
+            reason,
         };
-        visit().map_err(|e| {
-            failure = Some(e);
-            mountsim_bag::bag::BagError::Stopped
-        })
-    });
-    if let Some(failure) = failure {
-        return Err(failure);
-    }
-    result.map_err(super::from_bag::FftError::from)?;
+        if m.type_name() != JOINT_STATE || m.channel.message_encoding != "cdr" {
+            return Err(bad(format!(
+                "type {} ({}), expected {JOINT_STATE} (cdr)",
+                m.type_name(),
+                m.channel.message_encoding
+            )));
+        }
+        let msg = JointState::decode_cdr(m.data).map_err(|e| bad(e.to_string()))?;
+        let i = match &topic.joint {
+            None => 0,
+            Some(name) => msg
+                .name
+                .iter()
+                .position(|n| n == name)
+                .ok_or_else(|| bad(format!("no joint `{name}` (it names {:?})", msg.name)))?,
+        };
+        let (position, velocity) = (msg.position.get(i).copied(), msg.velocity.get(i).copied());
+        if position.is_none() && velocity.is_none() {
+            return Err(bad(format!(
+                "joint {i} has neither a position nor a velocity"
+            )));
+        }
+        let t = (msg.stamp.to_ns() as f64 - t0_ns as f64) * 1e-9;
+        messages.push((t, position, velocity));
+        Ok(())
+    })?;
     if messages.is_empty() {
         return Err(OrderError::NoSpeed(format!("no messages on {}", topic.topic)).into());
     }
     // Messages in stamp order, whatever order they were logged in.
     messages.sort_by(|a, b| a.0.total_cmp(&b.0));
     Ok(MeasuredShaft::new(&messages)?)
+}
+
+impl From<mountsim_bag::bag::BagError> for RunupReadError {
+    fn from(e: mountsim_bag::bag::BagError) -> Self {
+        RunupReadError::Bag(e.into())
+    }
 }
 
 /// Why a bag's run-up cannot be read.
