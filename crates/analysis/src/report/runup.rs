@@ -106,7 +106,7 @@ impl RunupReport {
                 });
             let worst = (0..exact.len())
                 .filter(|&k| !near_a_mode(cut.frequency_hz[k]) && exact[k] > 0.0)
-                .map(|k| 20.0 * (cut.amplitude[k] / exact[k]).log10())
+                .map(|k| crate::spectrum::to_db(cut.amplitude[k] / exact[k]))
                 .max_by(|a, b| a.abs().total_cmp(&b.abs()));
             reports.push(OrderReport {
                 input_amplitude,

@@ -350,9 +350,7 @@ pub fn order_cut(
     if !(rate_hz.is_finite() && rate_hz > 0.0) {
         return Err(OrderError::BadRate { rate_hz });
     }
-    if let Some((index, &value)) = samples.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-        return Err(OrderError::NotFinite { index, value });
-    }
+    all_finite(samples)?;
     let nyquist_hz = 0.5 * rate_hz;
     let [lowest_rpm, _] = shaft.speed_range_rpm();
     if order * lowest_rpm / 60.0 >= nyquist_hz {
@@ -427,6 +425,14 @@ pub fn order_cut(
     Ok(cut)
 }
 
+/// Refuses the first sample that is not a number: a NaN in is an error, never a NaN out.
+fn all_finite(samples: &[f64]) -> Result<(), OrderError> {
+    match samples.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        Some((index, &value)) => Err(OrderError::NotFinite { index, value }),
+        None => Ok(()),
+    }
+}
+
 /// The samples `[first, end)` of a record of `len` at `rate_hz` that lie where `shaft` is known.
 fn sample_span(len: usize, rate_hz: f64, shaft: &Shaft) -> (usize, usize) {
     let [from, to] = shaft.span_s();
@@ -485,7 +491,9 @@ pub fn waterfall(
     let (first, end) = sample_span(samples.len(), rate_hz, shaft);
     let samples = &samples[..end];
     let available = end - first;
-    if !(resolution_hz.is_finite() && resolution_hz > 0.0 && nperseg >= 16.0) {
+    // From 16 samples per segment to one segment over the whole run-up (a resolution that is
+    // not a positive number gives no segment length in that range).
+    if !(16.0..=available as f64).contains(&nperseg) {
         return Err(OrderError::BadResolution {
             resolution_hz,
             finest_hz: rate_hz / available.max(1) as f64,
@@ -493,19 +501,8 @@ pub fn waterfall(
         });
     }
     let nperseg = nperseg as usize;
-    if nperseg > available {
-        return Err(OrderError::BadResolution {
-            resolution_hz,
-            finest_hz: rate_hz / available.max(1) as f64,
-            coarsest_hz: rate_hz / 16.0,
-        });
-    }
-    if let Some((index, &value)) = samples.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-        return Err(OrderError::NotFinite { index, value });
-    }
-    let window: Vec<f64> = (0..nperseg)
-        .map(|n| 0.5 * (1.0 - (2.0 * PI * n as f64 / nperseg as f64).cos()))
-        .collect();
+    all_finite(samples)?;
+    let window = super::welch::hann(nperseg);
     let gain = 2.0 / window.iter().sum::<f64>();
     let fft = FftPlanner::new().plan_fft_forward(nperseg);
     let lines = nperseg / 2 + 1;
@@ -758,9 +755,7 @@ mod tests {
     use mountsim_model::config::builtin;
     use mountsim_model::linear::LinearModel;
 
-    fn db(x: f64) -> f64 {
-        20.0 * x.log10()
-    }
+    use crate::spectrum::to_db as db;
 
     /// b0 run up from 1500 to 6000 rpm in 8 s on orders 6 and 12: each cut agrees with the exact
     /// model's order response within 1 dB away from ±2 % of each resonance, and order 12's peak
@@ -960,7 +955,7 @@ mod tests {
             let cut = order_cut(&y, rate, &shaft, 6.0, 4.0).unwrap();
             assert_eq!(cut.amplitude.len(), ramp.amplitude.len());
             for k in 0..cut.amplitude.len() {
-                let db = 20.0 * (cut.amplitude[k] / ramp.amplitude[k]).log10();
+                let db = crate::spectrum::to_db(cut.amplitude[k] / ramp.amplitude[k]);
                 assert!(db.abs() < 0.01, "{db} dB at {} rpm", ramp.speed_rpm[k]);
                 assert!((cut.speed_rpm[k] - ramp.speed_rpm[k]).abs() < 0.5);
             }

@@ -10,6 +10,13 @@ use rustfft::{Fft, FftPlanner};
 /// The longest segment accepted, samples (2^20: 16 MiB per buffer; 262 s at 4 kHz).
 pub const MAX_NPERSEG: usize = 1 << 20;
 
+/// The periodic Hann window of `n` samples, the one every segment of ours is weighted by.
+pub fn hann(n: usize) -> Vec<f64> {
+    (0..n)
+        .map(|i| 0.5 - 0.5 * (2.0 * std::f64::consts::PI * i as f64 / n as f64).cos())
+        .collect()
+}
+
 /// Accumulates segments as samples arrive.
 pub struct Welch {
     n: usize,
@@ -47,9 +54,7 @@ impl Welch {
     /// `nperseg` samples per segment (16 to [`MAX_NPERSEG`]).
     pub fn new(nperseg: usize) -> Welch {
         let n = nperseg.clamp(16, MAX_NPERSEG);
-        let window: Vec<f64> = (0..n)
-            .map(|i| 0.5 - 0.5 * (2.0 * std::f64::consts::PI * i as f64 / n as f64).cos())
-            .collect();
+        let window = hann(n);
         let bins = n / 2 + 1;
         let fft = FftPlanner::new().plan_fft_forward(n);
         let scratch = vec![Complex::new(0.0, 0.0); fft.get_inplace_scratch_len()];
