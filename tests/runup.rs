@@ -11,22 +11,26 @@ fn mountsim(args: &[&str]) -> Output {
         .expect("the binary runs")
 }
 
-/// Records `seconds` of b0 on the linear engine driven by `signal` on torque.x into `dir`.
-fn record(dir: &Path, signal: &str, seconds: &str) {
-    let excitation = format!("[{{component: torque.x, signal: {signal}}}]");
-    let out = mountsim(&[
-        "run",
-        "b0",
-        "--offline",
-        "--engine",
-        "linear",
-        "--duration",
-        seconds,
-        "--excitation",
-        &excitation,
-        "--record",
-        dir.to_str().unwrap(),
-    ]);
+/// Records `seconds` of b0 on the linear engine into `dir`, driven by `signal` on torque.x
+/// (`None`: b0's own chirp).
+fn record(dir: &Path, signal: Option<&str>, seconds: &str) {
+    let mut args = vec![
+        "run".to_string(),
+        "b0".into(),
+        "--offline".into(),
+        "--engine".into(),
+        "linear".into(),
+        "--duration".into(),
+        seconds.into(),
+        "--record".into(),
+        dir.to_str().unwrap().into(),
+    ];
+    if let Some(signal) = signal {
+        args.push("--excitation".into());
+        args.push(format!("[{{component: torque.x, signal: {signal}}}]"));
+    }
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let out = mountsim(&args);
     assert!(
         out.status.success(),
         "{}",
@@ -44,7 +48,7 @@ const RUNUP: &str = "{type: motor_runup, speed_rpm: [1500, 6000], duration_s: 8,
 fn a_recorded_runup_agrees_with_the_exact_order_response() {
     let dir = tempfile::tempdir().unwrap();
     let bag = dir.path().join("runup");
-    record(&bag, RUNUP, "8");
+    record(&bag, Some(RUNUP), "8");
     let (plot, cuts, csv) = (
         dir.path().join("campbell.png"),
         dir.path().join("orders.svg"),
@@ -136,25 +140,14 @@ fn what_it_cannot_analyse_is_named() {
     };
     // The default excitation is a chirp: no shaft.
     let chirp = dir.path().join("chirp");
-    let out = mountsim(&[
-        "run",
-        "b0",
-        "--offline",
-        "--engine",
-        "linear",
-        "--duration",
-        "1",
-        "--record",
-        chirp.to_str().unwrap(),
-    ]);
-    assert!(out.status.success());
+    record(&chirp, None, "1");
     refused(&chirp, &[], &["no speed information", "motor_runup"]);
 
     // A constant speed is a stationary tone: no waterfall against speed.
     let steady = dir.path().join("steady");
     record(
         &steady,
-        "{type: motor_runup, speed_rpm: [3000, 3000], duration_s: 2, orders: [{order: 6, amplitude: 10}]}",
+        Some("{type: motor_runup, speed_rpm: [3000, 3000], duration_s: 2, orders: [{order: 6, amplitude: 10}]}"),
         "2",
     );
     refused(
@@ -164,7 +157,7 @@ fn what_it_cannot_analyse_is_named() {
     );
 
     let runup = dir.path().join("runup");
-    record(&runup, RUNUP, "8");
+    record(&runup, Some(RUNUP), "8");
     // 200 × 1500 rpm is 5 kHz, above the 2 kHz Nyquist frequency from the start.
     refused(
         &runup,

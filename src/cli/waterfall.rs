@@ -200,11 +200,7 @@ fn campbell(report: &RunupReport, model: &str) -> HeatMap {
         title: format!(
             "{model}: {} in a run-up{}, {:.0}–{:.0} rpm (Hann, {:.2} Hz lines)",
             report.output,
-            report
-                .input
-                .as_ref()
-                .map(|i| format!(" on {i}"))
-                .unwrap_or_default(),
+            on_input(report),
             lo,
             hi,
             fall.resolution_hz
@@ -257,17 +253,22 @@ fn order_cuts(report: &RunupReport, model: &str) -> Figure {
     }
 }
 
+/// ` on torque.x`: the run-up's input, where the bag names one.
+fn on_input(report: &RunupReport) -> String {
+    report
+        .input
+        .as_ref()
+        .map(|i| format!(" on {i}"))
+        .unwrap_or_default()
+}
+
 fn print_text(report: &RunupReport) {
     let fall = &report.waterfall;
     println!(
         "{}: {} in a run-up{}, {:.0}–{:.0} rpm over {:.3} s",
         report.bag,
         report.output,
-        report
-            .input
-            .as_ref()
-            .map(|i| format!(" on {i}"))
-            .unwrap_or_default(),
+        on_input(report),
         report.speed_rpm[0],
         report.speed_rpm[1],
         report.duration_s
