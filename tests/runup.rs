@@ -178,3 +178,60 @@ fn what_it_cannot_analyse_is_named() {
         &["fewer than one window"],
     );
 }
+
+/// A recording cut off mid-write (a crash, a full disk): read strictly, the error names the file
+/// and the damage; with --skip-damaged the intact first part is analysed, nothing invented.
+#[test]
+fn a_truncated_runup_is_named_or_read_as_far_as_it_is_intact() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("runup");
+    record(&bag, Some(RUNUP), "8");
+    let file = std::fs::read_dir(&bag)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .unwrap();
+    let len = std::fs::metadata(&file).unwrap().len();
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&file)
+        .unwrap()
+        .set_len(len / 2)
+        .unwrap();
+    let strict = mountsim(&["waterfall", bag.to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&strict.stderr);
+    assert!(!strict.status.success());
+    assert!(
+        stderr.contains("runup_0.mcap") && stderr.contains("truncated"),
+        "{stderr}"
+    );
+    let skipping = mountsim(&[
+        "waterfall",
+        bag.to_str().unwrap(),
+        "--revolutions",
+        "4",
+        "--skip-damaged",
+        "--json",
+    ]);
+    assert!(
+        skipping.status.success(),
+        "{}",
+        String::from_utf8_lossy(&skipping.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&skipping.stdout).unwrap();
+    for o in v["orders"].as_array().unwrap() {
+        let last = o["time_s"]
+            .as_array()
+            .unwrap()
+            .last()
+            .unwrap()
+            .as_f64()
+            .unwrap();
+        assert!(
+            last < 6.0,
+            "order {} reaches {last} s of a half-kept 8 s run",
+            o["order"]
+        );
+        assert!(o["worst_db_off_resonance"].as_f64().unwrap().abs() < 1.0);
+    }
+}
