@@ -7,10 +7,10 @@ use anyhow::Context;
 
 use mountsim::bag::Bag;
 use mountsim::config::Component;
-use mountsim::msg::topic::{EXCITATION_APPLIED, MOUNT_FORCE, TOTAL_FORCE};
+use mountsim::msg::topic::EXCITATION_APPLIED;
 use mountsim::report::plot::{Curve, Figure};
 use mountsim::report::response::FftReport;
-use mountsim::sensor::{Location, Sensor};
+use mountsim::sensor::Sensor;
 use mountsim::spectrum::from_bag::{
     exact_response, welch_from_bag, BagSpectra, BandError, InBand, Signal,
 };
@@ -65,7 +65,8 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
     let mut inputs = bag.files.clone();
     inputs.push(args.bag.join("metadata.yaml"));
     super::check_outputs(&[&args.csv, &args.plot], &inputs)?;
-    let (output, sensor) = output_signal(&args.mount, args.output, args.output_topic.as_deref());
+    let (output, sensor) =
+        Signal::transmitted(&args.mount, args.output, args.output_topic.as_deref());
     let input = args.input.map(|component| Signal {
         topic: args.input_topic.clone(),
         frame_id: None,
@@ -119,33 +120,6 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
         print_text(args, &result, &report);
     }
     Ok(())
-}
-
-/// The signal `mount` (`total` or a mount's name) gives on `topic` (by default
-/// /mount/total_force for `total`, else /mount/force with the mount's frame_id), and the sensor
-/// the exact model reads for it.
-pub(super) fn output_signal(
-    mount: &str,
-    component: Component,
-    topic: Option<&str>,
-) -> (Signal, Sensor) {
-    let total = mount == "total";
-    let signal = Signal {
-        topic: topic
-            .map(str::to_string)
-            .unwrap_or_else(|| if total { TOTAL_FORCE } else { MOUNT_FORCE }.to_string()),
-        frame_id: (!total).then(|| mount.to_string()),
-        component,
-    };
-    let sensor = Sensor {
-        location: if total {
-            Location::Total
-        } else {
-            Location::Mount(mount.to_string())
-        },
-        component,
-    };
-    (signal, sensor)
 }
 
 /// The lines in the band: |H1|, phase and coherence with an input, else the output's PSD.

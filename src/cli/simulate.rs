@@ -9,7 +9,7 @@ use anyhow::Context;
 use mountsim::bag::recorder::MOTION_METADATA;
 use mountsim::bag::summary::summarize;
 use mountsim::bag::{recover::recover, Bag, BagError, ReadMode, RUN_METADATA};
-use mountsim::config::{read_text_file, yaml, Config, Excitation};
+use mountsim::config::{read_text_file, yaml, Config};
 use mountsim::engine::BodyMotion;
 use mountsim::linear::LinearModel;
 use mountsim::run::{peak_rss_mib, Ending, OfflineRun};
@@ -128,29 +128,31 @@ pub struct RunArgs {
 
 /// The configuration with the command line's overrides applied and validated again.
 fn effective_config(args: &RunArgs) -> anyhow::Result<Config> {
-    let mut config = super::load(args.config.as_deref())?;
-    if let Some(spec) = &args.excitation {
-        let path = std::path::Path::new(spec);
-        let looks_like_a_path = !spec.contains(['\n', '{', '[', ':'])
-            || spec.ends_with(".yaml")
-            || spec.ends_with(".yml");
-        let text = if path.exists() || looks_like_a_path {
-            read_text_file(path, yaml::MAX_BYTES)
-                .map_err(|e| anyhow::anyhow!("--excitation {spec}: {e}"))?
-        } else {
-            spec.clone()
-        };
-        let excitation: Vec<Excitation> = yaml::from_str(&text)
-            .map_err(|e| anyhow::anyhow!("--excitation: field `{}`: {}", e.path, e.message))?;
-        config.excitation = excitation;
-    }
-    if let Some(rate) = args.rate {
-        config.simulation.rate_hz = rate;
-    }
-    // Validate the edited configuration exactly as a file would be.
-    Ok(LinearModel::config_from_yaml(
-        &config.to_yaml(),
-        "command line",
+    let config = super::load(args.config.as_deref())?;
+    let excitation = match &args.excitation {
+        Some(spec) => {
+            let path = std::path::Path::new(spec);
+            let looks_like_a_path = !spec.contains(['\n', '{', '[', ':'])
+                || spec.ends_with(".yaml")
+                || spec.ends_with(".yml");
+            Some(if path.exists() || looks_like_a_path {
+                read_text_file(path, yaml::MAX_BYTES)
+                    .map_err(|e| anyhow::anyhow!("--excitation {spec}: {e}"))?
+            } else {
+                spec.clone()
+            })
+        }
+        None => None,
+    };
+    let origin = match &args.excitation {
+        Some(_) => "--excitation",
+        None => "command line",
+    };
+    Ok(LinearModel::overridden(
+        &config,
+        excitation.as_deref(),
+        args.rate,
+        origin,
     )?)
 }
 
@@ -515,21 +517,8 @@ pub fn read_mode(skip_damaged: bool) -> ReadMode {
 /// Prints what a lenient pass skipped.
 pub fn report_damage(summaries: &[mountsim::bag::FileSummary], files: &[PathBuf]) {
     for (summary, file) in summaries.iter().zip(files) {
-        for damage in &summary.damage {
-            eprintln!("warning: {}: skipped at {damage}", file.display());
-        }
-        if summary.orphaned_messages > 0 {
-            eprintln!(
-                "warning: {}: skipped {} messages whose channel record is damaged",
-                file.display(),
-                summary.orphaned_messages
-            );
-        }
-        if !summary.complete {
-            eprintln!(
-                "warning: {}: the file ends without a footer (an unfinished recording)",
-                file.display()
-            );
+        for problem in summary.problems(file) {
+            eprintln!("warning: {problem}");
         }
     }
 }

@@ -67,8 +67,11 @@ pub fn waterfall(args: &WaterfallArgs) -> anyhow::Result<()> {
     let mut inputs = bag.files.clone();
     inputs.push(args.bag.join("metadata.yaml"));
     super::check_outputs(&[&args.csv, &args.plot, &args.orders_plot], &inputs)?;
-    let (signal, sensor) =
-        super::fft::output_signal(&args.mount, args.output, args.output_topic.as_deref());
+    let (signal, sensor) = mountsim::spectrum::from_bag::Signal::transmitted(
+        &args.mount,
+        args.output,
+        args.output_topic.as_deref(),
+    );
     let shaft_topic = args.shaft_topic.as_ref().map(|topic| ShaftTopic {
         topic: topic.clone(),
         joint: args.joint.clone(),

@@ -179,7 +179,7 @@ impl OfflineRun<'_> {
         stop: &AtomicBool,
         progress: impl FnMut(u64, u64),
     ) -> Result<RunReport, RunError> {
-        self.run_looped(stop, progress, None)
+        self.run_with(stop, progress, None, None)
     }
 
     /// [`OfflineRun::run`] with `controller` in the loop, `delay` ticks of transport away: it
@@ -192,16 +192,23 @@ impl OfflineRun<'_> {
         controller: &mut dyn Controller,
         delay: u32,
     ) -> Result<RunReport, RunError> {
-        let closed = ClosedLoop::new(controller, delay)?;
-        self.run_looped(stop, progress, Some(closed))
+        self.run_with(stop, progress, Some((controller, delay)), None)
     }
 
-    fn run_looped(
+    /// [`OfflineRun::run`] with, when given, a controller in the loop `delay` ticks away (as
+    /// [`OfflineRun::run_controlled`]) and `sink` shown each tick after the recorder (what keeps
+    /// a run's samples in memory, for one).
+    pub fn run_with(
         &self,
         stop: &AtomicBool,
         mut progress: impl FnMut(u64, u64),
-        mut closed: Option<ClosedLoop<'_>>,
+        controller: Option<(&mut dyn Controller, u32)>,
+        sink: Option<&mut dyn Stage<RunError>>,
     ) -> Result<RunReport, RunError> {
+        let mut closed = match controller {
+            Some((controller, delay)) => Some(ClosedLoop::new(controller, delay)?),
+            None => None,
+        };
         let total = self.ticks()?;
         if let Some(dir) = self.record {
             check_free_space(dir, estimated_bag_bytes(self.config, total))?;
@@ -235,12 +242,15 @@ impl OfflineRun<'_> {
                 report: &mut progress,
                 total,
             };
-            let mut stages: Vec<&mut dyn Stage<RunError>> = Vec::with_capacity(3);
+            let mut stages: Vec<&mut dyn Stage<RunError>> = Vec::with_capacity(4);
             if let Some(c) = closed.as_mut() {
                 stages.push(c);
             }
             if let Some(r) = recording.as_mut() {
                 stages.push(r);
+            }
+            if let Some(s) = sink {
+                stages.push(s);
             }
             stages.push(&mut reporting);
             Runtime::new(&mut UntimedClock::new(), stop)

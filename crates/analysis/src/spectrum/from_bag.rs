@@ -7,9 +7,11 @@ use std::collections::BTreeMap;
 use super::welch::{Spectra, Welch, MAX_NPERSEG};
 use mountsim_bag::bag::{Bag, BagError, FileSummary, ReadMode, RUN_METADATA};
 use mountsim_bag::msg::schema::WRENCH_STAMPED;
+use mountsim_bag::msg::topic::{MOUNT_FORCE, TOTAL_FORCE};
 use mountsim_bag::msg::WrenchStamped;
 use mountsim_model::config::{Component, Config, Signal as ExcitationSignal};
 use mountsim_model::linear::LinearModel;
+use mountsim_model::sensor::{Location, Sensor};
 
 /// One scalar signal in a bag: a component of the WrenchStamped messages on a topic, optionally only
 /// those with a given frame_id (the per-mount messages share `/mount/force`).
@@ -21,6 +23,31 @@ pub struct Signal {
 }
 
 impl Signal {
+    /// What `mount` (`total` or a mount's name) transmits as `component` on `topic` (by default
+    /// /mount/total_force for `total`, else /mount/force with the mount's frame_id), and the sensor
+    /// the exact model reads for it.
+    pub fn transmitted(mount: &str, component: Component, topic: Option<&str>) -> (Signal, Sensor) {
+        let total = mount == "total";
+        let signal = Signal {
+            topic: topic
+                .map(str::to_string)
+                .unwrap_or_else(|| if total { TOTAL_FORCE } else { MOUNT_FORCE }.to_string()),
+            frame_id: (!total).then(|| mount.to_string()),
+            component,
+        };
+        let location = match total {
+            true => Location::Total,
+            false => Location::Mount(mount.to_string()),
+        };
+        (
+            signal,
+            Sensor {
+                location,
+                component,
+            },
+        )
+    }
+
     fn matches(&self, topic: &str, frame_id: &str) -> bool {
         topic == self.topic && self.frame_id.as_deref().is_none_or(|f| f == frame_id)
     }
@@ -283,19 +310,14 @@ pub fn read_paired(
         let stamp = msg.stamp_ns();
         let value = |signal: &Signal, index: u64| {
             let v = msg.wrench[signal.component.index()];
-            let why = if !v.is_finite() {
-                "a spectrum of it would be meaningless".to_string()
-            } else if v.abs() > MAX_ANALYSABLE {
-                format!("beyond ±{MAX_ANALYSABLE:e}, where its spectrum overflows")
-            } else {
-                return Ok(v);
-            };
-            Err(FftError::Signals(format!(
-                "{} message {index} (stamp {stamp} ns, log time {} ns): {} is {v}: {why}",
-                m.topic(),
-                m.log_time,
-                signal.component
-            )))
+            analysable(v).map_err(|why| {
+                FftError::Signals(format!(
+                    "{} message {index} (stamp {stamp} ns, log time {} ns): {} is {v}: {why}",
+                    m.topic(),
+                    m.log_time,
+                    signal.component
+                ))
+            })
         };
         if let Some(s) = input.filter(|s| s.matches(m.topic(), &msg.frame_id)) {
             let u = value(s, input_messages)?;
@@ -353,6 +375,112 @@ pub fn read_paired(
         irregular_steps: irregular,
         config,
         files: summaries,
+        warnings,
+    })
+}
+
+/// `v`, or why no analysis may take it: not finite, or beyond [`MAX_ANALYSABLE`].
+fn analysable(v: f64) -> Result<f64, String> {
+    if !v.is_finite() {
+        Err("a spectrum of it would be meaningless".to_string())
+    } else if v.abs() > MAX_ANALYSABLE {
+        Err(format!(
+            "beyond ±{MAX_ANALYSABLE:e}, where its spectrum overflows"
+        ))
+    } else {
+        Ok(v)
+    }
+}
+
+/// One topic's messages of one frame_id, in the order recorded.
+#[derive(Debug, Clone, Default)]
+pub struct FrameSeries {
+    pub topic: String,
+    pub frame_id: String,
+    /// Header stamps, ns.
+    pub stamps_ns: Vec<u64>,
+    /// Force (N) then torque (N·m), as the messages carry them.
+    pub wrenches: Vec<[f64; 6]>,
+}
+
+/// Every `geometry_msgs/msg/WrenchStamped` message of a bag ([`read_wrenches`]).
+#[derive(Debug, Clone)]
+pub struct WrenchSeries {
+    /// By topic, then frame_id, in the order each first appears.
+    pub series: Vec<FrameSeries>,
+    /// Topics of other types, which were left out: (topic, type).
+    pub other_topics: Vec<(String, String)>,
+    /// The configuration embedded by mountsim, if the bag has one that parses.
+    pub config: Option<Config>,
+    pub files: Vec<FileSummary>,
+    /// An embedded configuration that does not parse, for one.
+    pub warnings: Vec<String>,
+}
+
+/// The most messages [`read_wrenches`] holds in memory (56 bytes each: 5.6 GB): a larger bag
+/// is read by topic with [`read_paired`], streaming.
+pub const MAX_SERIES_MESSAGES: u64 = 100_000_000;
+
+/// Reads every WrenchStamped message of `bag` into memory, by topic and frame_id. A value that is
+/// not finite or beyond [`MAX_ANALYSABLE`] is refused by its message, as the spectra refuse it.
+pub fn read_wrenches(bag: &Bag, mode: ReadMode) -> Result<WrenchSeries, FftError> {
+    let mut series: Vec<FrameSeries> = Vec::new();
+    let mut other_topics: Vec<(String, String)> = Vec::new();
+    let mut messages = 0u64;
+    let files = visit_messages(bag, mode, |m| -> Result<(), FftError> {
+        if m.type_name() != WRENCH_STAMPED || m.channel.message_encoding != "cdr" {
+            if !other_topics.iter().any(|(t, _)| t == m.topic()) {
+                other_topics.push((m.topic().to_string(), m.type_name().to_string()));
+            }
+            return Ok(());
+        }
+        messages += 1;
+        if messages > MAX_SERIES_MESSAGES {
+            return Err(FftError::Signals(format!(
+                "more than {MAX_SERIES_MESSAGES} WrenchStamped messages: too many to hold in \
+                 memory; analyse the bag by topic (fft) instead"
+            )));
+        }
+        let msg = WrenchStamped::decode_cdr(m.data).map_err(|e| {
+            FftError::Signals(format!("{} at log time {} ns: {e}", m.topic(), m.log_time))
+        })?;
+        let at = match series
+            .iter()
+            .position(|s| s.topic == m.topic() && s.frame_id == msg.frame_id)
+        {
+            Some(at) => at,
+            None => {
+                series.push(FrameSeries {
+                    topic: m.topic().to_string(),
+                    frame_id: msg.frame_id.to_string(),
+                    ..FrameSeries::default()
+                });
+                series.len() - 1
+            }
+        };
+        let s = &mut series[at];
+        for (c, v) in msg.wrench.iter().enumerate() {
+            analysable(*v).map_err(|why| {
+                FftError::Signals(format!(
+                    "{} message {} (frame_id `{}`, stamp {} ns): {} is {v}: {why}",
+                    m.topic(),
+                    s.stamps_ns.len(),
+                    msg.frame_id,
+                    msg.stamp_ns(),
+                    Component::ALL[c]
+                ))
+            })?;
+        }
+        s.stamps_ns.push(msg.stamp_ns());
+        s.wrenches.push(msg.wrench);
+        Ok(())
+    })?;
+    let (config, warnings) = embedded_config(&files);
+    Ok(WrenchSeries {
+        series,
+        other_topics,
+        config,
+        files,
         warnings,
     })
 }

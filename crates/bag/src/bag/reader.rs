@@ -132,6 +132,29 @@ pub struct FileSummary {
 }
 
 impl FileSummary {
+    /// What a reader of `file` should be told of this pass: each part skipped, messages without
+    /// a channel, a missing footer.
+    pub fn problems(&self, file: &Path) -> Vec<String> {
+        let file = file.display();
+        let mut problems: Vec<String> = self
+            .damage
+            .iter()
+            .map(|damage| format!("{file}: skipped at {damage}"))
+            .collect();
+        if self.orphaned_messages > 0 {
+            problems.push(format!(
+                "{file}: skipped {} messages whose channel record is damaged",
+                self.orphaned_messages
+            ));
+        }
+        if !self.complete {
+            problems.push(format!(
+                "{file}: the file ends without a footer (an unfinished recording)"
+            ));
+        }
+        problems
+    }
+
     /// Whether the pass read everything: no damage, a complete file.
     pub fn is_intact(&self) -> bool {
         self.damage.is_empty() && self.orphaned_messages == 0 && self.complete

@@ -507,6 +507,16 @@ impl Component {
         Component { kind, axis }
     }
 
+    /// Every component, in a (force, torque) 6-vector's order.
+    pub const ALL: [Component; 6] = [
+        Component::new(WrenchKind::Force, Axis::X),
+        Component::new(WrenchKind::Force, Axis::Y),
+        Component::new(WrenchKind::Force, Axis::Z),
+        Component::new(WrenchKind::Torque, Axis::X),
+        Component::new(WrenchKind::Torque, Axis::Y),
+        Component::new(WrenchKind::Torque, Axis::Z),
+    ];
+
     /// Position in a (force, torque) 6-vector.
     pub fn index(self) -> usize {
         match self.kind {

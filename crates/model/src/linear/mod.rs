@@ -453,6 +453,30 @@ impl LinearModel {
         LinearModel::solvable(Config::resolve(spec)?, spec)
     }
 
+    /// `config` as a run overrides it: its excitation replaced by `excitation` (YAML, a list of
+    /// `{component, signal}` as under `excitation:`) and its output rate by `rate_hz`, then
+    /// validated again exactly as a file would be. `origin` names the override in errors.
+    pub fn overridden(
+        config: &Config,
+        excitation: Option<&str>,
+        rate_hz: Option<f64>,
+        origin: &str,
+    ) -> Result<Config, ConfigError> {
+        let mut config = config.clone();
+        if let Some(text) = excitation {
+            config.excitation =
+                crate::config::yaml::from_str(text).map_err(|e| ConfigError::Parse {
+                    origin: origin.to_string(),
+                    field: e.path,
+                    message: e.message,
+                })?;
+        }
+        if let Some(rate) = rate_hz {
+            config.simulation.rate_hz = rate;
+        }
+        LinearModel::config_from_yaml(&config.to_yaml(), origin)
+    }
+
     /// When the configuration leaves a rigid-body motion unresisted, the field to fix and why.
     pub fn unconstrained(config: &Config) -> Option<FieldError> {
         let linear = LinearModel::new(config);

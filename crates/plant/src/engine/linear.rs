@@ -6,7 +6,7 @@
 //! [[A, B], [0, 0]]·h gives A_d and B_d; each tick is then x ← A_d x + B_d u, and the mounts'
 //! wrenches are W_static + C x.
 
-use nalgebra::{Complex, DMatrix, DVector, Vector3};
+use nalgebra::{Complex, DMatrix, DVector, Vector3, Vector6};
 
 use super::modal::{AmplitudeBound, ModalForm, ModalRefusal, OutputMap};
 use super::{Engine, EngineError, EngineKind, Sample};
@@ -16,6 +16,27 @@ use mountsim_model::linear::{feedthrough, unit_wrench, LinearError, LinearModel}
 use mountsim_model::model::wrench_shift;
 use mountsim_model::model::Model;
 use mountsim_model::sensor::{Location, Sensor};
+
+/// The zero-order-hold model from a set of inputs to a set of sensors, as the linear engine steps
+/// it: x[k+1] = A x[k] + B u[k] and y[k] = C x[k] + D u[k] + offset, with x the deviation from
+/// static equilibrium (zero at rest), u the inputs held through tick k (force N, torque N·m, base
+/// axes, as in `/excitation/applied`) and y what tick k's sample reads (ideal wrenches: a load
+/// cell's filter is not in it).
+#[derive(Debug, Clone)]
+pub struct Realization {
+    /// N × N.
+    pub a: DMatrix<f64>,
+    /// N × inputs.
+    pub b: DMatrix<f64>,
+    /// Sensors × N.
+    pub c: DMatrix<f64>,
+    /// Sensors × inputs: an actuator's reaction on the base, read in the tick it acts.
+    pub d: DMatrix<f64>,
+    /// What each sensor reads at rest (the static preloads), N or N·m.
+    pub offset: DVector<f64>,
+    /// The tick, s.
+    pub period_s: f64,
+}
 
 /// The discrete-time model: matrices only, no run state.
 #[derive(Debug, Clone)]
@@ -101,6 +122,59 @@ impl DiscreteModel {
         Ok(row)
     }
 
+    /// An input's column of B: the state's response over one tick to a unit input held through it.
+    fn input_column(&self, input: &Input) -> Result<DVector<f64>, LinearError> {
+        Ok(&self.bd * unit_wrench(&self.model, input)?)
+    }
+
+    /// What a sensor reads at static equilibrium (the state at zero): its share of the preloads.
+    fn sensor_offset(&self, sensor: &Sensor) -> f64 {
+        let c = sensor.component.index();
+        self.mount_names
+            .iter()
+            .zip(&self.preload)
+            .zip(&self.positions)
+            .map(|((name, load), p)| match &sensor.location {
+                Location::Total => (wrench_shift(p) * Vector6::from(*load))[c],
+                Location::Mount(m) if m == name => load[c],
+                Location::Mount(_) => 0.0,
+            })
+            .sum()
+    }
+
+    /// The state-space realization from `inputs` to `sensors` that the engine steps (see
+    /// [`Realization`]): the same matrices [`DiscreteModel::frf`] evaluates.
+    pub fn realization(
+        &self,
+        inputs: &[Input],
+        sensors: &[Sensor],
+    ) -> Result<Realization, LinearError> {
+        let states = self.ad.nrows();
+        let mut b = DMatrix::zeros(states, inputs.len());
+        let mut c = DMatrix::zeros(sensors.len(), states);
+        let mut d = DMatrix::zeros(sensors.len(), inputs.len());
+        for (j, input) in inputs.iter().enumerate() {
+            b.set_column(j, &self.input_column(input)?);
+        }
+        for (i, sensor) in sensors.iter().enumerate() {
+            c.set_row(i, &self.sensor_row(sensor)?.row(0));
+            for (j, input) in inputs.iter().enumerate() {
+                d[(i, j)] = feedthrough(&self.model, input, sensor)?;
+            }
+        }
+        Ok(Realization {
+            a: self.ad.clone(),
+            b,
+            c,
+            d,
+            offset: DVector::from_iterator(
+                sensors.len(),
+                sensors.iter().map(|s| self.sensor_offset(s)),
+            ),
+            period_s: self.period,
+        })
+    }
+
     /// The discrete response C (zI − A_d)⁻¹ B_d + D at z = e^{iωh}: what a ZOH-sampled run measures
     /// from `input` to `sensor` (output read at the tick start; D is an actuator's reaction on the
     /// base, read in the tick it acts).
@@ -111,7 +185,7 @@ impl DiscreteModel {
         frequencies_hz: &[f64],
     ) -> Result<Vec<Complex<f64>>, LinearError> {
         let row = self.sensor_row(sensor)?;
-        let b = &self.bd * unit_wrench(&self.model, input)?;
+        let b = self.input_column(input)?;
         let direct = Complex::new(feedthrough(&self.model, input, sensor)?, 0.0);
         // A_d = Q H Qᵀ with H upper Hessenberg, once: each frequency is then an O(N²) solve
         // instead of an O(N³) LU (N = 264 with b0h's rubber: 50 s for 2 049 bins became < 1 s).
