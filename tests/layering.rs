@@ -26,6 +26,8 @@ const CRATES: &[&str] = &[
     "mountsim-plant",
     "mountsim-bag",
     "mountsim-analysis",
+    // The Python package: over the layers below the node, never over the node itself.
+    "mountsim-python",
     "mountsim",
     "mountsim-cli",
 ];
@@ -42,7 +44,9 @@ const RECORDING: &[&str] = &["mcap", "rusqlite"];
 fn forbidden(krate: &str) -> (Vec<&'static str>, Vec<&'static str>) {
     match krate {
         "mountsim-model" | "mountsim-plant" => ([DDS, COMMAND_LINE, RECORDING].concat(), vec![]),
-        "mountsim-bag" | "mountsim-analysis" => ([DDS, COMMAND_LINE].concat(), vec![]),
+        "mountsim-bag" | "mountsim-analysis" | "mountsim-python" => {
+            ([DDS, COMMAND_LINE].concat(), vec![])
+        }
         // ros2-client itself depends on clap (for its examples): the node's crate only
         // promises not to use the command line's crates itself.
         "mountsim" => (vec![], COMMAND_LINE.to_vec()),
@@ -280,11 +284,12 @@ fn every_crate_depends_only_on_those_below_it_and_builds_without_what_is_above_i
             .collect();
         assert!(named.is_empty(), "{krate} depends on {named:?}");
     }
-    // The scan above looked at the real graph: the library stands on every layer, the binary
-    // on the library alone.
-    let mut layers = CRATES[..CRATES.len() - 2].to_vec();
+    // The scan above looked at the real graph: the library and the Python package stand on
+    // every layer below the node, the binary on the library alone.
+    let mut layers = CRATES[..CRATES.len() - 3].to_vec();
     layers.sort();
     assert_eq!(members("mountsim"), layers);
+    assert_eq!(members("mountsim-python"), layers);
     assert_eq!(members("mountsim-cli"), ["mountsim"]);
     assert!(graph["mountsim"].iter().any(|d| d == "ros2-client"));
     assert!(graph["mountsim-cli"].iter().any(|d| d == "clap"));
