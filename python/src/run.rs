@@ -6,11 +6,11 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use numpy::{PyArray1, PyArray2};
-use pyo3::exceptions::PyTypeError;
+use pyo3::exceptions::{PyKeyboardInterrupt, PyTypeError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyTuple};
 
-use mountsim_bag::run::{ticks_for, OfflineRun, RunError, RunReport};
+use mountsim_bag::run::{ticks_for, OfflineRun, RunError, RunReport, OFFLINE_EPOCH_NS};
 use mountsim_plant::engine::{EngineKind, Sample as RigSample};
 use mountsim_plant::excitation::Wrench;
 use mountsim_plant::rig::control::{Commands, Controller};
@@ -39,11 +39,11 @@ impl Capture {
     fn new(ticks: usize, mounts: usize, load_cells: bool) -> Capture {
         Capture {
             load_cells,
-            stamps: Vec::with_capacity(ticks),
-            force: Vec::with_capacity(ticks * mounts * 6),
-            ideal: Vec::with_capacity(if load_cells { ticks * mounts * 6 } else { 0 }),
-            total: Vec::with_capacity(ticks * 6),
-            applied: Vec::with_capacity(ticks * 6),
+            stamps: buffer(ticks),
+            force: buffer(ticks * mounts * 6),
+            ideal: buffer(if load_cells { ticks * mounts * 6 } else { 0 }),
+            total: buffer(ticks * 6),
+            applied: buffer(ticks * 6),
         }
     }
 
@@ -54,13 +54,33 @@ impl Capture {
     }
 }
 
+/// Room for `len` values, backed by transparent huge pages where the kernel gives them: filling
+/// tens of MB tick by tick otherwise costs a page fault per 4 KiB, which on the cheapest engines
+/// was a third of the run (python/benches).
+fn buffer<T>(len: usize) -> Vec<T> {
+    const HUGE: usize = 2 << 20;
+    let v = Vec::with_capacity(len);
+    let bytes = len * std::mem::size_of::<T>();
+    if bytes >= 2 * HUGE {
+        let start = (v.as_ptr() as usize).next_multiple_of(HUGE);
+        let end = (v.as_ptr() as usize + bytes) / HUGE * HUGE;
+        if end > start {
+            // SAFETY: advice on pages inside the allocation `v` owns; it changes no contents.
+            unsafe {
+                libc::madvise(start as *mut libc::c_void, end - start, libc::MADV_HUGEPAGE);
+            }
+        }
+    }
+    v
+}
+
 impl Stage<RunError> for Capture {
     fn after_tick(&mut self, tick: u64, rig: &Rig, _: &Timing) -> Result<(), RunError> {
         let s = rig.sample();
         self.stamps.push(rig.stamp_ns(tick));
-        self.force.extend(s.mounts.iter().flatten());
+        self.force.extend_from_slice(s.mounts.as_flattened());
         if self.load_cells {
-            self.ideal.extend(s.ideal.iter().flatten());
+            self.ideal.extend_from_slice(s.ideal.as_flattened());
         }
         self.total.extend_from_slice(&s.total);
         self.applied.extend_from_slice(&s.applied);
@@ -77,7 +97,7 @@ pub struct Sample {
     /// Its stamp, ns.
     #[pyo3(get)]
     stamp_ns: u64,
-    /// Its time from the run's start, s.
+    /// Its time from the run's start, s (as the run's `t`).
     #[pyo3(get)]
     t: f64,
     mounts: Vec<Wrench>,
@@ -126,7 +146,6 @@ struct PyController<'py, 'a> {
     step: Bound<'py, PyAny>,
     mounts: Vec<String>,
     load_cells: bool,
-    rate_hz: f64,
     stop: &'a AtomicBool,
     failure: Option<(u64, PyErr)>,
 }
@@ -218,7 +237,7 @@ impl Controller for PyController<'_, '_> {
         let seen = Sample {
             tick,
             stamp_ns,
-            t: tick as f64 / self.rate_hz,
+            t: (stamp_ns - OFFLINE_EPOCH_NS) as f64 * 1e-9,
             mounts: sample.mounts.clone(),
             ideal: self.load_cells.then(|| sample.ideal.clone()),
             total: sample.total,
@@ -332,7 +351,6 @@ pub fn run<'py>(
                 step,
                 mounts: config.mounts.iter().map(|m| m.name.clone()).collect(),
                 load_cells,
-                rate_hz,
                 stop: &stop,
                 failure: None,
             };
@@ -343,6 +361,10 @@ pub fn run<'py>(
         }
     };
     if let Some((tick, cause)) = failure {
+        // Ctrl-C while the controller's Python ran is the user's stop, not the controller's fault.
+        if cause.is_instance_of::<PyKeyboardInterrupt>(py) {
+            return Err(cause);
+        }
         let e =
             errors::ControllerError::new_err(format!(
             "the controller failed at tick {tick} (t = {} s): {cause}; the run stopped after that \

@@ -102,7 +102,7 @@ def impulse_at(tick, mount="mount_2", stamped_for=None):
     seen = []
 
     def step(k, sample):
-        seen.append((k, sample.tick, sample.stamp_ns, sample.force.copy()))
+        seen.append((k, sample.tick, sample.stamp_ns, sample.force.copy(), sample.t))
         if k != tick:
             return None
         wrench = [0.0, 0.0, 50.0, 0.0, 0.0, 0.0]
@@ -121,6 +121,7 @@ def test_a_command_reaches_the_plant_delay_ticks_later(delay):
     # The controller saw every tick, in order, exactly what was recorded.
     assert [s[0] for s in seen] == list(range(len(run))) == [s[1] for s in seen]
     assert all(s[2] == run.stamp_ns[k] for k, s in enumerate(seen))
+    assert [s[4] for s in seen] == list(run.t)
     assert all(same_bits(s[3], run.force[k]) for k, s in enumerate(seen))
     differs = np.flatnonzero(np.any(run.force != quiet.force, axis=(1, 2)))
     assert differs[0] == 10 + delay, differs[:3]
@@ -173,6 +174,17 @@ def test_a_wrong_answer_names_what_was_wrong(answer, cause, words):
         mountsim.run("b0", duration=0.01, engine="linear", controller=lambda k, s: answer())
     assert isinstance(caught.value.__cause__, cause)
     assert words in str(caught.value.__cause__)
+
+
+def test_ctrl_c_in_the_controller_is_the_users_stop_not_a_controller_error(tmp_path):
+    def step(tick, sample):
+        if tick == 3:
+            raise KeyboardInterrupt
+
+    bag = tmp_path / "bag"
+    with pytest.raises(KeyboardInterrupt):
+        mountsim.run("b0", duration=1.0, engine="linear", controller=step, record=bag)
+    assert len(mountsim.read_bag(bag)) == 4
 
 
 def test_ctrl_c_stops_a_long_run_cleanly(tmp_path):

@@ -3,7 +3,7 @@ and a Python controller called every tick. Figures and ratios, best of a few rep
 threshold (the machines are shared: see docs/benchmarks.md#python for measured figures).
 
     cargo build --release && pip install ./python
-    python python/bench.py --cli target/release/mountsim [--seconds 20] [--repeats 3] [--json]
+    python python/benches/python_vs_cli.py --cli target/release/mountsim [--seconds 20] [--repeats 3] [--json]
 """
 
 from __future__ import annotations
@@ -30,8 +30,10 @@ def cli_run(cli: Path, config: str, engine: str, seconds: float) -> float:
 
 
 def python_run(config: str, engine: str, seconds: float, **kwargs) -> Dict[str, float]:
+    """The library's own wall time for the run (as the CLI prints it) and the whole call's."""
+    model = mountsim.Model(config)
     started = time.perf_counter()
-    run = mountsim.run(config, duration=seconds, engine=engine, **kwargs)
+    run = mountsim.run(model, duration=seconds, engine=engine, **kwargs)
     return {"run_s": run.wall_s, "call_s": time.perf_counter() - started,
             "real_time_factor": run.real_time_factor}
 
@@ -47,10 +49,11 @@ def main(argv: List[str] = None) -> int:
     results = {"seconds": args.seconds, "repeats": args.repeats, "runs": [], "controllers": []}
     for config, engine in (("b0", "linear"), ("b0", "rapier"), ("a0", "linear")):
         cli = min(cli_run(args.cli, config, engine, args.seconds) for _ in range(args.repeats))
-        mine = min((python_run(config, engine, args.seconds) for _ in range(args.repeats)),
-                   key=lambda r: r["call_s"])
-        results["runs"].append({"config": config, "engine": engine, "cli_s": cli, **mine,
-                                "call_over_cli": mine["call_s"] / cli})
+        for keep in (False, True):
+            mine = min((python_run(config, engine, args.seconds, keep=keep)
+                        for _ in range(args.repeats)), key=lambda r: r["call_s"])
+            results["runs"].append({"config": config, "engine": engine, "keep": keep,
+                                    "cli_s": cli, **mine, "call_over_cli": mine["call_s"] / cli})
 
     def silent(tick, sample):
         return None
@@ -69,11 +72,12 @@ def main(argv: List[str] = None) -> int:
         print(json.dumps(results, indent=2))
         return 0
     print(f"offline runs of {args.seconds:g} s, best of {args.repeats}:")
-    print(f"  {'model':<6} {'engine':<7} {'CLI (s)':>8} {'Python run (s)':>15} "
+    print(f"  {'model':<6} {'engine':<7} {'arrays':<7} {'CLI (s)':>8} {'Python run (s)':>15} "
           f"{'Python call (s)':>16} {'call/CLI':>9}")
     for r in results["runs"]:
-        print(f"  {r['config']:<6} {r['engine']:<7} {r['cli_s']:>8.3f} {r['run_s']:>15.3f} "
-              f"{r['call_s']:>16.3f} {r['call_over_cli']:>9.3f}")
+        print(f"  {r['config']:<6} {r['engine']:<7} {'kept' if r['keep'] else 'none':<7} "
+              f"{r['cli_s']:>8.3f} {r['run_s']:>15.3f} {r['call_s']:>16.3f} "
+              f"{r['call_over_cli']:>9.3f}")
     print(f"a Python controller called every tick, b0 on the linear engine, {args.seconds:g} s:")
     for r in results["controllers"]:
         print(f"  {r['controller']:<32} {r['real_time_factor']:>7.1f}× real time, "
