@@ -412,8 +412,12 @@ def run(
     if excitation is not None or rate_hz is not None:
         m = m.with_overrides(excitation, rate_hz)
     auto = substeps == "auto"
-    if isinstance(substeps, str) and not auto:
+    whole = isinstance(substeps, int) and not isinstance(substeps, bool)
+    if not (substeps is None or auto or (whole and 1 <= substeps <= 1024)):
         raise ValueError(f'substeps {substeps!r}: expected a whole number 1–1024 or "auto"')
+    if isinstance(delay, bool) or not isinstance(delay, int) or delay < 1:
+        raise ValueError(f"delay {delay!r}: the transport delay is a whole number of ticks, at "
+                         "least 1 tick")
     out = _native.run(
         m._native,
         float(duration),
