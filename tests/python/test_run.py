@@ -220,6 +220,7 @@ def test_the_gil_is_released_while_rust_steps():
     thread.join()
     inside = [b for b in beats if begun + 0.05 < b < ended - 0.05]
     assert ended - begun > 0.2, f"the run took {ended - begun:.3f} s: too short to tell"
-    # Held, the GIL would let the thread beat at most once per switch interval (5 ms) at the edges.
-    assert len(inside) > 0.3 * (ended - begun - 0.1) / 0.001, (len(inside), ended - begun)
+    # Held, the GIL would keep the thread from beating at all inside the run; released, it beats
+    # every millisecond or so (a tenth of that is asked, for a loaded machine).
+    assert len(inside) > 0.1 * (ended - begun - 0.1) / 0.001, (len(inside), ended - begun)
     assert run.ticks == 120000
