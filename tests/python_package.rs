@@ -3,7 +3,9 @@
 //! package shares with the workspace must come with the workspace's features, or that build
 //! compiles it, and all above it, again (37 crates and 4 minutes of `.ci/test`, rapier among
 //! them). python/Cargo.toml lists what the rest of the workspace turns on; this says when that
-//! list no longer matches.
+//! list no longer matches as far as `cargo tree` tells: it shows a package's build-script and
+//! library uses as one, so a difference between those two (`either`'s default features were
+//! one, found in the fingerprints of a fresh-clone run) is for python/Cargo.toml's comments.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
