@@ -187,7 +187,16 @@ def test_ctrl_c_in_the_controller_is_the_users_stop_not_a_controller_error(tmp_p
     assert len(mountsim.read_bag(bag)) == 4
 
 
-def test_ctrl_c_stops_a_long_run_cleanly(tmp_path):
+@pytest.fixture
+def ctrl_c():
+    """Python's own SIGINT handler, which a process started in the background (CI) lacks: its
+    shell ignores SIGINT there, and Python then leaves it ignored."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, before)
+
+
+def test_ctrl_c_stops_a_long_run_cleanly(tmp_path, ctrl_c):
     bag = tmp_path / "bag"
     timer = threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT))
     started = time.monotonic()
