@@ -30,8 +30,8 @@ fn problems(bag: &Bag, files: &[FileSummary]) -> Vec<String> {
 
 /// Every `geometry_msgs/msg/WrenchStamped` message of the bag at `path` (a rosbag2 directory,
 /// an .mcap or a Humble .db3): a dict with `series` (a list of (topic, frame_id, stamps_ns,
-/// wrenches n × 6)), `config` (the embedded configuration's YAML, or None), `other_topics`
-/// and `warnings`.
+/// wrenches n × 6)), `config` (the embedded configuration's YAML, or None) and
+/// `warnings`.
 #[pyfunction]
 #[pyo3(signature = (path, skip_damaged=false))]
 pub fn read_bag<'py>(
@@ -58,7 +58,6 @@ pub fn read_bag<'py>(
     }
     d.set_item("series", series)?;
     d.set_item("config", read.config.map(|c| c.to_yaml()))?;
-    d.set_item("other_topics", read.other_topics)?;
     let mut warnings = read.warnings;
     warnings.extend(problems(&bag, &read.files));
     d.set_item("warnings", warnings)?;

@@ -408,8 +408,6 @@ pub struct FrameSeries {
 pub struct WrenchSeries {
     /// By topic, then frame_id, in the order each first appears.
     pub series: Vec<FrameSeries>,
-    /// Topics of other types, which were left out: (topic, type).
-    pub other_topics: Vec<(String, String)>,
     /// The configuration embedded by mountsim, if the bag has one that parses.
     pub config: Option<Config>,
     pub files: Vec<FileSummary>,
@@ -425,13 +423,10 @@ pub const MAX_SERIES_MESSAGES: u64 = 100_000_000;
 /// not finite or beyond [`MAX_ANALYSABLE`] is refused by its message, as the spectra refuse it.
 pub fn read_wrenches(bag: &Bag, mode: ReadMode) -> Result<WrenchSeries, FftError> {
     let mut series: Vec<FrameSeries> = Vec::new();
-    let mut other_topics: Vec<(String, String)> = Vec::new();
     let mut messages = 0u64;
     let files = visit_messages(bag, mode, |m| -> Result<(), FftError> {
+        // Topics of other types are left out.
         if m.type_name() != WRENCH_STAMPED || m.channel.message_encoding != "cdr" {
-            if !other_topics.iter().any(|(t, _)| t == m.topic()) {
-                other_topics.push((m.topic().to_string(), m.type_name().to_string()));
-            }
             return Ok(());
         }
         messages += 1;
@@ -478,7 +473,6 @@ pub fn read_wrenches(bag: &Bag, mode: ReadMode) -> Result<WrenchSeries, FftError
     let (config, warnings) = embedded_config(&files);
     Ok(WrenchSeries {
         series,
-        other_topics,
         config,
         files,
         warnings,
