@@ -110,19 +110,33 @@ def figures(out: str) -> dict:
     }
 
 
-def fastdds_probe() -> str:
-    probe = os.environ.get("FASTDDS_PROBE")
-    if not probe or not Path(probe).exists():
-        pytest.fail("FASTDDS_PROBE must name the Fast DDS probe (built by .ci/test)")
-    return probe
+# The Fast DDS versions the probe is built against (`.ci/test`): what ROS ships (Jazzy's 2.14,
+# Kilted's 3.2, from their wheels) and Debian's 2.9, which no ROS distribution ships.
+FASTDDS_VERSIONS = ["2.9", "2.14", "3.2"]
+# Versions whose reader has a known defect of its own (docs/dds-interop.md): what such a reader
+# fails to receive is reported, not asserted, as it says nothing about the node.
+FASTDDS_DEFECTIVE = {"2.9": "its reliable reader falls behind an open hole and stalls once its socket overflows "
+                            "(docs/upstream/fastdds-reader-behind-an-open-hole.md)"}
+# The implementations a ROS user's reader runs on: asserted wherever they are healthy readers.
+ROS_READERS = ["cyclone", "fastdds-2.14", "fastdds-3.2"]
+
+
+def fastdds_probe(version: str) -> str:
+    folder = os.environ.get("FASTDDS_PROBES")
+    probe = Path(folder or "") / f"probe-{version}"
+    if not folder or not probe.exists():
+        pytest.fail(f"FASTDDS_PROBES must name the folder of the Fast DDS probes (probe-{version}, built by .ci/test)")
+    return str(probe)
 
 
 def probe(implementation: str, domain: int, *args: str) -> subprocess.Popen:
-    """A `sub` or `pub` probe of `implementation` ("fastdds" or "cyclone") on `domain`."""
-    if implementation == "fastdds":
-        command = [fastdds_probe()]
-    else:
+    """A `sub` or `pub` probe of `implementation` ("fastdds-2.14", … or "cyclone") on `domain`."""
+    if implementation.startswith("fastdds-"):
+        command = [fastdds_probe(implementation.removeprefix("fastdds-"))]
+    elif implementation == "cyclone":
         command = [sys.executable, str(HERE / "cyclone_probe.py")]
+    else:
+        raise ValueError(f"no probe for {implementation}")
     return subprocess.Popen([*command, *args, "--domain", str(domain)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, cwd=HERE)
 

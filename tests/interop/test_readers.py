@@ -1,8 +1,10 @@
 """No reader can hurt the others: the live node against eProsima Fast DDS (ROS 2's default
-middleware, Debian's libfastrtps 2.9) and Eclipse Cyclone DDS, both talking as ROS 2 would.
+middleware) and Eclipse Cyclone DDS, both talking as ROS 2 would.
 
-The Fast DDS peer is fastdds/probe.cpp (built by `.ci/test` with fastddsgen); the Cyclone one is
-cyclone_probe.py. Both print one JSON line per run: per frame the samples received and the
+The Fast DDS peer is fastdds/probe.cpp, built by `.ci/test` against each Fast DDS the tests know:
+Jazzy's 2.14 and Kilted's 3.2 (from the ROS wheels, what ROS users run) and Debian's 2.9 (which
+no ROS distribution ships, and whose reliable reader has a defect of its own: what it fails to
+receive is reported, never asserted); the Cyclone one is cyclone_probe.py. Both print one JSON line per run: per frame the samples received and the
 samples missing between the first and the last stamp, which for a 4 kHz stream is exact loss.
 
 Each disruption (a reliable reader that joins late, one of the wrong type, one killed without a
@@ -30,7 +32,8 @@ import time
 
 import pytest
 
-from live_node import PERIOD_NS, figures, finish, floor_max_us, probe, require_private_network, result, start_floor, start_node
+from live_node import (FASTDDS_DEFECTIVE, FASTDDS_VERSIONS, PERIOD_NS, figures, finish, floor_max_us, probe,
+                       require_private_network, result, start_floor, start_node)
 
 require_private_network()
 
@@ -92,11 +95,30 @@ def assert_node_kept_its_schedule(out: str, floor) -> dict:
 QUIET_S = "3"
 
 
-def healthy_readers(domain: int, tmp_path) -> list:
-    """One keep-all reliable reader of each implementation, reading until the stream goes quiet."""
+def healthy_readers(domain: int, tmp_path, fastdds: str = "2.14") -> list:
+    """Keep-all reliable readers reading until the stream goes quiet: Cyclone DDS and Fast DDS
+    `fastdds` (Jazzy's by default)."""
     return [(impl, probe(impl, domain, "sub", "--keep-all", "--until-quiet", QUIET_S,
                          "--ready-file", str(tmp_path / f"{impl}.reading")))
-            for impl in ("fastdds", "cyclone")]
+            for impl in ("cyclone", f"fastdds-{fastdds}")]
+
+
+def known_defect(impl: str):
+    """Why a reader of `impl` is reported rather than asserted, or None."""
+    return FASTDDS_DEFECTIVE.get(impl.removeprefix("fastdds-")) if impl.startswith("fastdds-") else None
+
+
+def assert_or_report(name: str, impl: str, r: dict, node: dict, reading_by_ns: int):
+    """`assert_received_everything`, except for a reader of a version with a known defect of its
+    own, whose shortfall is returned (to report) instead, and only with the defect's signature:
+    datagrams dropped at its socket. Anything else fails."""
+    try:
+        assert_received_everything(name, r, node, reading_by_ns)
+    except AssertionError as e:
+        if known_defect(impl) is None or not r.get("socket_drops"):
+            raise
+        return f"{name} (Fast DDS {r.get('fastdds')}, {r['socket_drops']} datagrams dropped at its socket): {e}"
+    return None
 
 
 def wait_until_reading(readers: list, tmp_path, timeout_s: float = 120.0) -> int:
@@ -115,7 +137,8 @@ def window_span_ns(r: dict) -> int:
     return min(f["last_ns"] - f["first_ns"] for f in r["frames"].values())
 
 
-def test_fastdds_readers_with_the_qos_ros2_topic_echo_chooses_match_and_read_the_stream():
+@pytest.mark.parametrize("version", FASTDDS_VERSIONS)
+def test_fastdds_readers_with_the_qos_ros2_topic_echo_chooses_match_and_read_the_stream(version):
     """Reliable keep-last 10 (echo against a reliable publisher) and best effort keep-last 5
     (`--qos-profile sensor_data`), counted from 1 s after their first sample. At 12 000 samples
     a second a keep-last 10 (5) reader must take each sample within 0.8 (0.4) ms or its own history
@@ -124,16 +147,18 @@ def test_fastdds_readers_with_the_qos_ros2_topic_echo_chooses_match_and_read_the
     docs/dds-interop.md), never
     a sample the node failed to send (it counts none undelivered). A keep-all reader is lossless
     (the other tests)."""
-    domain = 51
+    domain = 51 + 20 * FASTDDS_VERSIONS.index(version)
+    impl = f"fastdds-{version}"
     readers = [
-        ("reliable depth 10", probe("fastdds", domain, "sub", "--depth", "10", "--seconds", "6", "--skip", "1")),
-        ("best effort depth 5", probe("fastdds", domain, "sub", "--best-effort", "--depth", "5", "--seconds", "6",
+        ("reliable depth 10", probe(impl, domain, "sub", "--depth", "10", "--seconds", "6", "--skip", "1")),
+        ("best effort depth 5", probe(impl, domain, "sub", "--best-effort", "--depth", "5", "--seconds", "6",
                                       "--skip", "1")),
     ]
     node, floor = start_timed_node(domain, 9)
     results = [(name, result(p)) for name, p in readers]
     out = finish(node)
-    print("echo QoS: " + "; ".join(f"{name}: {lost(r)} lost, {received(r)} received" for name, r in results))
+    print(f"echo QoS, Fast DDS {version}: " + "; ".join(f"{name}: {lost(r)} lost, {received(r)} received"
+                                                      for name, r in results))
     for name, r in results:
         # CI saw the reliable reader receive nothing (or its first 10 samples only) about once in
         # ten runs: a probe held the node's default data port, so its ACKNACKs never reached the
@@ -142,20 +167,25 @@ def test_fastdds_readers_with_the_qos_ros2_topic_echo_chooses_match_and_read_the
         assert set(r["frames"]) == MOUNTS, f"{name}: {r}; node log: {node.stderr_text[-3000:]}"
         assert all(f["out_of_order"] == 0 for f in r["frames"].values()), f"{name}: {r}"
         # Read to the end of its 5 s window (counted from 1 s in): a stream that stalled for good
-        # fails this; what share its own history dropped on the way is the machine's.
+        # fails this (but for a reader with the known stall of its version, reported below);
+        # what share its own history dropped on the way is the machine's.
+        if window_span_ns(r) <= 4.0e9 and known_defect(impl) and r.get("socket_drops"):
+            print(f"REPORTED, not asserted (a known defect of Fast DDS {version}): {name} stalled: {r}")
+            continue
         assert window_span_ns(r) > 4.0e9, f"{name}: {r}"
     assert_node_kept_its_schedule(out, floor)
 
 
-def test_fastdds_publishers_drive_the_torque_and_an_actuator(tmp_path):
+@pytest.mark.parametrize("version", FASTDDS_VERSIONS)
+def test_fastdds_publishers_drive_the_torque_and_an_actuator(version, tmp_path):
     """A reliable transient-local torque publisher (what a latched ROS 2 command looks like) and a
     reliable actuator publisher: every message is accepted and applied as sent."""
-    domain = 52
+    domain = 52 + 20 * FASTDDS_VERSIONS.index(version)
     bag = tmp_path / "driven"
     node = start_node(domain, "b0", "--duration", "7", "--no-excitation", "--record", str(bag))
-    torque = probe("fastdds", domain, "pub", "--topic", "rt/excitation/torque", "--transient-local",
+    torque = probe(f"fastdds-{version}", domain, "pub", "--topic", "rt/excitation/torque", "--transient-local",
                    "--rate", "1000", "--seconds", "2", "--component", "3", "--value", "10.0")
-    actuator = probe("fastdds", domain, "pub", "--topic", "rt/mount/mount_1/actuator", "--frame", "mount_1",
+    actuator = probe(f"fastdds-{version}", domain, "pub", "--topic", "rt/mount/mount_1/actuator", "--frame", "mount_1",
                      "--rate", "500", "--seconds", "2", "--component", "2", "--value", "100.0")
     sent = result(torque)["sent"] + result(actuator)["sent"]
     out = finish(node)
@@ -177,18 +207,22 @@ def test_fastdds_publishers_drive_the_torque_and_an_actuator(tmp_path):
 
 
 DISRUPTIONS = ["late", "mistyped", "killed", "slow"]
+DISRUPTORS = ["cyclone"] + [f"fastdds-{v}" for v in FASTDDS_VERSIONS]
 
 
-@pytest.mark.parametrize("implementation", ["fastdds", "cyclone"])
+@pytest.mark.parametrize("implementation", DISRUPTORS)
 @pytest.mark.parametrize("disruption", DISRUPTIONS)
 def test_one_reader_never_costs_the_others_a_sample(implementation, disruption, tmp_path):
     """A reliable reader of `implementation` that joins a running node, speaks another type
     (`ros2 topic echo /mount/force geometry_msgs/msg/Wrench`), is SIGKILLed, or takes 500
-    samples a second of 12 000."""
-    domain = 53 + 2 * DISRUPTIONS.index(disruption) + (implementation == "cyclone")
+    samples a second of 12 000. Beside it, healthy keep-all readers of Cyclone DDS and of the
+    disruptor's Fast DDS version if ROS ships it (else Jazzy's)."""
+    domain = 120 + len(DISRUPTORS) * DISRUPTIONS.index(disruption) + DISRUPTORS.index(implementation)
     node, floor = start_timed_node(domain, 11)
     time.sleep(0.5)
-    healthy = healthy_readers(domain, tmp_path)
+    version = implementation.removeprefix("fastdds-")
+    healthy = healthy_readers(domain, tmp_path, version if implementation.startswith("fastdds-")
+                              and known_defect(implementation) is None else "2.14")
     reading_by = wait_until_reading(healthy, tmp_path)
     time.sleep(1.0)
     if disruption == "late":
@@ -213,7 +247,8 @@ def test_one_reader_never_costs_the_others_a_sample(implementation, disruption, 
         assert json.loads(other_out)["received"] == 0
 
 
-def test_a_reliable_keep_last_1000_reader_joining_late_is_told_only_of_what_it_is_owed():
+@pytest.mark.parametrize("version", FASTDDS_VERSIONS)
+def test_a_reliable_keep_last_1000_reader_joining_late_is_told_only_of_what_it_is_owed(version):
     """What an rclcpp subscriber with depth 1000 (or `ros2 topic echo --qos-depth 1000
     --qos-reliability reliable`) creates, joining the running node 2 s late: it must never be told
     that a sample it is owed was lost. Every HEARTBEAT used to announce the writer's whole
@@ -222,13 +257,13 @@ def test_a_reliable_keep_last_1000_reader_joining_late_is_told_only_of_what_it_i
     gave the rejected ones up: 138-191 samples lost per join on an idle machine, up to 16 % of the
     stream in #19. (Samples its own keep-last history replaces while this machine keeps it from
     reading are its QoS's business, printed: it is the DDS's own SAMPLE_LOST that must be 0.)"""
-    domain = 63
+    domain = 63 + 20 * FASTDDS_VERSIONS.index(version)
     node, floor = start_timed_node(domain, 9)
     time.sleep(2.0)
-    r = result(probe("fastdds", domain, "sub", "--depth", "1000", "--seconds", "5"))
+    r = result(probe(f"fastdds-{version}", domain, "sub", "--depth", "1000", "--seconds", "5"))
     out = finish(node)
     assert_node_kept_its_schedule(out, floor)
-    print(f"late keep-last 1000: {lost(r)} missing of {lost(r) + received(r)}, DDS lost {r['dds_lost']}, "
+    print(f"late keep-last 1000, Fast DDS {r['fastdds']}: {lost(r)} missing of {lost(r) + received(r)}, DDS lost {r['dds_lost']}, "
           f"rejected (and repaired) {r['dds_rejected']}")
     assert set(r["frames"]) == MOUNTS, r
     assert r["dds_lost"] == 0, f"the writer gave up samples the reader was owed: {r}"
@@ -285,7 +320,8 @@ def test_repair_reaches_the_node_when_its_default_port_was_taken(tmp_path):
     assert_received_everything("keep-all Cyclone reader beside a taken port", r, n, reading_by)
 
 
-def test_on_a_lossy_link_reliable_readers_lose_nothing_and_the_tick_keeps_time(tmp_path):
+@pytest.mark.parametrize("version", FASTDDS_VERSIONS)
+def test_on_a_lossy_link_reliable_readers_lose_nothing_and_the_tick_keeps_time(version, tmp_path):
     """10 % of UDP packets dropped in the namespace (nftables; this kernel has no netem) from the
     moment every healthy reader is reading until 3 s before the node's end. The node keeps its
     tick and sends everything (unpatched, it stalled 4.9 s and dropped 11 513 ticks here). Readers
@@ -300,15 +336,16 @@ def test_on_a_lossy_link_reliable_readers_lose_nothing_and_the_tick_keeps_time(t
     (vendor/rustdds/UPSTREAM.md): it keeps at most 128 samples out of order and then asks for
     everything again, 128 per ACKNACK, and 8 KiB repair rounds answered that slower than the
     stream's 12 000 samples/s."""
-    domain = 61
+    domain = 61 + 20 * FASTDDS_VERSIONS.index(version)
     seconds = 11
+    impl = f"fastdds-{version}"
     node, floor = start_timed_node(domain, seconds)
     time.sleep(0.5)
-    healthy = healthy_readers(domain, tmp_path)
-    deep = ("fastdds-deep", probe("fastdds", domain, "sub", "--depth", "10000", "--until-quiet", QUIET_S,
+    healthy = healthy_readers(domain, tmp_path, version)
+    deep = ("fastdds-deep", probe(impl, domain, "sub", "--depth", "10000", "--until-quiet", QUIET_S,
                                   "--ready-file", str(tmp_path / "fastdds-deep.reading")))
-    echo = probe("fastdds", domain, "sub", "--depth", "10", "--seconds", "5")
-    sensor = probe("fastdds", domain, "sub", "--best-effort", "--depth", "5", "--seconds", "5")
+    echo = probe(impl, domain, "sub", "--depth", "10", "--seconds", "5")
+    sensor = probe(impl, domain, "sub", "--best-effort", "--depth", "5", "--seconds", "5")
     reading_by = wait_until_reading([*healthy, deep], tmp_path)
     time.sleep(1.0)
     with dropping_udp(one_in=10):
@@ -319,33 +356,23 @@ def test_on_a_lossy_link_reliable_readers_lose_nothing_and_the_tick_keeps_time(t
     others = {"reliable depth 10": result(echo), "best effort depth 5": result(sensor),
               "reliable depth 10000": deep_result}
     n = assert_node_kept_its_schedule(out, floor)
-    print(f"lossy link: node {n}; healthy (lost, largest gap ms, socket drops) "
+    print(f"lossy link, Fast DDS {version}: node {n}; healthy (lost, largest gap ms, socket drops) "
           f"{[(i, lost(r), r['max_arrival_gap_ms'], r.get('socket_drops')) for i, r in results]}; "
           + "; ".join(f"{k}: {lost(r)} of {lost(r) + received(r)} lost"
                       for k, r in others.items()))
-    # A known defect of the Fast DDS reader (#19), reported as an expected failure rather than
-    # asserted. Fast DDS 2.9's reliable reader counts, for every DATA it receives, the samples
-    # still missing before it by walking its set of samples received out of order
-    # (`WriterProxy::unknown_missing_changes_up_to`, called from `StatefulReader::processDataMsg`
-    # under the reader's mutex). Once a hole stays open while thousands of samples arrive behind
-    # it, each sample costs more than the stream's 83 µs: its receive thread falls behind (gdb
-    # caught it running in that function, the application thread waiting for the mutex), its
-    # socket overflows (Fast DDS keeps the OS default, 212 992 bytes, about 23 ms of this
-    # stream), the hole's repair is dropped with the rest, and the reader never catches up: it
-    # gives the holes up as lost once the writer's 5.5 s history has moved past them, or delivers
-    # nothing more. Its signature, `socket_drops`: 3 900-31 900 in each of the 12 failures
-    # measured, 0-101 in readers that passed. It hit the keep-all Fast DDS reader in 3 of the 5
-    # whole DDS suite runs of 17 Dec 2026 and in 5 of 56 runs of this test alone on an otherwise
-    # idle machine; the keep-all Cyclone reader beside it is repaired every time and stays
-    # asserted. A loss without a socket drop is not this defect and fails.
-    fastdds_defect = None
-    for impl, r in results:
-        try:
-            assert_received_everything(f"keep-all {impl} reader", r, n, reading_by)
-        except AssertionError as e:
-            if impl != "fastdds" or not r.get("socket_drops"):
-                raise
-            fastdds_defect = e
+    # Fast DDS 2.9's reliable reader has a defect of its own (#19, #32): it counts, for every DATA
+    # it receives, the samples still missing before it by walking its set of samples received out
+    # of order (`WriterProxy::unknown_missing_changes_up_to`, called from
+    # `StatefulReader::processDataMsg` under the reader's mutex). Once a hole stays open while
+    # thousands of samples arrive behind it, each sample costs more than the stream's 83 µs: its
+    # receive thread falls behind, its socket overflows (the OS default, 212 992 bytes, about
+    # 23 ms of this stream), the hole's repair is dropped with the rest, and the reader never
+    # catches up. Its signature is `socket_drops` (3 900-31 900 in each of the 12 failures
+    # measured, 0-101 in readers that passed). A Fast DDS 2.9 *writer* to the same reader on the
+    # same link stalled it too (docs/upstream/fastdds-reader-behind-an-open-hole.md): reported,
+    # not asserted. The versions ROS ships (2.14, 3.2) and Cyclone DDS are asserted.
+    reports = [report for impl_name, r in results
+               if (report := assert_or_report(f"keep-all {impl_name} reader", impl_name, r, n, reading_by))]
     # The keep-last 10 000 Fast DDS reader shows the same defect (about one run in three: 20 378
     # of 33 735 lost in one), with the HEARTBEAT change of #19 and without it: printed.
     deep_short = min(n["last_stamp_ns"] - f["last_ns"] for f in deep_result["frames"].values())
@@ -355,5 +382,5 @@ def test_on_a_lossy_link_reliable_readers_lose_nothing_and_the_tick_keeps_time(t
     # CI measured 52-73 ms here on a SCHED_FIFO tick, while a bare real-time sleeper beside it on
     # this machine sees 6-120 ms: the bound is the machine's stall plus #10's 50 ms.
     assert n["lateness_max_us"] < STALL_US + n["floor_max_us"], f"the tick woke late: {n} {out}"
-    if fastdds_defect is not None:
-        pytest.xfail(f"known Fast DDS 2.9 defect (#19), its reader fell behind an open hole: {fastdds_defect}")
+    for report in reports:
+        print(f"REPORTED, not asserted (a known defect of that reader): {report}")
