@@ -322,7 +322,7 @@ fn live(args: &RunArgs, config: &Config, stop: Arc<AtomicBool>) -> anyhow::Resul
         ""
     };
     eprintln!(
-        "{}: node /{} on domain {}, publishing {{{forces}{ideal}, {ns}/mount/total_force, {ns}/excitation/applied{clock}}} \
+        "{}: node {ns}/{} on domain {}, publishing {{{forces}{ideal}, {ns}/mount/total_force, {ns}/excitation/applied{clock}}} \
          at {} Hz; Ctrl-C stops",
         config.name, args.node_name, args.domain_id, config.simulation.rate_hz
     );

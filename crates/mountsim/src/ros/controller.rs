@@ -50,6 +50,7 @@ pub fn run_live(
 ) -> Result<LiveControllerReport, LiveError> {
     let (mut node, _) = create_node(
         options.domain_id,
+        &options.namespace,
         &options.node_name,
         NodeOptions::new().enable_rosout(false),
     )?;
@@ -57,7 +58,14 @@ pub fn run_live(
     let actuators: Vec<WrenchPublisher> = options
         .mounts
         .iter()
-        .map(|m| wrench_publisher(&mut node, &options.namespace, &topic::actuator(m)))
+        .map(|m| {
+            wrench_publisher(
+                &mut node,
+                &options.namespace,
+                &topic::actuator(m),
+                crate::ros::node::HISTORY_DEPTH,
+            )
+        })
         .collect::<Result<_, _>>()?;
     let spinner = node.spinner().map_err(dds)?;
     std::thread::spawn(move || {

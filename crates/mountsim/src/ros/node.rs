@@ -63,6 +63,9 @@ pub enum LiveError {
     },
     #[error("the {0} thread panicked")]
     Panicked(&'static str),
+    /// A controller could not learn the node's tick rate.
+    #[error("the node's rate: {0}")]
+    NodeRate(String),
     /// Lock-step: its controllers were not discovered before tick 0.
     #[error("lock-step: {0}")]
     ControllersMissing(#[source] Box<LiveError>),
@@ -115,12 +118,19 @@ pub type Participant = ros2_client::dds::rustdds::DomainParticipant;
 /// A node on its own DDS participant in `domain_id`, and that participant.
 pub fn create_node(
     domain_id: u16,
+    namespace: &str,
     name: &str,
     options: NodeOptions,
 ) -> Result<(Node, Participant), LiveError> {
     let context = Context::with_options(ContextOptions::new().domain_id(domain_id)).map_err(dds)?;
+    // The node lives in the namespace its topics do, as a ROS node run with `__ns` would: rclpy
+    // and `ros2 node list` show it as `/ns/name`, its parameter services under that name.
+    let namespace = match namespace.trim_end_matches('/') {
+        "" => "/",
+        ns => ns,
+    };
     let node = context
-        .new_node(NodeName::new("/", name).map_err(dds)?, options)
+        .new_node(NodeName::new(namespace, name).map_err(dds)?, options)
         .map_err(dds)?;
     Ok((node, context.domain_participant()))
 }
@@ -180,13 +190,21 @@ pub fn publisher<M: serde::Serialize>(
 /// after `publish` returns.
 pub type WrenchPublisher = Publisher<WrenchStamped<'static>>;
 
-/// A WrenchStamped publisher on `namespace` + `topic` with the node's publisher QoS.
+/// A WrenchStamped publisher on `namespace` + `topic` with the node's publisher QoS and a history
+/// of `depth` samples (see [`repair_depth`]).
 pub fn wrench_publisher(
     node: &mut Node,
     namespace: &str,
     topic: &str,
+    depth: usize,
 ) -> Result<WrenchPublisher, LiveError> {
-    publisher(node, namespace, topic, WRENCH_STAMPED, &publisher_qos())
+    publisher(
+        node,
+        namespace,
+        topic,
+        WRENCH_STAMPED,
+        &publisher_qos(depth),
+    )
 }
 
 /// A WrenchStamped subscription on `namespace` + `topic`: best effort, so it matches reliable and
@@ -270,23 +288,40 @@ pub fn topic_name(namespace: &str, topic: &str) -> Result<Name, LiveError> {
 }
 
 /// Publishers: reliable (REP 2003: reliable and best-effort subscribers both match) and keep-last
-/// with a deep history. Keep-last means no reader can hold the writer back: with the patched
-/// rustdds (vendor/rustdds/UPSTREAM.md) a reader that falls more than the depth behind (slow, dead,
-/// or never acknowledging) loses its own oldest samples and nobody else's. The bounded wait
-/// applies only when the socket itself cannot drain (only the publisher thread waits, never the
-/// tick).
-pub fn publisher_qos() -> QosProfile {
+/// `depth`. Keep-last means no reader can hold the writer back: with the patched rustdds
+/// (vendor/rustdds/UPSTREAM.md) a reader that falls more than the depth behind (slow, dead, or
+/// never acknowledging) loses its own oldest samples and nobody else's. The bounded wait applies
+/// only when the socket itself cannot drain (only the publisher thread waits, never the tick).
+pub fn publisher_qos(depth: usize) -> QosProfile {
     QosProfile::publisher_default()
         .reliability_reliable(WhenFull::Wait(Duration::from_millis(20)))
         .durability(Durability::Volatile)
-        .history(History::KeepLast {
-            depth: HISTORY_DEPTH,
-        })
+        .history(History::KeepLast { depth })
 }
 
-/// Samples each publisher keeps for repair: how far behind a reliable reader may fall before it
-/// loses its own oldest samples. 65 536 is 5.5 s of `/mount/force` for three mounts at 4 kHz: a
-/// keep-all Cyclone DDS reader on a link dropping 10 % of packets was measured up to 2.3 s behind
-/// (it re-requests everything after 128 samples out of order), more than the 1.4 s that 16 384
-/// held.
-pub const HISTORY_DEPTH: usize = 65536;
+/// How far behind a reliable reader may fall before it loses its own oldest samples, s: a keep-all
+/// Cyclone DDS reader on a link dropping 10 % of packets was measured up to 2.3 s behind (it
+/// re-requests everything after 128 samples out of order), more than the 1.4 s that 16 384 samples
+/// of `/mount/force` held; 5.5 s keeps it lossless with room.
+pub const REPAIR_WINDOW_S: f64 = 5.5;
+
+/// The fewest samples a publisher keeps for repair, however slowly it publishes.
+const MIN_HISTORY: usize = 64;
+
+/// The history that holds [`REPAIR_WINDOW_S`] of a topic published `messages_per_s`: what a
+/// reliable reader needs repaired, sized per topic, so that the node holds 5.5 s of each stream
+/// and no more (one depth for every topic kept 5.5 s of `/mount/force` and 16 s of the others:
+/// 116 MiB resident on b0).
+pub fn repair_depth(messages_per_s: f64) -> usize {
+    let depth = (messages_per_s * REPAIR_WINDOW_S).ceil();
+    if depth.is_finite() && depth > MIN_HISTORY as f64 {
+        // A rate is at most 1 MHz (`check_rate_hz`) times a few dozen topics' messages.
+        depth.min(1e8) as usize
+    } else {
+        MIN_HISTORY
+    }
+}
+
+/// The history of a publisher whose rate the node does not know (a replayed bag's topic, a
+/// controller's commands): [`REPAIR_WINDOW_S`] at 12 000 messages a second, `/mount/force` at 4 kHz.
+pub const HISTORY_DEPTH: usize = 66_000;

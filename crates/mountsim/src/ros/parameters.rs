@@ -184,6 +184,11 @@ pub fn declare(
         )
         .declare_parameter(EXCITATION_SCALE, ParameterValue::Double(1.0))
         .declare_parameter(LOAD_CELL_NOISE, ParameterValue::Boolean(true));
+    if options.sim_time {
+        // Its stamps are simulation time, and so is its own clock (what ROS tools read here).
+        node_options =
+            node_options.declare_parameter("use_sim_time", ParameterValue::Boolean(true));
+    }
     // ros2-client validates the declarations too: a read-only setting accepts only the value it
     // was declared with.
     let applied = Arc::clone(controls);

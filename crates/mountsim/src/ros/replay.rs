@@ -83,6 +83,7 @@ pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayRe
     }
     let (mut node, participant) = create_node(
         options.domain_id,
+        &options.namespace,
         &options.node_name,
         NodeOptions::new().enable_rosout(false),
     )?;
@@ -90,7 +91,12 @@ pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayRe
     for topic in topics.keys() {
         publishers.insert(
             topic.clone(),
-            wrench_publisher(&mut node, &options.namespace, topic)?,
+            wrench_publisher(
+                &mut node,
+                &options.namespace,
+                topic,
+                crate::ros::node::HISTORY_DEPTH,
+            )?,
         );
     }
     let spinner = node.spinner().map_err(dds)?;

@@ -325,12 +325,29 @@ fn join_dds(options: &LiveOptions<'_>, rig: &Rig) -> Result<Dds, LiveError> {
         rig.substeps(),
         &controls,
     );
-    let (mut node, participant) =
-        crate::ros::node::create_node(options.domain_id, &options.node_name, node_options)?;
+    let (mut node, participant) = crate::ros::node::create_node(
+        options.domain_id,
+        &options.namespace,
+        &options.node_name,
+        node_options,
+    )?;
     let outputs = Outputs::create(&mut node, options)?;
     let tf_stamp = if options.sim_time { 0 } else { wall_clock_ns() };
     let frames = publish_static_frames(&mut node, options.config, tf_stamp)?;
     let sources = subscribe(&mut node, options)?;
+    // On /rosout (latched for its 10 s lifespan): what `ros2 node info` users read first.
+    ros2_client::rosout!(
+        node,
+        ros2_client::log::LogLevel::Info,
+        "simulating {} at {} Hz ({} engine, {} mounts): forces on {}",
+        options.config.name,
+        options.config.simulation.rate_hz,
+        options.engine.name(),
+        options.config.mounts.len(),
+        crate::ros::node::topic_name(&options.namespace, crate::msg::topic::MOUNT_FORCE)
+            .map(|n| n.to_string())
+            .unwrap_or_default(),
+    );
     let spinner = node.spinner().map_err(dds)?;
     spawn("ros-spinner", move || {
         let _ = smol::block_on(spinner.spin());

@@ -24,7 +24,7 @@ use crate::msg::{
     Transform, TransformStamped, Vector3, WrenchStamped,
 };
 use crate::ros::node::{
-    dds, publisher, publisher_qos, wrench_publisher, LiveError, WrenchPublisher,
+    dds, publisher, publisher_qos, repair_depth, wrench_publisher, LiveError, WrenchPublisher,
 };
 
 /// Per-mount wrenches on one topic (frame_id = mount name) or on one topic per mount.
@@ -42,14 +42,17 @@ impl MountTopics {
         names: &[String],
     ) -> Result<MountTopics, LiveError> {
         let ns = &options.namespace;
+        let rate_hz = options.config.simulation.rate_hz;
         let publishers = if options.per_mount_topics {
             let leaf = topic.rsplit('/').next().unwrap_or("force");
+            let depth = repair_depth(rate_hz);
             names
                 .iter()
-                .map(|n| wrench_publisher(node, ns, &topic::per_mount(n, leaf)))
+                .map(|n| wrench_publisher(node, ns, &topic::per_mount(n, leaf), depth))
                 .collect::<Result<_, _>>()?
         } else {
-            vec![wrench_publisher(node, ns, topic)?]
+            let depth = repair_depth(rate_hz * names.len() as f64);
+            vec![wrench_publisher(node, ns, topic, depth)?]
         };
         Ok(MountTopics { publishers })
     }
@@ -97,6 +100,8 @@ impl Outputs {
         let config = options.config;
         let names: Vec<String> = config.mounts.iter().map(|m| m.name.clone()).collect();
         let ns = &options.namespace;
+        // The history of a topic with one message a tick.
+        let per_tick = repair_depth(config.simulation.rate_hz);
         let forces = MountTopics::create(node, options, MOUNT_FORCE, &names)?;
         let ideal = config
             .has_load_cells()
@@ -111,22 +116,23 @@ impl Outputs {
                     "",
                     "/clock",
                     "rosgraph_msgs/msg/Clock",
-                    &publisher_qos(),
+                    &publisher_qos(per_tick),
                 )
             })
             .transpose()?;
         Ok(Outputs {
             forces,
             ideal,
-            total: wrench_publisher(node, ns, TOTAL_FORCE)?,
-            applied: wrench_publisher(node, ns, EXCITATION_APPLIED)?,
+            total: wrench_publisher(node, ns, TOTAL_FORCE, per_tick)?,
+            applied: wrench_publisher(node, ns, EXCITATION_APPLIED, per_tick)?,
             clock,
             diagnostics: publisher(
                 node,
                 ns,
                 "/diagnostics",
                 "diagnostic_msgs/msg/DiagnosticArray",
-                &publisher_qos(),
+                // Once a second.
+                &publisher_qos(repair_depth(1.0)),
             )?,
             names,
         })
