@@ -90,9 +90,13 @@ enum Command {
         /// lock-step node: its --lockstep-delay).
         #[arg(long, default_value_t = 0)]
         ahead: u64,
-        /// The node's tick rate, Hz (its --rate): what one tick of --ahead is.
-        #[arg(long, default_value_t = 4000.0)]
-        rate: f64,
+        /// The node's tick rate, Hz: what one tick of --ahead is. By default the loop-back asks
+        /// the node (--node-name in --namespace) for its `rate_hz` parameter.
+        #[arg(long)]
+        rate: Option<f64>,
+        /// The node whose rate_hz parameter gives the tick (its --node-name).
+        #[arg(long, default_value = "mount_sim")]
+        node_name: String,
         /// Seconds to run.
         #[arg(long, default_value_t = 60.0)]
         duration: f64,
@@ -334,6 +338,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             mount,
             ahead,
             rate,
+            node_name,
             duration,
             domain_id,
             namespace,
@@ -343,17 +348,28 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 duration.is_finite() && duration > 0.0 && duration <= most,
                 "--duration must be a number of seconds in (0, {most}], got {duration:e}"
             );
-            mountsim::config::check_rate_hz(rate).map_err(|e| anyhow::anyhow!("--rate {e}"))?;
-            let period_ns = (1e9 / rate).round() as u64;
+            let rate = match rate {
+                Some(hz) => {
+                    mountsim::config::check_rate_hz(hz)
+                        .map_err(|e| anyhow::anyhow!("--rate {e}"))?;
+                    mountsim::ros::echo::NodeRate::Given(hz)
+                }
+                None => mountsim::ros::echo::NodeRate::Ask(format!(
+                    "{}/{node_name}",
+                    namespace.trim_end_matches('/')
+                )),
+            };
             let stop = simulate::stop_on_signals()?;
-            let sent = mountsim::ros::echo::echo(
+            let (rate_hz, sent) = mountsim::ros::echo::echo(
                 domain_id,
                 &namespace,
                 &mount,
-                ahead.saturating_mul(period_ns),
+                ahead,
+                &rate,
                 std::time::Duration::from_secs_f64(duration),
                 &stop,
             )?;
+            eprintln!("the node ticks at {rate_hz} Hz");
             println!("answered {sent} force samples of {mount}");
             Ok(())
         }
