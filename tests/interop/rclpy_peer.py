@@ -215,8 +215,9 @@ def params(node, args) -> dict:
                "excitation.enabled string": set_one("excitation.enabled", "yes")}
     out["refused"] = refused
     out["after_refusals"] = parameter_values(node, client, ["rate_hz", "excitation.scale"])
-    # Writable ones reach the tick: half the built-in excitation, then none (the test reads the bag).
-    time.sleep(0.5)
+    # Writable ones reach the tick: half the built-in excitation, then none (the test reads the bag,
+    # whose full chirp it needs to see first: at least 2 s of it).
+    time.sleep(2.0)
     out["set_half"] = set_one("excitation.scale", 0.5)
     out["after_half"] = parameter_values(node, client, ["excitation.scale"])
     time.sleep(1.0)

@@ -143,15 +143,13 @@ def test_rclpy_sees_the_node_its_topics_types_and_qos(distro):
                 "/rig/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
                 "/tf_static": "tf2_msgs/msg/TFMessage",
                 "/rosout": "rcl_interfaces/msg/Log",
+                "/clock": "rosgraph_msgs/msg/Clock",
                 "/parameter_events": "rcl_interfaces/msg/ParameterEvent"}
     for name, type_name in expected.items():
         assert topics.get(name) == [type_name], f"{name}: {topics.get(name)} ({sorted(topics)})"
-    # ros2-client's own /clock reader (for its ROS time) is typed builtin_interfaces/msg/Time, so
-    # the graph lists both types there (a ros2-client defect, docs/dds-interop.md); what the node
-    # publishes is rosgraph_msgs/msg/Clock.
-    assert "rosgraph_msgs/msg/Clock" in topics.get("/clock", []), topics.get("/clock")
-    clock_publishers = [p for p in g["publishers"]["/clock"] if p["node_name"] == "sim_a"]
-    assert [p["topic_type"] for p in clock_publishers] == ["rosgraph_msgs/msg/Clock"], clock_publishers
+    # One type on /clock: ros2-client's own reader of it was typed builtin_interfaces/msg/Time
+    # (vendor/ros2-client/UPSTREAM.md, patch 0002).
+    assert topics.get("/clock") == ["rosgraph_msgs/msg/Clock"], topics.get("/clock")
     force = [p for p in g["publishers"]["/rig/mount/force"] if p["node_name"] == "sim_a"]
     assert len(force) == 1 and force[0]["node_namespace"] == "/rig", g["publishers"]["/rig/mount/force"]
     assert force[0]["reliability"] == "RELIABLE" and force[0]["durability"] == "VOLATILE", force
@@ -171,8 +169,8 @@ def test_rclpy_sees_the_node_its_topics_types_and_qos(distro):
 @pytest.mark.parametrize("distro", DISTROS)
 def test_rclpy_lists_gets_describes_and_sets_parameters_and_the_tick_follows(distro, tmp_path):
     """`ros2 param list/get/describe/set /mount_sim` through rclpy's AsyncParameterClient: every
-    setting listed with its value and type, the read-only ones refused with a reason, the writable
-    ones range-checked, accepted sets on /parameter_events and in the tick (the bag's applied
+    setting listed with its value, described with its type, read-only flag and range, the
+    read-only ones refused with a reason, the writable ones range-checked, accepted sets on /parameter_events and in the tick (the bag's applied
     excitation halves, then stops)."""
     domain = 154 + DISTROS.index(distro)
     bag = tmp_path / "params"
@@ -190,10 +188,10 @@ def test_rclpy_lists_gets_describes_and_sets_parameters_and_the_tick_follows(dis
                            "excitation.scale": 1.0, "namespace": ""}, p["values"]
     d = p["descriptors"]
     assert (d["rate_hz"]["type"], d["excitation.scale"]["type"], d["excitation.enabled"]["type"]) == (3, 3, 1), d
-    # ros2-client 0.12 describes every parameter as writable with no range ("description missing,
-    # not implemented"): the read-only flags and the 0-100 range are enforced on set (below) but
-    # not described. Printed until ros2-client can declare descriptors (docs/dds-interop.md).
-    print(f"{distro} describe_parameters: {d}")
+    assert d["rate_hz"]["read_only"] and "ticks per second" in d["rate_hz"]["description"], d
+    assert not d["excitation.scale"]["read_only"] and not d["excitation.enabled"]["read_only"], d
+    assert d["excitation.scale"]["floating_point_range"] == [[0.0, 100.0, 0.0]], d
+    assert d["excitation.enabled"]["floating_point_range"] == [], d
     refused = p["refused"]
     assert not refused["rate_hz"]["successful"] and "read-only" in refused["rate_hz"]["reason"], refused
     for bad in ("500", "-1", "nan"):

@@ -10,6 +10,7 @@
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 
+use ros2_client::parameters::{NumericRange, ParameterDescriptor, ParameterType};
 use ros2_client::{NodeOptions, ParameterValue};
 
 use super::options::LiveOptions;
@@ -109,57 +110,99 @@ pub fn check(name: &str, value: &ParameterValue) -> Result<(), ParameterRefusal>
     }
 }
 
-/// The node's settings as (name, value), read-only.
+/// The node's settings as (name, value, what it is), read-only.
 fn settings(
     options: &LiveOptions<'_>,
     substeps: Option<u32>,
-) -> Vec<(&'static str, ParameterValue)> {
+) -> Vec<(&'static str, ParameterValue, &'static str)> {
     let config = options.config;
     let string = |s: &str| ParameterValue::String(s.to_string());
+    let record = options
+        .record
+        .map(|p| p.display().to_string())
+        .unwrap_or_default();
     vec![
-        ("model", string(&config.name)),
-        ("rate_hz", ParameterValue::Double(config.simulation.rate_hz)),
-        ("engine", string(options.engine.name())),
+        ("model", string(&config.name), "the model simulated"),
+        (
+            "rate_hz",
+            ParameterValue::Double(config.simulation.rate_hz),
+            "ticks per second: every sensor topic publishes once a tick",
+        ),
+        ("engine", string(options.engine.name()), "rapier or linear"),
         (
             "substeps",
             ParameterValue::Integer(substeps.map_or(0, i64::from)),
+            "rapier steps per tick (0: the linear engine)",
         ),
-        ("namespace", string(&options.namespace)),
+        (
+            "namespace",
+            string(&options.namespace),
+            "the namespace of the node and its topics",
+        ),
         (
             "excitation_topics",
             ParameterValue::StringArray(options.excitation_topics.clone()),
+            "the WrenchStamped topics summed into the drive unit's excitation",
         ),
         (
             "per_mount_topics",
             ParameterValue::Boolean(options.per_mount_topics),
+            "whether each mount publishes on /mount/<name>/force",
         ),
         (
             "stale_timeout_s",
             ParameterValue::Double(options.stale_timeout_s),
+            "an input silent this long, s, is released to zero",
         ),
-        ("input_limit", ParameterValue::Double(options.input_limit)),
+        (
+            "input_limit",
+            ParameterValue::Double(options.input_limit),
+            "inputs beyond this magnitude (N, N·m) are refused",
+        ),
         (
             "schedule_horizon_s",
             ParameterValue::Double(options.schedule_horizon_s),
+            "a command stamped up to this far ahead, s, waits for its tick",
         ),
         (
             "record",
-            string(
-                &options
-                    .record
-                    .map(|p| p.display().to_string())
-                    .unwrap_or_default(),
-            ),
+            string(&record),
+            "the bag being recorded (empty: none)",
         ),
         (
             "domain_id",
             ParameterValue::Integer(options.domain_id.into()),
+            "the DDS domain",
         ),
         (
             "mounts",
             ParameterValue::Integer(config.mounts.len() as i64),
+            "how many mounts the model has",
         ),
     ]
+}
+
+/// What `ros2 param describe` says of a parameter.
+fn descriptor(
+    name: &str,
+    description: &str,
+    read_only: bool,
+    range: NumericRange,
+) -> ParameterDescriptor {
+    ParameterDescriptor {
+        name: name.to_string(),
+        // The node's value types it (ros2-client fills it in).
+        param_type: ParameterType::NotSet,
+        description: description.to_string(),
+        additional_constraints: if read_only {
+            "fixed when the node starts".to_string()
+        } else {
+            String::new()
+        },
+        read_only,
+        dynamic_typing: false,
+        range,
+    }
 }
 
 /// `node_options` with every parameter declared, the checks above as its validator, and sets
@@ -170,20 +213,48 @@ pub fn declare(
     substeps: Option<u32>,
     controls: &Arc<RuntimeControls>,
 ) -> NodeOptions {
-    let fixed = settings(options, substeps);
-    let mut node_options = fixed
-        .iter()
-        .cloned()
-        .fold(node_options, |o, (name, value)| {
-            o.declare_parameter(name, value)
-        });
+    let mut fixed = Vec::new();
+    let mut node_options = node_options;
+    for (name, value, description) in settings(options, substeps) {
+        node_options = node_options
+            .declare_parameter(name, value.clone())
+            .describe_parameter(descriptor(
+                name,
+                description,
+                true,
+                NumericRange::NotSpecified,
+            ));
+        fixed.push((name, value));
+    }
     node_options = node_options
         .declare_parameter(
             EXCITATION_ENABLED,
             ParameterValue::Boolean(options.builtin_excitation),
         )
+        .describe_parameter(descriptor(
+            EXCITATION_ENABLED,
+            "the built-in excitation on or off",
+            false,
+            NumericRange::NotSpecified,
+        ))
         .declare_parameter(EXCITATION_SCALE, ParameterValue::Double(1.0))
-        .declare_parameter(LOAD_CELL_NOISE, ParameterValue::Boolean(true));
+        .describe_parameter(descriptor(
+            EXCITATION_SCALE,
+            "factor on the built-in excitation's amplitude",
+            false,
+            NumericRange::FloatingPointRange {
+                from_value: 0.0,
+                to_value: MAX_EXCITATION_SCALE,
+                step: 0.0,
+            },
+        ))
+        .declare_parameter(LOAD_CELL_NOISE, ParameterValue::Boolean(true))
+        .describe_parameter(descriptor(
+            LOAD_CELL_NOISE,
+            "the load cells' white noise on or off",
+            false,
+            NumericRange::NotSpecified,
+        ));
     if options.sim_time {
         // Its stamps are simulation time, and so is its own clock (what ROS tools read here).
         node_options =
