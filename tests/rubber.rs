@@ -414,3 +414,182 @@ fn the_bushing_command_writes_target_and_fit_side_by_side() {
     assert!(!viscous.status.success());
     assert!(String::from_utf8_lossy(&viscous.stderr).contains("is viscous"));
 }
+
+/// A measured table read from a CSV runs as it is checked (#33: `run --offline` refused every
+/// such configuration, on both engines, for the `file` still beside the table it had filled in):
+/// both engines step it, the recorded bag embeds the table, not the file, so it reads back without
+/// the CSV, and the same run from the bag's configuration gives the same forces.
+#[test]
+fn a_table_from_a_csv_file_runs_on_both_engines_and_its_bag_carries_the_table() {
+    use mountsim::bag::{Bag, ReadMode};
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("z.csv"),
+        "frequency_hz,storage,loss_factor\n5,7.9e6,0.04\n100,8.4e6,0.05\n2000,9.6e6,0.07\n",
+    )
+    .unwrap();
+    let config = dir.path().join("table.yaml");
+    std::fs::write(
+        &config,
+        with_base_bushing("      dynamic_stiffness: {z: {file: z.csv}}"),
+    )
+    .unwrap();
+    let loaded = Config::load(&config).unwrap();
+    let table = &loaded.mounts[0].base_bushing.dynamic_stiffness[&mountsim::config::Dof::Z];
+    for engine in ["linear", "rapier"] {
+        let bag = dir.path().join(format!("run_{engine}"));
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_mountsim"))
+            .args([
+                "run",
+                config.to_str().unwrap(),
+                "--offline",
+                "--duration",
+                "0.05",
+            ])
+            .args(["--engine", engine, "--record", bag.to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{engine}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        // Read back with the CSV gone: the bag must not need it.
+        std::fs::remove_file(dir.path().join("z.csv")).ok();
+        let read = mountsim::spectrum::from_bag::read_wrenches(
+            &Bag::open(&bag).unwrap(),
+            ReadMode::Strict,
+        )
+        .unwrap();
+        assert!(read.warnings.is_empty(), "{engine}: {:?}", read.warnings);
+        let embedded = read.config.expect("the bag embeds its configuration");
+        let recorded =
+            &embedded.mounts[0].base_bushing.dynamic_stiffness[&mountsim::config::Dof::Z];
+        assert_eq!(recorded.table, table.table, "{engine}");
+        assert_eq!(
+            recorded.file, None,
+            "{engine}: the bag carries the table, not the file"
+        );
+        std::fs::write(
+            dir.path().join("z.csv"),
+            "frequency_hz,storage,loss_factor\n5,7.9e6,0.04\n100,8.4e6,0.05\n2000,9.6e6,0.07\n",
+        )
+        .unwrap();
+    }
+    // An override (what `run --excitation` and `--rate` do) checks the loaded configuration as it
+    // stands, its table already read.
+    LinearModel::overridden(&loaded, None, Some(2000.0), "override").unwrap();
+}
+
+/// A band or a table whose frequencies the rubber fit cannot represent is refused by field, in
+/// every command alike, before any work (#33: a ratio that overflowed panicked with "capacity
+/// overflow" in five commands; `[1, 1e300]` ran 20 s to a non-finite state at tick 1).
+#[test]
+fn a_rubber_band_beyond_what_the_fit_represents_is_refused_by_every_command() {
+    let dir = tempfile::tempdir().unwrap();
+    let bands = [
+        ("[1.0e-300, 1.0e300]", "must lie within"),
+        ("[5.0e-324, 1.0]", "must lie within"),
+        ("[1.0, 1.0e300]", "must lie within"),
+        ("[1.0e-150, 1.0e150]", "must lie within"),
+        ("[0.001, 1000000.0]", "must lie within"),
+        ("[0.001, 10000.0]", "at most 5 decades"),
+    ];
+    for (band, says) in bands {
+        let text = include_str!("../launch_configs/b0h.yaml").replacen(
+            "[5.0, 2000.0], reference_hz: 650.0",
+            &format!("{band}, reference_hz: 1.0"),
+            1,
+        );
+        let path = dir.path().join("band.yaml");
+        std::fs::write(&path, &text).unwrap();
+        for command in [
+            vec!["check"],
+            vec!["modes"],
+            vec!["frf", "--input", "torque.x", "--output", "total.force.z"],
+            vec!["bushing", "--mount", "mount_1", "--bushing", "base"],
+            vec![
+                "run",
+                "--offline",
+                "--engine",
+                "linear",
+                "--duration",
+                "0.01",
+            ],
+            vec![
+                "run",
+                "--offline",
+                "--engine",
+                "rapier",
+                "--duration",
+                "0.01",
+            ],
+        ] {
+            let mut args = vec![command[0], path.to_str().unwrap()];
+            args.extend(&command[1..]);
+            let out = std::process::Command::new(env!("CARGO_BIN_EXE_mountsim"))
+                .args(&args)
+                .current_dir(dir.path())
+                .output()
+                .unwrap();
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert!(
+                !out.status.success() && out.status.code() != Some(101),
+                "{band} {command:?}: a refusal, not a panic: {err}"
+            );
+            assert!(
+                err.contains("hysteresis.band_hz") && err.contains(says),
+                "{band} {command:?}: {err}"
+            );
+        }
+    }
+    // The widest band accepted, at both ends, is stepped to a finite state by both engines and
+    // its damped modes are solved.
+    for band in ["[0.001, 100.0]", "[1.0, 100000.0]"] {
+        let text = include_str!("../launch_configs/b0h.yaml").replacen(
+            "[5.0, 2000.0], reference_hz: 650.0",
+            &format!("{band}, reference_hz: 10.0"),
+            1,
+        );
+        let path = dir.path().join("wide.yaml");
+        std::fs::write(&path, &text).unwrap();
+        for args in [
+            vec!["modes"],
+            vec![
+                "run",
+                "--offline",
+                "--engine",
+                "linear",
+                "--duration",
+                "0.05",
+                "--record",
+                "lin",
+                "--force",
+            ],
+            vec![
+                "run",
+                "--offline",
+                "--engine",
+                "rapier",
+                "--duration",
+                "0.05",
+                "--record",
+                "rap",
+                "--force",
+            ],
+        ] {
+            let mut full = vec![args[0], path.to_str().unwrap()];
+            full.extend(&args[1..]);
+            let out = std::process::Command::new(env!("CARGO_BIN_EXE_mountsim"))
+                .args(&full)
+                .current_dir(dir.path())
+                .output()
+                .unwrap();
+            assert!(
+                out.status.success(),
+                "{band} {args:?}: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+    }
+}

@@ -25,6 +25,9 @@ pub use crate::file::read_text_file;
 pub use builtin::{builtin, builtin_names, DEFAULT_MODEL};
 pub use validate::FieldError;
 pub use validate::{check_rate_hz, RateError};
+pub use validate::{
+    MAX_BAND_DECADES, MAX_BAND_HZ, MAX_TABLE_ROWS, MAX_TABLE_ROWS_IN_ALL, MIN_BAND_HZ,
+};
 
 /// A complete model of a drive unit on massive mounts plus the run's default excitation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -332,13 +335,28 @@ impl Hysteresis {
 /// A measured dynamic stiffness: rows of (frequency Hz, storage N/m or N·m/rad, loss factor),
 /// given inline (`table`) or as a CSV file (`file`, columns `frequency_hz,storage,loss_factor`,
 /// relative to the configuration's folder), which loading reads into `table`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+///
+/// Once read, the table is what is written (a recorded bag's configuration carries it, and stays
+/// self-contained); `file` stays for the messages that name where a row came from.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StiffnessTable {
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(default)]
     pub file: Option<String>,
-    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    #[serde(default)]
     pub table: Vec<[f64; 3]>,
+}
+
+impl Serialize for StiffnessTable {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct;
+        let mut out = serializer.serialize_struct("StiffnessTable", 1)?;
+        match (&self.file, self.table.is_empty()) {
+            (Some(file), true) => out.serialize_field("file", file)?,
+            _ => out.serialize_field("table", &self.table)?,
+        }
+        out.end()
+    }
 }
 
 impl Mount {
@@ -893,6 +911,20 @@ impl Config {
         }
         if errors.is_empty() {
             Ok(config)
+        } else {
+            Err(ConfigError::Invalid {
+                origin: origin.to_string(),
+                errors,
+            })
+        }
+    }
+
+    /// This configuration, changed in code (a run's overrides, a study's parameter), checked again
+    /// as a file would be; `origin` names the change in errors. Its tables were read already.
+    pub fn revalidated(self, origin: &str) -> Result<Config, ConfigError> {
+        let errors = validate::validate(&self);
+        if errors.is_empty() {
+            Ok(self)
         } else {
             Err(ConfigError::Invalid {
                 origin: origin.to_string(),

@@ -245,6 +245,8 @@ impl Checker {
             let [lo, hi] = h.band_hz;
             if self.finite(&band, lo) && self.finite(&band, hi) && !(lo > 0.0 && lo < hi) {
                 self.fail(&band, format!("needs 0 < low < high, got [{lo}, {hi}]"));
+            } else if let Some(why) = band_problem(lo, hi) {
+                self.fail(&band, why);
             } else if let Some(r) = h.reference_hz {
                 let reference = format!("{field}.hysteresis.reference_hz");
                 if self.finite(&reference, r) && !(lo..=hi).contains(&r) {
@@ -269,9 +271,29 @@ impl Checker {
                     "needs at least two rows (frequency_hz, storage, loss_factor)",
                 );
             }
+            if table.table.len() > MAX_TABLE_ROWS {
+                self.fail(
+                    &at,
+                    format!(
+                        "{} rows, more than the limit of {MAX_TABLE_ROWS} (a measured dynamic \
+                         stiffness needs tens to hundreds)",
+                        table.table.len()
+                    ),
+                );
+                continue;
+            }
+            if let (Some(first), Some(last)) = (table.table.first(), table.table.last()) {
+                if let Some(why) = band_problem(first[0], last[0]) {
+                    self.fail(&at, format!("its frequencies {why}"));
+                }
+            }
             let mut previous = 0.0;
             for (i, [f, storage, eta]) in table.table.iter().copied().enumerate() {
-                let row = format!("{at}.table[{i}]");
+                // A row from a CSV is named by its file, as the user wrote it.
+                let row = match &table.file {
+                    Some(file) => format!("{at}.file ({file}, data row {})", i + 1),
+                    None => format!("{at}.table[{i}]"),
+                };
                 if !(f.is_finite() && storage.is_finite() && eta.is_finite()) {
                     self.fail(
                         &row,
@@ -381,6 +403,41 @@ const MAX_DISTANCE: f64 = 100.0;
 const MAX_STIFFNESS: f64 = 1e12;
 const MAX_DAMPING: f64 = 1e9;
 const MAX_GRAVITY: f64 = 1e4;
+
+/// The band a rubber model is fitted over: `MIN_BAND_HZ`…`MAX_BAND_HZ`, at most `MAX_BAND_DECADES`
+/// wide. Its branches' relaxation times span the band (and a factor 3 beyond each end), and the
+/// fit has at most 8 of them: a wider band is fitted badly, and one of tens of decades gives time
+/// constants no engine steps (a band of [1, 1e300] ran 20 s to a non-finite state at tick 1,
+/// [1e-300, 1e300] overflowed the fit's grid). 1 mHz to 100 kHz holds every drive-unit question.
+pub const MIN_BAND_HZ: f64 = 1e-3;
+pub const MAX_BAND_HZ: f64 = 1e5;
+pub const MAX_BAND_DECADES: f64 = 5.0;
+
+/// Why a rubber band `[lo, hi]` (0 < lo < hi, finite) cannot be fitted, or None.
+fn band_problem(lo: f64, hi: f64) -> Option<String> {
+    if !(lo > 0.0 && lo < hi && hi.is_finite()) {
+        return None; // the caller's own check names this
+    }
+    if lo < MIN_BAND_HZ || hi > MAX_BAND_HZ {
+        Some(format!(
+            "must lie within [{MIN_BAND_HZ}, {MAX_BAND_HZ}] Hz, got [{lo}, {hi}]"
+        ))
+    } else if (hi / lo).log10() > MAX_BAND_DECADES {
+        Some(format!(
+            "may span at most {MAX_BAND_DECADES} decades (a rubber fit holds 8 branches), got \
+             [{lo}, {hi}]: {:.1} decades",
+            (hi / lo).log10()
+        ))
+    } else {
+        None
+    }
+}
+
+/// The most rows one `dynamic_stiffness` table may have, and all of a configuration's tables
+/// together: enough for any measurement, and a recorded configuration stays within the YAML limit
+/// ([`super::yaml::MAX_BYTES`]) its bag is read back with.
+pub const MAX_TABLE_ROWS: usize = 4096;
+pub const MAX_TABLE_ROWS_IN_ALL: usize = 32768;
 
 /// The most mounts a configuration may have: the exact model's matrices grow with the square of
 /// 6 + 6·mounts coordinates (200 mounts: 1206, a 12 MB stiffness matrix and a 47 MB ZOH state map).
@@ -514,6 +571,23 @@ pub fn check_rate_hz(rate_hz: f64) -> Result<(), RateError> {
 
 pub(super) fn validate(config: &Config) -> Vec<FieldError> {
     let mut check = Checker { errors: Vec::new() };
+    let rows: usize = config
+        .mounts
+        .iter()
+        .flat_map(|m| [&m.base_bushing, &m.unit_bushing])
+        .flat_map(|b| b.dynamic_stiffness.values())
+        .map(|t| t.table.len())
+        .sum();
+    if rows > MAX_TABLE_ROWS_IN_ALL {
+        check.fail(
+            "mounts",
+            format!(
+                "{rows} rows of dynamic_stiffness tables in all, more than the limit of \
+                 {MAX_TABLE_ROWS_IN_ALL}"
+            ),
+        );
+        return check.errors;
+    }
     if config.mounts.len() > MAX_MOUNTS {
         // Checked first and alone: every other check would already cost time and memory.
         check.fail(

@@ -474,7 +474,9 @@ impl LinearModel {
         if let Some(rate) = rate_hz {
             config.simulation.rate_hz = rate;
         }
-        LinearModel::config_from_yaml(&config.to_yaml(), origin)
+        // Checked as it stands, not written out and read back: its tables were read from their
+        // files already (#33).
+        LinearModel::solvable(config.revalidated(origin)?, origin)
     }
 
     /// When the configuration leaves a rigid-body motion unresisted, the field to fix and why.
