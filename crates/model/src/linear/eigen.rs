@@ -38,9 +38,9 @@ pub fn balance(a: &DMatrix<f64>) -> Vec<f64> {
 /// tried in turn. Callers check what they need of the result (a reconstruction, a residual).
 pub fn schur(a: DMatrix<Complex<f64>>) -> Option<Schur<Complex<f64>, nalgebra::Dyn>> {
     let n = a.nrows();
-    [f64::EPSILON, 1e-14, 1e-13, 1e-12]
+    [f64::EPSILON, 1e-14, 1e-13, 1e-12, 1e-11, 1e-10]
         .into_iter()
-        .find_map(|eps| Schur::try_new(a.clone(), eps, 20 * n.max(10)))
+        .find_map(|eps| Schur::try_new(a.clone(), eps, 50 * n.max(10)))
 }
 
 /// The eigenvalues of `a`, from the Schur form of its balanced matrix; `None` if it did not

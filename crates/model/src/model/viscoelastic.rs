@@ -203,9 +203,19 @@ pub fn fits(config: &crate::config::Config) -> Vec<FittedDof> {
 }
 
 /// Frequencies log-spaced over `band` (both ends included), `per_decade` of them per decade.
+///
+/// A band validation refuses ([`crate::config::MAX_BAND_DECADES`]) still gives a grid, of at most
+/// 100 decades' points: the ratio of a band such as [5e-324, 1] overflows, and its point count
+/// was a capacity overflow.
 pub fn log_grid(band: [f64; 2], per_decade: f64) -> Vec<f64> {
     let [lo, hi] = band;
-    let n = ((hi / lo).log10() * per_decade).ceil().max(1.0) as usize;
+    let decades = (hi / lo).log10();
+    let decades = if decades.is_finite() {
+        decades.clamp(0.0, 100.0)
+    } else {
+        100.0
+    };
+    let n = (decades * per_decade).ceil().max(1.0) as usize;
     (0..=n)
         .map(|i| lo * (hi / lo).powf(i as f64 / n as f64))
         .collect()
