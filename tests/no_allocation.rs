@@ -100,7 +100,7 @@ fn allocations_in_rig_ticks(engine: EngineKind) -> u64 {
         .build()
         .unwrap();
     let mut controller = Busy;
-    let mut closed = ClosedLoop::new(&mut controller, 2).unwrap();
+    let mut closed = ClosedLoop::new(&mut controller, 2, 4000.0).unwrap();
     let tick = |rig: &mut Rig, closed: &mut ClosedLoop<'_>| {
         let k = rig.tick();
         rig.command(&Command {

@@ -424,7 +424,7 @@ fn a_controller_in_the_loop_acts_exactly_its_transport_delay_later() {
             at: 100,
             value: 40.0,
         };
-        let mut closed = ClosedLoop::new(&mut controller, delay).unwrap();
+        let mut closed = ClosedLoop::new(&mut controller, delay, 4000.0).unwrap();
         let mut d = Vec::new();
         for k in 0..120 {
             closed.deliver(&mut rig);
@@ -440,9 +440,19 @@ fn a_controller_in_the_loop_acts_exactly_its_transport_delay_later() {
     }
     let mut controller = Once { at: 0, value: 0.0 };
     assert!(
-        ClosedLoop::new(&mut controller, 0).is_err(),
+        ClosedLoop::new(&mut controller, 0, 4000.0).is_err(),
         "a zero delay is refused"
     );
+    // At most a second of ticks, refused before anything is allocated (10⁹ ticks asked 32 GB).
+    assert!(ClosedLoop::new(&mut controller, 4000, 4000.0).is_ok());
+    let refused = ClosedLoop::new(&mut controller, 4001, 4000.0)
+        .err()
+        .expect("a delay over a second is refused");
+    assert!(
+        refused.to_string().contains("at most 4000 ticks"),
+        "{refused}"
+    );
+    assert!(ClosedLoop::new(&mut controller, 1_000_000_000, 4000.0).is_err());
 }
 
 #[test]

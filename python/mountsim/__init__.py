@@ -20,6 +20,9 @@ y, z.
 from __future__ import annotations
 
 import json
+import math
+import numbers
+import operator
 import os
 import warnings
 from dataclasses import dataclass, field
@@ -255,7 +258,10 @@ class Model:
         engines step where a bushing is viscous) or ``"model"`` (the configuration's own,
         fitted rubber included). The same numbers as ``mountsim frf --csv``.
         """
-        f = np.ascontiguousarray(np.atleast_1d(np.asarray(frequencies_hz, dtype=np.float64)))
+        given = np.asarray(frequencies_hz)
+        if np.iscomplexobj(given):
+            raise ValueError("frequencies_hz: complex values; frequencies are real, in Hz")
+        f = np.ascontiguousarray(np.atleast_1d(np.asarray(given, dtype=np.float64)))
         if f.ndim != 1:
             raise ValueError(f"frequencies_hz: expected a 1-D sequence, got shape {f.shape}")
         values, _unit = self._native.frf(input, output, f, damping)
@@ -415,9 +421,15 @@ def run(
     whole = isinstance(substeps, int) and not isinstance(substeps, bool)
     if not (substeps is None or auto or (whole and 1 <= substeps <= 1024)):
         raise ValueError(f'substeps {substeps!r}: expected a whole number 1–1024 or "auto"')
+    if isinstance(delay, numbers.Integral) and not isinstance(delay, bool):
+        delay = operator.index(delay)  # numpy's integers too
     if isinstance(delay, bool) or not isinstance(delay, int) or delay < 1:
         raise ValueError(f"delay {delay!r}: the transport delay is a whole number of ticks, at "
                          "least 1 tick")
+    most = max(1, math.floor(m.rate_hz))  # a second of ticks: the library's own bound
+    if delay > most:
+        raise ValueError(f"delay {delay}: the transport delay must be at most {most} ticks (1 s at "
+                         f"the model's {m.rate_hz:g} Hz)")
     out = _native.run(
         m._native,
         float(duration),
@@ -554,6 +566,12 @@ def fft(
     """The Welch H1 and coherence from ``input`` (a component on ``input_topic``) to what
     ``mount`` (``"total"`` or a mount's name) transmits as ``output``; without ``input``, the
     output's spectrum alone. Reads any bag :func:`read_bag` reads."""
+    if isinstance(nperseg, numbers.Integral) and not isinstance(nperseg, bool):
+        nperseg = operator.index(nperseg)
+    # The native check names the exact range; a number no machine integer holds stops here.
+    if isinstance(nperseg, bool) or not isinstance(nperseg, int) or not 0 <= nperseg < 2**63:
+        raise ValueError(f"nperseg {nperseg!r}: samples per segment must be a whole number, 16 to "
+                         f"{2**20}")
     out = _native.fft(
         os.fspath(bag), output, input, mount, nperseg, input_topic, output_topic, skip_damaged
     )

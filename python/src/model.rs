@@ -200,11 +200,9 @@ impl Model {
         Array1<'py>,
         f64,
     )> {
-        if !(rate_hz.is_finite() && rate_hz > 0.0) {
-            return Err(errors::value(format!(
-                "rate_hz {rate_hz}: must be a positive number of hertz"
-            )));
-        }
+        // The rates a run may have (the CLI's rule): 1 Hz to 1 MHz, a whole-nanosecond period.
+        mountsim_model::config::check_rate_hz(rate_hz)
+            .map_err(|e| errors::value(format!("rate_hz {e}")))?;
         let inputs: Vec<Input> = inputs
             .iter()
             .map(|s| selector("input", s))
@@ -244,6 +242,13 @@ pub fn builtin_models() -> Vec<&'static str> {
 
 /// Frequencies a response can be evaluated at: finite and not negative.
 fn checked_frequencies(f: &[f64]) -> PyResult<Vec<f64>> {
+    use mountsim_model::linear::MAX_GRID_POINTS;
+    if f.len() > MAX_GRID_POINTS {
+        return Err(errors::value(format!(
+            "frequencies_hz: {} frequencies, more than the limit of {MAX_GRID_POINTS} (the CLI's)",
+            f.len()
+        )));
+    }
     if let Some((i, v)) = f
         .iter()
         .enumerate()

@@ -35,6 +35,9 @@ def test_a_model_that_is_not_one_names_the_field(tmp_path):
         ("force.z", "total.force.z", [-3.0], "structural", ValueError, "not negative"),
         ("force.z", "total.force.z", [1.0], "coulomb", ValueError, "damping `coulomb`"),
         ("force.z", "total.force.z", [[1.0, 2.0]], "structural", ValueError, "1-D"),
+        # #33: a complex array was cast to its real part; 10⁷ frequencies had no cap.
+        ("force.z", "total.force.z", np.array([1.0 + 2.0j]), "structural", ValueError, "complex"),
+        ("force.z", "total.force.z", np.zeros(10**7), "structural", ValueError, "more than the limit"),
     ],
 )
 def test_frf_refuses_what_names_nothing(input, output, freqs, damping, error, words):
@@ -43,7 +46,8 @@ def test_frf_refuses_what_names_nothing(input, output, freqs, damping, error, wo
 
 
 def test_discrete_refuses_a_rate_that_is_not_one():
-    for rate in (0.0, -4000.0, math.nan, math.inf):
+    # #33: 1e12 and 1e-300 were accepted; the CLI's rule is 1 Hz to 1 MHz.
+    for rate in (0.0, -4000.0, math.nan, math.inf, 1e12, 1e-300, 3.0):
         with pytest.raises(ValueError, match="rate_hz"):
             mountsim.Model("a0").discrete(rate)
     with pytest.raises(ValueError, match="output `total.force.w`"):
@@ -65,6 +69,11 @@ def test_discrete_refuses_a_rate_that_is_not_one():
         ({"delay": 0, "controller": lambda k, s: None}, ValueError, "at least 1 tick"),
         ({"delay": -2, "controller": lambda k, s: None}, ValueError, "at least 1 tick"),
         ({"delay": 1.5, "controller": lambda k, s: None}, ValueError, "whole number of ticks"),
+        # #33: 10**9 aborted the interpreter (a 32 GB allocation); 2**65 was an OverflowError.
+        ({"delay": 10**9, "controller": lambda k, s: None}, ValueError, "at most 4000 ticks"),
+        ({"delay": 10**6, "controller": lambda k, s: None}, ValueError, "at most 4000 ticks"),
+        ({"delay": 2**65, "controller": lambda k, s: None}, ValueError, "at most 4000 ticks"),
+        ({"delay": 10**18, "controller": lambda k, s: None}, ValueError, "at most 4000 ticks"),
         ({"substeps": -3}, ValueError, "substeps -3"),
         ({"substeps": 5000}, ValueError, "substeps 5000"),
         ({"controller": 3}, TypeError, "step"),
@@ -110,9 +119,25 @@ def test_fft_refuses_what_names_nothing(tmp_path):
     mountsim.run("b0", duration=0.5, engine="linear", record=bag)
     with pytest.raises(ValueError, match="nperseg 3"):
         mountsim.fft(bag, nperseg=3)
+    # #33: these were OverflowErrors.
+    for nperseg in (-1, 2**64, 10**30):
+        with pytest.raises(ValueError, match="nperseg"):
+            mountsim.fft(bag, nperseg=nperseg)
+    assert len(mountsim.fft(bag, nperseg=np.int64(256)).frequency_hz) == 129
     with pytest.raises(ValueError, match="output `force.w`"):
         mountsim.fft(bag, output="force.w")
     with pytest.raises(mountsim.BagError, match="mount_9"):
         mountsim.fft(bag, mount="mount_9", nperseg=256)
     with pytest.raises(mountsim.BagError, match="fewer than one segment"):
         mountsim.fft(bag, nperseg=1 << 16)
+
+
+def test_a_delay_may_be_a_numpy_integer_and_a_second_of_ticks_at_most():
+    """numpy's integers are integers (#33), and the bound is the library's: a second at the rate."""
+    run = mountsim.run("b0", duration=0.01, engine="linear", controller=lambda k, s: None,
+                       delay=np.int64(2))
+    assert len(run.t) == 40
+    mountsim.run("b0", duration=0.01, engine="linear", controller=lambda k, s: None, delay=4000)
+    with pytest.raises(ValueError, match="at most 2000 ticks"):
+        mountsim.run("b0", duration=0.01, engine="linear", rate_hz=2000.0,
+                     controller=lambda k, s: None, delay=2001)

@@ -14,7 +14,7 @@ use crate::bag::BagError;
 use mountsim_model::config::Config;
 use mountsim_plant::engine::{BodyMotion, EngineError, EngineKind};
 use mountsim_plant::rig::clock::UntimedClock;
-use mountsim_plant::rig::control::{ClosedLoop, Controller, LoopCounts, ZeroDelay};
+use mountsim_plant::rig::control::{ClosedLoop, Controller, DelayError, LoopCounts};
 use mountsim_plant::rig::runtime::{Runtime, Stage, Timing};
 use mountsim_plant::rig::Rig;
 
@@ -45,7 +45,7 @@ pub enum RunError {
         free: u64,
     },
     #[error(transparent)]
-    Delay(#[from] ZeroDelay),
+    Delay(#[from] DelayError),
 }
 
 /// How a run ended.
@@ -206,7 +206,11 @@ impl OfflineRun<'_> {
         sink: Option<&mut dyn Stage<RunError>>,
     ) -> Result<RunReport, RunError> {
         let mut closed = match controller {
-            Some((controller, delay)) => Some(ClosedLoop::new(controller, delay)?),
+            Some((controller, delay)) => Some(ClosedLoop::new(
+                controller,
+                delay,
+                self.config.simulation.rate_hz,
+            )?),
             None => None,
         };
         let total = self.ticks()?;

@@ -19,7 +19,7 @@ use crate::config::{Config, ConfigError, Dof, FieldError, Input};
 use crate::model::{arm_map, wrench_shift, Anchor, Model, DRIVE_UNIT};
 use crate::sensor::{Location, Sensor};
 
-pub use frf::{frequency_grid, Damping, Frf, GridError};
+pub use frf::{frequency_grid, Damping, Frf, GridError, MAX_GRID_POINTS};
 pub use modes::{DampedMode, Mode};
 pub use statics::{MountLoad, StaticState};
 

@@ -85,6 +85,11 @@ pub enum OptionsError {
         "lock-step: the delay must be at least 1 tick: an answer to tick k acts from tick k + 1 on"
     )]
     ZeroDelay,
+    #[error(
+        "lock-step: the delay must be at most {max} ticks (a second at the model's rate), got \
+         {delay}"
+    )]
+    DelayTooLong { delay: u32, max: u32 },
     #[error("lock-step: no mount `{name}` (mounts: {known})")]
     UnknownActuator { name: String, known: String },
 }
@@ -125,7 +130,9 @@ impl OptionsError {
             OptionsError::NoActuators | OptionsError::UnknownActuator { .. } => {
                 LiveSetting::LockstepActuators
             }
-            OptionsError::ZeroDelay => LiveSetting::LockstepDelay,
+            OptionsError::ZeroDelay | OptionsError::DelayTooLong { .. } => {
+                LiveSetting::LockstepDelay
+            }
         }
     }
 }
@@ -336,6 +343,13 @@ impl<'a> LiveOptionsBuilder<'a> {
             }
             if l.delay_ticks == 0 {
                 return Err(OptionsError::ZeroDelay);
+            }
+            let max = crate::rig::control::max_delay_ticks(o.config.simulation.rate_hz);
+            if l.delay_ticks > max {
+                return Err(OptionsError::DelayTooLong {
+                    delay: l.delay_ticks,
+                    max,
+                });
             }
             for name in &l.actuators {
                 if !o.config.mounts.iter().any(|m| &m.name == name) {

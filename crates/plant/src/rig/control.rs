@@ -75,22 +75,49 @@ pub struct ClosedLoop<'c> {
     pub counts: LoopCounts,
 }
 
-/// A closed loop asked for no transport delay.
+/// The longest transport delay a closed loop models, s (at the run's rate, in ticks): as long as
+/// the live node's default schedule horizon, and each tick of delay holds a slot of commands in
+/// flight (about 4 KB), allocated before the run (a delay of 10⁹ ticks asked 32 GB and aborted).
+pub const MAX_DELAY_S: f64 = 1.0;
+
+/// The most ticks of transport delay at `rate_hz`: [`MAX_DELAY_S`] of them, at least 1.
+pub fn max_delay_ticks(rate_hz: f64) -> u32 {
+    let ticks = (rate_hz * MAX_DELAY_S).floor();
+    if ticks.is_finite() && ticks >= 1.0 {
+        ticks.min(f64::from(u32::MAX)) as u32
+    } else {
+        1
+    }
+}
+
+/// A transport delay a closed loop cannot model.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
-#[error(
-    "the transport delay must be at least 1 tick: an answer to a tick's sample cannot act in that \
-     tick"
-)]
-pub struct ZeroDelay;
+pub enum DelayError {
+    #[error(
+        "the transport delay must be at least 1 tick: an answer to a tick's sample cannot act in \
+         that tick"
+    )]
+    Zero,
+    #[error(
+        "the transport delay must be at most {max} ticks ({MAX_DELAY_S} s at the run's rate), \
+         got {delay}"
+    )]
+    TooLong { delay: u32, max: u32 },
+}
 
 impl<'c> ClosedLoop<'c> {
-    /// `delay` ≥ 1 ticks of transport.
+    /// `delay` ticks of transport, from 1 to [`max_delay_ticks`] of `rate_hz`.
     pub fn new(
         controller: &'c mut dyn Controller,
         delay: u32,
-    ) -> Result<ClosedLoop<'c>, ZeroDelay> {
+        rate_hz: f64,
+    ) -> Result<ClosedLoop<'c>, DelayError> {
+        let max = max_delay_ticks(rate_hz);
         if delay == 0 {
-            return Err(ZeroDelay);
+            return Err(DelayError::Zero);
+        }
+        if delay > max {
+            return Err(DelayError::TooLong { delay, max });
         }
         Ok(ClosedLoop {
             controller,

@@ -265,7 +265,7 @@ mod tests {
     fn a_closed_loop_is_a_source_and_a_sink_of_the_same_run() {
         let stop = AtomicBool::new(false);
         let mut controller = Push;
-        let mut closed = ClosedLoop::new(&mut controller, 1).unwrap();
+        let mut closed = ClosedLoop::new(&mut controller, 1, 4000.0).unwrap();
         let mut rig = rig();
         let report = Runtime::new(&mut VirtualClock, &stop)
             .until_tick(Some(20))
