@@ -178,7 +178,7 @@ fn bad_rubber_input_is_refused_naming_the_field() {
         ),
         (
             "      dynamic_stiffness: {z: {table: [[10, -8e6, 0.05], [100, 8e6, 0.05]]}}",
-            "table[0]`: storage stiffness must be positive",
+            "table[0]`: storage stiffness must lie in",
         ),
         (
             "      dynamic_stiffness: {z: {table: [[10, 8e6, -0.05], [100, 8e6, 0.05]]}}",
@@ -592,4 +592,98 @@ fn a_rubber_band_beyond_what_the_fit_represents_is_refused_by_every_command() {
             );
         }
     }
+}
+
+/// CSV files read as written (#33): a first line that is not a header is a row (a typo in it is an
+/// error, not a header dropped), a header may follow comments and blank lines, a byte-order mark
+/// and CR line endings are read, a NUL is refused by file and line, a bad row of a file outside the
+/// configuration's folder is not quoted, and a row's value beyond the bushings' limits is named by
+/// the file and its data row.
+#[test]
+fn stiffness_csvs_are_read_as_written_and_every_refusal_names_the_file_and_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let rows = "5,7.9e6,0.04\n100,8.4e6,0.05\n2000,9.6e6,0.07\n";
+    let load = |name: &str, csv: &[u8]| {
+        std::fs::write(dir.path().join(format!("{name}.csv")), csv).unwrap();
+        let config = dir.path().join(format!("{name}.yaml"));
+        std::fs::write(
+            &config,
+            with_base_bushing(&format!(
+                "      dynamic_stiffness: {{z: {{file: {name}.csv}}}}"
+            )),
+        )
+        .unwrap();
+        Config::load(&config).map(|c| {
+            c.mounts[0].base_bushing.dynamic_stiffness[&mountsim::config::Dof::Z]
+                .table
+                .clone()
+        })
+    };
+    let expected = load("plain", rows.as_bytes()).unwrap();
+    assert_eq!(expected.len(), 3);
+    for (name, csv) in [
+        ("bom", format!("\u{feff}{rows}")),
+        ("cr", rows.replace('\n', "\r")),
+        ("crlf", rows.replace('\n', "\r\n")),
+        (
+            "header_late",
+            format!("# measured 2026-12\n\nfrequency_hz,storage,loss_factor\n{rows}"),
+        ),
+    ] {
+        assert_eq!(load(name, csv.as_bytes()).unwrap(), expected, "{name}");
+    }
+    for (name, csv, says) in [
+        (
+            "typo",
+            "5x,7.9e6,0.04\n100,8.4e6,0.05\n2000,9.6e6,0.07\n".to_string(),
+            "typo.csv line 1",
+        ),
+        (
+            "bom_typo",
+            "\u{feff}5x,7.9e6,0.04\n100,8.4e6,0.05\n".to_string(),
+            "bom_typo.csv line 1",
+        ),
+        (
+            "nul",
+            "5,7.9e6,0.04\n100,8.4\0e6,0.05\n".to_string(),
+            "nul.csv line 2: a NUL byte",
+        ),
+        (
+            "cr_bad",
+            "5,7.9e6,0.04\r100,8.4e6\r2000,9.6e6,0.07\r".to_string(),
+            "cr_bad.csv line 2",
+        ),
+        (
+            "nan",
+            "5,7.9e6,0.04\n100,8.4e6,0.05\n200,NaN,0.05\n300,8.6e6,0.05\n2000,9.6e6,0.07\n"
+                .to_string(),
+            "file (nan.csv, data row 3)`: must be finite",
+        ),
+        (
+            "stiff",
+            "5,7.9e6,0.04\n100,8.4e13,0.05\n2000,9.6e6,0.07\n".to_string(),
+            "file (stiff.csv, data row 2)`: storage stiffness must lie in",
+        ),
+    ] {
+        let e = load(name, csv.as_bytes()).unwrap_err().to_string();
+        assert!(e.contains(says), "{name}: {e}");
+    }
+    // Outside the configuration's folder: named, not quoted.
+    let elsewhere = tempfile::tempdir().unwrap();
+    let secret = elsewhere.path().join("secret.csv");
+    std::fs::write(&secret, "password=hunter2\n").unwrap();
+    let config = dir.path().join("outside.yaml");
+    std::fs::write(
+        &config,
+        with_base_bushing(&format!(
+            "      dynamic_stiffness: {{z: {{file: {}}}}}",
+            secret.display()
+        )),
+    )
+    .unwrap();
+    let e = Config::load(&config).unwrap_err().to_string();
+    assert!(
+        e.contains("secret.csv line 1") && !e.contains("hunter2"),
+        "{e}"
+    );
 }

@@ -265,9 +265,13 @@ impl Checker {
         }
         for (dof, table) in &bushing.dynamic_stiffness {
             let at = format!("{field}.dynamic_stiffness.{dof}");
+            let whole = match &table.file {
+                Some(file) => format!("{at}.file ({file})"),
+                None => at.clone(),
+            };
             if table.table.len() < 2 {
                 self.fail(
-                    &at,
+                    &whole,
                     "needs at least two rows (frequency_hz, storage, loss_factor)",
                 );
             }
@@ -304,10 +308,15 @@ impl Checker {
                         &row,
                         format!("frequencies must be positive and increasing: {f} Hz after {previous} Hz"),
                     );
-                } else if storage <= 0.0 {
+                } else if !(MIN_TABLE_STORAGE..=MAX_STIFFNESS).contains(&storage) {
+                    // The bushings' own limit, whether or not `stiffness` is given (#33); below
+                    // the floor the fit's relative weights overflow.
                     self.fail(
                         &row,
-                        format!("storage stiffness must be positive, got {storage}"),
+                        format!(
+                            "storage stiffness must lie in [{MIN_TABLE_STORAGE:e}, \
+                             {MAX_STIFFNESS:e}] N/m or N·m/rad, got {storage}"
+                        ),
                     );
                 } else if !(0.0..=2.0).contains(&eta) {
                     self.fail(&row, format!("loss factor must lie in [0, 2], got {eta}"));
@@ -401,6 +410,8 @@ const MAX_INERTIA: f64 = 1e6;
 const MIN_PRINCIPAL_INERTIA: f64 = 1e-12;
 const MAX_DISTANCE: f64 = 100.0;
 const MAX_STIFFNESS: f64 = 1e12;
+/// The least storage stiffness a table row may give (far below any rubber element).
+const MIN_TABLE_STORAGE: f64 = 1e-3;
 const MAX_DAMPING: f64 = 1e9;
 const MAX_GRAVITY: f64 = 1e4;
 
@@ -466,7 +477,7 @@ pub(super) fn read_stiffness_tables(
                                  loss_factor)"
                             .into(),
                     }),
-                    (Some(file), true) => match read_stiffness_csv(&folder.join(file)) {
+                    (Some(file), true) => match read_stiffness_csv(&folder.join(file), folder) {
                         Ok(rows) => table.table = rows,
                         Err(e) => errors.push(FieldError {
                             field: format!("{field}.file"),
@@ -514,37 +525,109 @@ enum StiffnessCsvError {
         line: usize,
         text: String,
     },
+    /// A row of a file outside the configuration's folder: not quoted.
+    #[error("{path} line {line}: expected three numbers `frequency_hz,storage,loss_factor`")]
+    RowUnquoted {
+        path: std::path::PathBuf,
+        line: usize,
+    },
+    #[error("{path} line {line}: a NUL byte: not a text CSV")]
+    Binary {
+        path: std::path::PathBuf,
+        line: usize,
+    },
 }
 
-/// The rows of a `frequency_hz,storage,loss_factor` CSV (a header line is optional).
-fn read_stiffness_csv(path: &std::path::Path) -> Result<Vec<[f64; 3]>, StiffnessCsvError> {
+/// The rows of a `frequency_hz,storage,loss_factor` CSV: `#` comments and blank lines anywhere,
+/// an optional header (a first line of three cells none of them a number, after any comments), lines
+/// ended by LF, CRLF or CR, a UTF-8 byte-order mark ignored. Any other line that is not three
+/// numbers is an error naming the file and line; its text is quoted only from a file inside
+/// `folder` (the configuration's), as a path elsewhere may be anything.
+fn read_stiffness_csv(
+    path: &std::path::Path,
+    folder: &std::path::Path,
+) -> Result<Vec<[f64; 3]>, StiffnessCsvError> {
     let text = super::read_text_file(path, super::yaml::MAX_BYTES).map_err(|source| {
         StiffnessCsvError::File {
             path: path.to_path_buf(),
             source,
         }
     })?;
+    let quotable = inside(path, folder);
+    let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
     let mut rows = Vec::new();
-    for (n, line) in text.lines().enumerate() {
+    let mut header_allowed = true;
+    for (at, line) in lines(text) {
         let line = line.trim();
         if line.is_empty() || line.starts_with('#') {
             continue;
         }
+        if line.contains('\0') {
+            return Err(StiffnessCsvError::Binary {
+                path: path.to_path_buf(),
+                line: at,
+            });
+        }
         let cells: Vec<&str> = line.split(',').map(str::trim).collect();
-        let numbers: Result<Vec<f64>, _> = cells.iter().map(|c| c.parse::<f64>()).collect();
-        match numbers {
-            Ok(v) if v.len() == 3 => rows.push([v[0], v[1], v[2]]),
-            Err(_) if rows.is_empty() && n == 0 => continue, // the header
-            _ => {
+        let numbers: Vec<Option<f64>> = cells.iter().map(|c| c.parse::<f64>().ok()).collect();
+        let is_header = header_allowed && cells.len() == 3 && numbers.iter().all(Option::is_none);
+        header_allowed = false;
+        match numbers.as_slice() {
+            [Some(f), Some(k), Some(eta)] => rows.push([*f, *k, *eta]),
+            _ if is_header => continue,
+            _ if quotable => {
                 return Err(StiffnessCsvError::Row {
                     path: path.to_path_buf(),
-                    line: n + 1,
-                    text: line.to_string(),
+                    line: at,
+                    text: clip(line, 120),
+                })
+            }
+            _ => {
+                return Err(StiffnessCsvError::RowUnquoted {
+                    path: path.to_path_buf(),
+                    line: at,
                 })
             }
         }
     }
     Ok(rows)
+}
+
+/// `text`'s lines with their 1-based numbers, ended by LF, CRLF or a lone CR.
+fn lines(text: &str) -> impl Iterator<Item = (usize, &str)> {
+    let mut rest = text;
+    let mut number = 0;
+    std::iter::from_fn(move || {
+        if rest.is_empty() {
+            return None;
+        }
+        number += 1;
+        let end = rest.find(['\n', '\r']).unwrap_or(rest.len());
+        let line = &rest[..end];
+        let skip = match rest.as_bytes().get(end) {
+            Some(b'\r') if rest.as_bytes().get(end + 1) == Some(&b'\n') => 2,
+            Some(_) => 1,
+            None => 0,
+        };
+        rest = &rest[end + skip..];
+        Some((number, line))
+    })
+}
+
+/// Whether `path` lies inside `folder` (both as given, made absolute where they can be).
+fn inside(path: &std::path::Path, folder: &std::path::Path) -> bool {
+    match (path.canonicalize(), folder.canonicalize()) {
+        (Ok(p), Ok(f)) => p.starts_with(f),
+        _ => false,
+    }
+}
+
+/// `text` cut to `max` characters.
+fn clip(text: &str, max: usize) -> String {
+    match text.char_indices().nth(max) {
+        None => text.to_string(),
+        Some((end, _)) => format!("{}…", &text[..end]),
+    }
 }
 
 /// A tick rate the product cannot keep (see [`check_rate_hz`]), Hz.
