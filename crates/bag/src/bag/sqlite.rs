@@ -59,6 +59,8 @@ pub fn read_file(
     // SQLite refuses a database shorter than its header says, even its schema: a skipping pass
     // reads a copy padded with zeros to that size instead (the input is never written).
     let mut _padded = None;
+    let mut _with_wal = None;
+    let wal = wal_beside(path);
     let open_path = match (&truncated, declared, mode) {
         (Some(why), Some(size), ReadMode::SkipDamaged) => {
             let copy = padded_copy(&mut file, size).map_err(|e| BagError::io(path, e))?;
@@ -72,13 +74,32 @@ pub fn read_file(
             _padded = Some(copy);
             p
         }
+        // Its last transactions are in the write-ahead log beside it: SQLite reads those only
+        // with a `-shm` index it would write beside the input, so it reads a copy of the two.
+        _ if wal.is_some() => {
+            let copy = copy_with_wal(path, wal.as_deref().unwrap_or(path))
+                .map_err(|e| BagError::io(path, e))?;
+            let p = copy.path().join("bag.db3");
+            _with_wal = Some(copy);
+            p
+        }
         _ => path.to_path_buf(),
     };
-    let db = Connection::open_with_flags(
-        &open_path,
-        OpenFlags::SQLITE_OPEN_READ_ONLY | OpenFlags::SQLITE_OPEN_NO_MUTEX,
-    )
-    .map_err(sql)?;
+    // Immutable (no `-shm`, no `-wal`, no lock written beside the input) unless it is a copy.
+    let (target, flags) = if open_path == path {
+        (
+            immutable_uri(path),
+            OpenFlags::SQLITE_OPEN_READ_ONLY
+                | OpenFlags::SQLITE_OPEN_NO_MUTEX
+                | OpenFlags::SQLITE_OPEN_URI,
+        )
+    } else {
+        (
+            open_path.to_string_lossy().into_owned(),
+            OpenFlags::SQLITE_OPEN_READ_WRITE | OpenFlags::SQLITE_OPEN_NO_MUTEX,
+        )
+    };
+    let db = Connection::open_with_flags(&target, flags).map_err(sql)?;
     if mode == ReadMode::Strict {
         let damaged = |what: String| {
             let what = match &truncated {
@@ -161,6 +182,40 @@ fn declared_size(file: &mut std::fs::File) -> std::io::Result<Option<u64>> {
 }
 
 /// A temporary copy of `file`, padded with zeros to `size` bytes.
+/// The non-empty write-ahead log beside a bag (`NAME-wal`), if there is one.
+fn wal_beside(path: &Path) -> Option<std::path::PathBuf> {
+    let mut wal = path.as_os_str().to_owned();
+    wal.push("-wal");
+    let wal = std::path::PathBuf::from(wal);
+    let meta = std::fs::symlink_metadata(&wal).ok()?;
+    (meta.is_file() && meta.len() > 0).then_some(wal)
+}
+
+/// A folder holding copies of the bag and its write-ahead log, as `bag.db3` and `bag.db3-wal`.
+fn copy_with_wal(path: &Path, wal: &Path) -> std::io::Result<tempfile::TempDir> {
+    let dir = tempfile::Builder::new().prefix("mountsim-db3-").tempdir()?;
+    std::fs::copy(path, dir.path().join("bag.db3"))?;
+    std::fs::copy(wal, dir.path().join("bag.db3-wal"))?;
+    Ok(dir)
+}
+
+/// `path` as an SQLite URI opened immutable: every byte but the unreserved ones and `/`
+/// percent-encoded (a `?` or `#` in a name would end the path).
+fn immutable_uri(path: &Path) -> String {
+    use std::fmt::Write;
+    use std::os::unix::ffi::OsStrExt;
+    let mut uri = String::from("file:");
+    for &b in path.as_os_str().as_bytes() {
+        if b.is_ascii_alphanumeric() || b"/-._~".contains(&b) {
+            uri.push(b as char);
+        } else {
+            let _ = write!(uri, "%{b:02X}");
+        }
+    }
+    uri.push_str("?immutable=1");
+    uri
+}
+
 fn padded_copy(file: &mut std::fs::File, size: u64) -> std::io::Result<tempfile::NamedTempFile> {
     use std::io::{Seek, SeekFrom};
     let mut copy = tempfile::Builder::new()
@@ -509,6 +564,56 @@ mod tests {
             Ok(())
         })?;
         Ok((summary, got))
+    }
+
+    /// Names of what is in `dir`, sorted.
+    fn listing(dir: &Path) -> Vec<String> {
+        let mut names: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        names
+    }
+
+    /// Reading writes nothing beside the bag (#33: a WAL-mode bag got SQLite's `-shm` and could
+    /// get a `-wal`), and a bag whose last rows are still in its write-ahead log is read whole,
+    /// from copies, the log untouched.
+    #[test]
+    fn reading_writes_nothing_beside_the_bag_and_reads_its_write_ahead_log() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = humble_bag(dir.path());
+        {
+            let db = Connection::open(&path).unwrap();
+            db.query_row("PRAGMA journal_mode=WAL", [], |_| Ok(()))
+                .unwrap();
+        }
+        let before = listing(dir.path());
+        assert_eq!(before, ["h_0.db3"]);
+        for mode in [ReadMode::Strict, ReadMode::SkipDamaged] {
+            let _ = read(&path, mode);
+            assert_eq!(listing(dir.path()), before, "{mode:?}");
+        }
+        // A writer that has not checkpointed: its rows live in `-wal` (and `-shm`) beside it.
+        let writer = Connection::open(&path).unwrap();
+        writer
+            .execute_batch(
+                "PRAGMA wal_autocheckpoint=0;
+                 INSERT INTO messages VALUES (4, 1, 40, x'0004');",
+            )
+            .unwrap();
+        let wal = dir.path().join("h_0.db3-wal");
+        let log = std::fs::read(&wal).unwrap();
+        assert!(!log.is_empty());
+        let beside = listing(dir.path());
+        let (_, got) = read(&path, ReadMode::SkipDamaged).unwrap();
+        assert!(
+            got.contains(&(40, vec![0, 4])),
+            "the row in the log was read: {got:?}"
+        );
+        assert_eq!(listing(dir.path()), beside);
+        assert_eq!(std::fs::read(&wal).unwrap(), log, "the log is untouched");
+        drop(writer);
     }
 
     #[test]
