@@ -177,6 +177,15 @@ fn what_it_cannot_analyse_is_named() {
         &["--revolutions", "1e9"],
         &["fewer than one window"],
     );
+    // Less than one cycle of the order per window (#33: 0.001 exited 0 "within 400 dB" of the
+    // exact model, 1e-9 computed for 45 s).
+    for revolutions in ["0.001", "1e-9"] {
+        refused(
+            &runup,
+            &["--orders", "6", "--revolutions", revolutions],
+            &["cycles of order 6", "at least one"],
+        );
+    }
 }
 
 /// A recording cut off mid-write (a crash, a full disk): read strictly, the error names the file

@@ -72,6 +72,13 @@ pub enum OrderError {
     )]
     TooShort { covered: f64, revolutions: f64 },
     #[error(
+        "{revolutions} revolutions per window hold {cycles:.3} cycles of order {order}: a window \
+         must hold at least one (at least {least} revolutions)",
+        cycles = order * revolutions,
+        least = 1.0 / order
+    )]
+    WindowShorterThanOrder { order: f64, revolutions: f64 },
+    #[error(
         "the run holds {rpm} rpm from start to end: a waterfall against speed needs a run-up \
          (an order cut of it is the order's steady response)"
     )]
@@ -346,6 +353,11 @@ pub fn order_cut(
     }
     if !(revolutions.is_finite() && revolutions > 0.0) {
         return Err(OrderError::BadWindow { revolutions });
+    }
+    // Less than a cycle of the order is no measure of it (`--revolutions 0.001` passed "within
+    // 400 dB" of the exact model; 1e-9 computed for 45 s).
+    if order * revolutions < 1.0 {
+        return Err(OrderError::WindowShorterThanOrder { order, revolutions });
     }
     if !(rate_hz.is_finite() && rate_hz > 0.0) {
         return Err(OrderError::BadRate { rate_hz });
