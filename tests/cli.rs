@@ -489,3 +489,28 @@ fn bench_json_holds_every_figure() {
     assert_eq!(v["runup"]["seconds"], 2.0);
     assert!(figure(&v["runup"]["read_s"]) && figure(&v["runup"]["analyse_s"]));
 }
+
+/// A CSV that cannot be written (a full disk) is an error naming the file, in every command that
+/// writes one (#33: `waterfall --csv /dev/full` named none).
+#[test]
+fn an_unwritable_csv_names_its_file() {
+    let bag = concat!(env!("CARGO_MANIFEST_DIR"), "/bags/b0_chirp_3s");
+    for args in [
+        &["fft", bag, "--input", "torque.x", "--csv", "/dev/full"][..],
+        &["frf", "a0", "--csv", "/dev/full"],
+        &[
+            "sweep",
+            "a1",
+            "--vary",
+            "mounts.mount_2.mass=0.4..0.6:2",
+            "--csv",
+            "/dev/full",
+        ],
+    ] {
+        let out = mountsim(args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        assert!(stderr.contains("/dev/full"), "{args:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+    }
+}

@@ -177,6 +177,8 @@ fn what_it_cannot_analyse_is_named() {
         &["--revolutions", "1e9"],
         &["fewer than one window"],
     );
+    // A CSV that cannot be written names its file (#33).
+    refused(&runup, &["--csv", "/dev/full"], &["writing /dev/full"]);
     // Less than one cycle of the order per window (#33: 0.001 exited 0 "within 400 dB" of the
     // exact model, 1e-9 computed for 45 s).
     for revolutions in ["0.001", "1e-9"] {

@@ -1,6 +1,5 @@
 //! `mountsim fft`: frequency response (Welch H1, with coherence) or output spectrum of a recorded bag.
 
-use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::Context;
@@ -129,30 +128,28 @@ fn write_csv(
     in_band: &[usize],
     with_input: bool,
 ) -> anyhow::Result<()> {
-    let mut out = std::io::BufWriter::new(
-        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
-    );
-    if with_input {
-        writeln!(out, "frequency_hz,magnitude,phase_deg,coherence")?;
-        for &k in in_band {
-            let h = s.h1[k];
-            writeln!(
-                out,
-                "{},{:e},{},{}",
-                s.frequencies_hz[k],
-                h.norm(),
-                h.arg().to_degrees(),
-                s.coherence[k]
-            )?;
+    super::write_file(path, |out| {
+        if with_input {
+            writeln!(out, "frequency_hz,magnitude,phase_deg,coherence")?;
+            for &k in in_band {
+                let h = s.h1[k];
+                writeln!(
+                    out,
+                    "{},{:e},{},{}",
+                    s.frequencies_hz[k],
+                    h.norm(),
+                    h.arg().to_degrees(),
+                    s.coherence[k]
+                )?;
+            }
+        } else {
+            writeln!(out, "frequency_hz,psd")?;
+            for &k in in_band {
+                writeln!(out, "{},{:e}", s.frequencies_hz[k], s.output_psd[k])?;
+            }
         }
-    } else {
-        writeln!(out, "frequency_hz,psd")?;
-        for &k in in_band {
-            writeln!(out, "{},{:e}", s.frequencies_hz[k], s.output_psd[k])?;
-        }
-    }
-    out.flush()?;
-    Ok(())
+        Ok(())
+    })
 }
 
 /// The spectrum in dB, with the exact model of the bag's embedded configuration over it when

@@ -287,6 +287,22 @@ pub(crate) fn plot_path(value: &str) -> Result<std::path::PathBuf, String> {
     Ok(path)
 }
 
+/// Writes `path` with `write`, buffered and flushed; every error names the file (a full disk
+/// surfaces at a write or the flush, not at the create).
+fn write_file(
+    path: &std::path::Path,
+    write: impl FnOnce(&mut dyn std::io::Write) -> std::io::Result<()>,
+) -> anyhow::Result<()> {
+    use anyhow::Context;
+    use std::io::Write;
+    let file =
+        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut out = std::io::BufWriter::new(file);
+    write(&mut out)
+        .and_then(|()| out.flush())
+        .with_context(|| format!("writing {}", path.display()))
+}
+
 /// Refuses any of `outputs` that is one of `inputs` (see [`mountsim::file::check_not_an_input`]).
 fn check_outputs(
     outputs: &[&Option<std::path::PathBuf>],

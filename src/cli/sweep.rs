@@ -104,11 +104,7 @@ pub fn run(args: &SweepArgs) -> anyhow::Result<()> {
     let names: Vec<&str> = report.parameters.iter().map(String::as_str).collect();
 
     if let Some(path) = &args.csv {
-        let file =
-            std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-        report
-            .write_csv(std::io::BufWriter::new(file))
-            .with_context(|| format!("writing {}", path.display()))?;
+        super::write_file(path, |out| report.write_csv(out))?;
     }
 
     let (label, unit) = metric.label();

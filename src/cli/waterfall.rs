@@ -1,7 +1,6 @@
 //! `mountsim waterfall`: a recorded run-up as a waterfall against shaft speed with the orders and
 //! the model's modes over it (a Campbell diagram), and order cuts beside the exact model.
 
-use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::Context;
@@ -133,27 +132,25 @@ pub fn waterfall(args: &WaterfallArgs) -> anyhow::Result<()> {
 }
 
 fn write_csv(path: &std::path::Path, report: &RunupReport) -> anyhow::Result<()> {
-    let mut out = std::io::BufWriter::new(
-        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
-    );
-    writeln!(
-        out,
-        "order,speed_rpm,frequency_hz,amplitude,exact,phase_deg"
-    )?;
-    for o in &report.orders {
-        let c = &o.cut;
-        for k in 0..c.amplitude.len() {
-            // Without the bag's configuration there is no exact model: the column is empty.
-            let exact = o.exact.get(k).map(|e| format!("{e:e}")).unwrap_or_default();
-            writeln!(
-                out,
-                "{},{},{},{:e},{exact},{}",
-                c.order, c.speed_rpm[k], c.frequency_hz[k], c.amplitude[k], c.phase_deg[k]
-            )?;
+    super::write_file(path, |out| {
+        writeln!(
+            out,
+            "order,speed_rpm,frequency_hz,amplitude,exact,phase_deg"
+        )?;
+        for o in &report.orders {
+            let c = &o.cut;
+            for k in 0..c.amplitude.len() {
+                // Without the bag's configuration there is no exact model: the column is empty.
+                let exact = o.exact.get(k).map(|e| format!("{e:e}")).unwrap_or_default();
+                writeln!(
+                    out,
+                    "{},{},{},{:e},{exact},{}",
+                    c.order, c.speed_rpm[k], c.frequency_hz[k], c.amplitude[k], c.phase_deg[k]
+                )?;
+            }
         }
-    }
-    out.flush()?;
-    Ok(())
+        Ok(())
+    })
 }
 
 /// The colour scale of the waterfall plot, dB below its highest line.
