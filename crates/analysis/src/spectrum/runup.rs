@@ -177,8 +177,9 @@ pub struct MeasuredShaft {
 
 impl MeasuredShaft {
     /// From messages `(t s, angle rad, speed rad/s)` in time order: the angle where every
-    /// message has one (unwrapped, as an encoder gives it; the speed from its differences where
-    /// a message gives none), else the speed integrated (trapezoidal).
+    /// message has one (wrapped or unwrapped; the whole turns between two messages from their
+    /// speeds where both give one, else the nearest half turn; the speed from the angle's
+    /// differences where a message gives none), else the speed integrated (trapezoidal).
     pub fn new(messages: &[(f64, Option<f64>, Option<f64>)]) -> Result<MeasuredShaft, OrderError> {
         let bad = |index: usize, why: &str| OrderError::BadShaft {
             index,
@@ -197,14 +198,27 @@ impl MeasuredShaft {
         let finite = |v: Option<f64>| v.filter(|x| x.is_finite());
         let revolutions: Vec<f64> = if messages.iter().all(|m| finite(m.1).is_some()) {
             let mut unwrapped: Vec<f64> = Vec::with_capacity(messages.len());
-            let mut raw_before = 0.0;
+            let mut before: Option<&(f64, Option<f64>, Option<f64>)> = None;
             for m in messages {
                 let angle = m.1.unwrap_or_default();
-                let total = match unwrapped.last() {
-                    None => 0.0,
-                    Some(total) => total + ((angle - raw_before + PI).rem_euclid(turn) - PI) / turn,
+                let total = match (unwrapped.last(), before) {
+                    (Some(total), Some(b)) => {
+                        let step = (angle - b.1.unwrap_or_default()) / turn;
+                        // The whole turns between two messages: those the speeds say it made
+                        // (a shaft sampled at 15 Hz turns several between them, and an encoder's
+                        // unwrapped angle already holds them), else the nearest half turn.
+                        let turns = match (finite(b.2), finite(m.2)) {
+                            (Some(va), Some(vb)) => {
+                                let expected = 0.5 * (va + vb) / turn * (m.0 - b.0);
+                                (expected - step).round()
+                            }
+                            _ => -(step + 0.5).floor(),
+                        };
+                        total + step + turns
+                    }
+                    _ => 0.0,
                 };
-                raw_before = angle;
+                before = Some(m);
                 unwrapped.push(total);
             }
             unwrapped
@@ -970,6 +984,29 @@ mod tests {
                 let db = crate::spectrum::to_db(cut.amplitude[k] / ramp.amplitude[k]);
                 assert!(db.abs() < 0.01, "{db} dB at {} rpm", ramp.speed_rpm[k]);
                 assert!((cut.speed_rpm[k] - ramp.speed_rpm[k]).abs() < 0.5);
+            }
+        }
+        // A shaft sampled slowly (JointState at 15 Hz: 1.7 to 6.7 revolutions between messages)
+        // is followed by its angle and speed together, wrapped or unwrapped (#33: re-wrapped to
+        // half a turn, the cuts read 3e-4 instead of the order's level).
+        let slow: Vec<f64> = (0..=60).map(|i| i as f64 / 15.0).collect();
+        for unwrapped in [false, true] {
+            let messages: Vec<_> = slow
+                .iter()
+                .map(|&t| {
+                    let a = 2.0 * PI * runup.revolutions(t);
+                    let a = if unwrapped {
+                        a
+                    } else {
+                        (a + PI).rem_euclid(2.0 * PI) - PI
+                    };
+                    (t, Some(a), Some(speed(t)))
+                })
+                .collect();
+            let shaft = MeasuredShaft::new(&messages).unwrap();
+            for (t, revs) in slow.iter().zip(&shaft.revolutions) {
+                let exact = runup.revolutions(*t) - runup.revolutions(0.0);
+                assert!((revs - exact).abs() < 1e-9, "{t} s: {revs} for {exact}");
             }
         }
         // What cannot be a shaft is named by its message.
