@@ -222,11 +222,12 @@ def test_mountsim_analyses_a_bag_that_another_writer_recorded(tmp_path):
     assert any(abs(f - TONE_HZ) < 2.0 for f in peaks), peaks
 
 
-def write_foreign_runup(path: Path, by_angle: bool = True) -> None:
+def write_foreign_runup(path: Path, by_angle: bool = True, shaft_clock_ns: int = 0) -> None:
     """A run-up written by rosbags: a 4 kHz load cell (/rig/load_cell, frame cell_a) carrying a
     static 20 N and orders 6 (2 N) and 12 (0.5 N) of a shaft run up from 1200 to 4800 rpm in
     4 s, and the shaft as sensor_msgs/msg/JointState at 500 Hz on /motor/joint_states (joint
-    `rotor`): its angle wrapped to ±π, as an encoder gives it, or only its speed."""
+    `rotor`): its angle wrapped to ±π, as an encoder gives it, or only its speed. The shaft's
+    stamps are `shaft_clock_ns` ahead of the load cell's (another clock)."""
     import numpy as np
     from rosbags.rosbag2 import Writer
 
@@ -253,7 +254,8 @@ def write_foreign_runup(path: Path, by_angle: bool = True) -> None:
                 angle = math.remainder(2 * math.pi * theta, 2 * math.pi)
                 position = np.array([angle] if by_angle else [], dtype=np.float64)
                 velocity = np.array([] if by_angle else [2 * math.pi * speed(t)], dtype=np.float64)
-                state = J(H(T(t_ns // 10**9, t_ns % 10**9), ""), ["rotor"], position, velocity,
+                s_ns = t_ns + shaft_clock_ns
+                state = J(H(T(s_ns // 10**9, s_ns % 10**9), ""), ["rotor"], position, velocity,
                           np.array([], dtype=np.float64))
                 writer.write(shaft, t_ns, store.serialize_cdr(state, J.__msgtype__))
 
@@ -297,3 +299,8 @@ def test_mountsim_cuts_the_orders_of_a_run_up_another_writer_recorded(tmp_path, 
     refused(*common[:6], "--orders", "6", expect=["no speed information"])
     refused(*common[:6], "--shaft-topic", "/rig/load_cell", "--orders", "6",
             expect=["/rig/load_cell message 0", "sensor_msgs/msg/JointState"])
+    # A shaft on a clock 1e8 s away (#33: refused with an impossible --resolution-hz range).
+    elsewhere = tmp_path / "shaft_elsewhere"
+    write_foreign_runup(elsewhere, by_angle, shaft_clock_ns=10**17)
+    refused("waterfall", str(elsewhere), *common[2:], "--orders", "6",
+            expect=["do not overlap", "100000000"])

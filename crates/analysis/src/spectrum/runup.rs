@@ -64,6 +64,15 @@ pub enum OrderError {
         lowest_rpm: f64,
         lowest_hz: f64,
     },
+    #[error(
+        "the shaft's messages span {first_s:.3} to {last_s:.3} s from the signal's first sample, \
+         the signal 0 to {signal_s:.3} s: they do not overlap (two clocks?)"
+    )]
+    ShaftElsewhere {
+        first_s: f64,
+        last_s: f64,
+        signal_s: f64,
+    },
     #[error("{revolutions} revolutions per window: must be a finite number > 0")]
     BadWindow { revolutions: f64 },
     #[error(
@@ -622,6 +631,21 @@ pub fn read_runup(
             }
         },
     };
+    if let Shaft::Measured(measured) = &shaft {
+        let signal_s = samples.len().saturating_sub(1) as f64 / read.rate_hz;
+        let (first, last) = (
+            measured.time_s[0],
+            measured.time_s[measured.time_s.len() - 1],
+        );
+        if last < 0.0 || first > signal_s {
+            return Err(OrderError::ShaftElsewhere {
+                first_s: first,
+                last_s: last,
+                signal_s,
+            }
+            .into());
+        }
+    }
     Ok(RecordedRunup {
         samples,
         rate_hz: read.rate_hz,
@@ -673,7 +697,9 @@ fn read_shaft(
                 "joint {i} has neither a position nor a velocity"
             )));
         }
-        let t = (msg.stamp.to_ns() as f64 - t0_ns as f64) * 1e-9;
+        // The difference in integers first: epoch stamps (1.8e18 ns) lose 256 ns in an f64,
+        // which put spurious orders 70 dB down into an encoder's angle (#37).
+        let t = (i128::from(msg.stamp.to_ns()) - i128::from(t0_ns)) as f64 * 1e-9;
         messages.push((t, position, velocity));
         Ok(())
     })?;
