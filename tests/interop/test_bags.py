@@ -304,3 +304,31 @@ def test_mountsim_cuts_the_orders_of_a_run_up_another_writer_recorded(tmp_path, 
     write_foreign_runup(elsewhere, by_angle, shaft_clock_ns=10**17)
     refused("waterfall", str(elsewhere), *common[2:], "--orders", "6",
             expect=["do not overlap", "100000000"])
+
+
+def test_a_sample_whose_stamp_pairs_with_nothing_is_reported_not_dropped_silently(tmp_path):
+    """One flipped bit in one /mount/total_force stamp (#33: fft analysed 9 999 of 10 000 pairs,
+    its peaks changed, exit 0): the copy rosbags writes with that damage is analysed with a
+    warning naming the samples left out."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import Writer
+
+    source = record(tmp_path, "clean", "b0", "linear", 2.5)
+    damaged = tmp_path / "flipped"
+    store = get_typestore(Stores.ROS2_JAZZY)
+    flipped = None
+    with AnyReader([source], default_typestore=store) as reader, Writer(damaged, version=9) as writer:
+        out = {c.id: writer.add_connection(c.topic, c.msgtype, typestore=store)
+               for c in reader.connections}
+        for connection, t, raw in reader.messages():
+            if connection.topic == "/mount/total_force" and flipped is None and t > 1_000_000_000:
+                msg = reader.deserialize(raw, connection.msgtype)
+                msg.header.stamp.nanosec ^= 1 << 12
+                flipped = msg.header.stamp.nanosec
+                raw = store.serialize_cdr(msg, connection.msgtype)
+            writer.write(out[connection.id], t, raw)
+    assert flipped is not None
+    done = subprocess.run([mountsim(), "fft", str(damaged), "--input", "torque.x", "--output", "force.z",
+                           "--nperseg", "2048"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "1 input and 1 output samples had no sample of the same stamp" in done.stderr, done.stderr

@@ -368,7 +368,23 @@ pub fn read_paired(
             "samples share one stamp: no sample rate".into(),
         ));
     }
-    let (config, warnings) = embedded_config(&summaries);
+    let (config, mut warnings) = embedded_config(&summaries);
+    // A stamp that pairs with nothing (one flipped bit in it, a message lost on one topic) is a
+    // sample left out: said, never silent (#33: 9 999 of 10 000 pairs analysed, exit 0).
+    if !(pending_u.is_empty() && pending_y.is_empty()) {
+        let first = pending_u
+            .keys()
+            .chain(pending_y.keys())
+            .min()
+            .copied()
+            .unwrap_or(0);
+        warnings.push(format!(
+            "{} input and {} output samples had no sample of the same stamp on the other topic \
+             and were left out (the first stamped {first} ns)",
+            pending_u.len(),
+            pending_y.len()
+        ));
+    }
     Ok(PairedRead {
         samples,
         rate_hz: 1e9 / step as f64,
