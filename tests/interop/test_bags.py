@@ -332,3 +332,27 @@ def test_a_sample_whose_stamp_pairs_with_nothing_is_reported_not_dropped_silentl
                            "--nperseg", "2048"], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert "1 input and 1 output samples had no sample of the same stamp" in done.stderr, done.stderr
+
+
+def test_messages_logged_backwards_are_refused_by_name(tmp_path):
+    """A load cell logged in reverse time order (#33: "the spectrum: need 0 ≤ F0 < F1", naming no
+    bag and no cause)."""
+    from rosbags.rosbag2 import Writer
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    W = store.types["geometry_msgs/msg/WrenchStamped"]
+    H, T, V = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"], store.types["geometry_msgs/msg/Vector3"]
+    Wr = store.types["geometry_msgs/msg/Wrench"]
+    bag = tmp_path / "backwards"
+    with Writer(bag, version=9) as writer:
+        connection = writer.add_connection("/rig/load_cell", W.__msgtype__, typestore=store)
+        start = 1_765_000_000_000_000_000
+        for k in range(8000):
+            t = start + k * 250_000
+            msg = W(H(T(t // 10**9, t % 10**9), "cell_a"), Wr(V(0.0, 0.0, 1.0), V(0.0, 0.0, 0.0)))
+            # Logged in reverse: the last stamp first.
+            writer.write(connection, start + (8000 - k) * 250_000, store.serialize_cdr(msg, W.__msgtype__))
+    done = subprocess.run([mountsim(), "fft", str(bag), "--output-topic", "/rig/load_cell", "--mount", "cell_a",
+                           "--nperseg", "1024"], capture_output=True, text=True, timeout=120)
+    assert done.returncode != 0 and "panicked" not in done.stderr
+    assert "not logged in time order" in done.stderr and "/rig/load_cell" in done.stderr, done.stderr

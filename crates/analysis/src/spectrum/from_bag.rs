@@ -276,8 +276,12 @@ pub fn read_paired(
     // Messages of each signal so far: a bad value is named by its index.
     let (mut input_messages, mut output_messages) = (0u64, 0u64);
 
+    let mut backwards: Option<(u64, u64, u64)> = None;
     let mut push = |stamp: u64, u: f64, y: f64| {
         if let Some(last) = last_stamp {
+            if stamp < last && backwards.is_none() {
+                backwards = Some((samples, stamp, last));
+            }
             let step = stamp.wrapping_sub(last);
             match first_step {
                 None => first_step = Some(step),
@@ -360,6 +364,15 @@ pub fn read_paired(
         return Err(FftError::Signals(format!(
             "no {} messages on {}{frame}",
             WRENCH_STAMPED, output.topic
+        )));
+    }
+    if let Some((index, stamp, last)) = backwards {
+        // Messages logged out of time order: a spectrum of them would be of another signal (it
+        // used to fail on "need 0 ≤ F0 < F1", naming nothing).
+        return Err(FftError::Signals(format!(
+            "{}: sample {index} is stamped {stamp} ns, before the one read before it ({last} ns): \
+             the messages are not logged in time order",
+            output.topic
         )));
     }
     let step = first_step.ok_or_else(|| FftError::Signals("fewer than two samples".into()))?;
