@@ -7,7 +7,8 @@ use nalgebra::Complex;
 #[derive(Debug, Clone, PartialEq)]
 pub enum Target {
     /// η constant over the band; storage `stiffness` at `reference_hz`, rising as
-    /// (f / f_ref)^(2η/π) (N/m or N·m/rad).
+    /// (f / f_ref)^(2·arctan(η)/π) (N/m or N·m/rad): Kjartansson's constant-Q law, the one causal
+    /// complex stiffness with a constant phase, k* ∝ (iω)^(2γ) with tan(πγ) = η.
     ConstantQ {
         stiffness: f64,
         loss_factor: f64,
@@ -27,7 +28,8 @@ impl Target {
                 loss_factor,
                 reference_hz,
             } => {
-                let exponent = 2.0 * loss_factor / std::f64::consts::PI;
+                // Exact for any η (#34: 2η/π, its small-η form, was 10.7 % off at η = 0.5).
+                let exponent = 2.0 * loss_factor.atan() / std::f64::consts::PI;
                 (
                     stiffness * (f_hz / reference_hz).powf(exponent),
                     *loss_factor,
@@ -54,5 +56,33 @@ impl Target {
     pub fn complex_at(&self, f_hz: f64) -> Complex<f64> {
         let (storage, eta) = self.at(f_hz);
         Complex::new(storage, storage * eta)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The constant-Q target is (iω)^(2γ) up to a real factor, for every loss factor the
+    /// configuration accepts: its phase is arctan η and its storage grows with the exponent 2γ
+    /// that phase gives (Kramers–Kronig for a power law).
+    #[test]
+    fn the_constant_q_target_is_a_causal_power_law_for_any_loss_factor() {
+        for eta in [0.05, 0.2, 0.5, 1.0, 2.0] {
+            let target = Target::ConstantQ {
+                stiffness: 1e6,
+                loss_factor: eta,
+                reference_hz: 100.0,
+            };
+            let (k1, k2) = (target.complex_at(10.0), target.complex_at(1000.0));
+            let gamma = k1.arg() / std::f64::consts::PI;
+            assert!((k1.arg() - eta.atan()).abs() < 1e-12);
+            let ratio = k2 / k1;
+            let power = 100f64.powf(2.0 * gamma);
+            assert!(
+                (ratio.re / power - 1.0).abs() < 1e-12 && ratio.im.abs() < 1e-9,
+                "η {eta}"
+            );
+        }
     }
 }

@@ -7,7 +7,7 @@
 //! storage and loss together), so each fit is passive and stable by construction.
 //!
 //! Targets: a constant loss factor η over a band (the paper's structural damping), whose storage
-//! stiffness must then rise as (f / f_ref)^(2η/π) (Kjartansson's constant-Q model: by
+//! stiffness must then rise as (f / f_ref)^(2·arctan(η)/π) (Kjartansson's constant-Q model: by
 //! Kramers–Kronig no causal model has constant storage and constant loss over a band), or a
 //! measured table of storage stiffness and loss factor against frequency.
 
