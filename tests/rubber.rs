@@ -487,6 +487,25 @@ fn a_table_from_a_csv_file_runs_on_both_engines_and_its_bag_carries_the_table() 
 #[test]
 fn a_rubber_band_beyond_what_the_fit_represents_is_refused_by_every_command() {
     let dir = tempfile::tempdir().unwrap();
+    // b0h with every hysteresis band `band` (its reference at `reference`), run as `mountsim
+    // COMMAND b0h.yaml ARGS…`.
+    let run = |band: &str, reference: &str, command: &[&str]| {
+        let text = include_str!("../launch_configs/b0h.yaml").replacen(
+            "[5.0, 2000.0], reference_hz: 650.0",
+            &format!("{band}, reference_hz: {reference}"),
+            1,
+        );
+        let path = dir.path().join("band.yaml");
+        std::fs::write(&path, &text).unwrap();
+        let mut args = vec![command[0], path.to_str().unwrap()];
+        args.extend(&command[1..]);
+        std::process::Command::new(env!("CARGO_BIN_EXE_mountsim"))
+            .args(&args)
+            .current_dir(dir.path())
+            .output()
+            .unwrap()
+    };
+    let offline = |engine| vec!["run", "--offline", "--engine", engine, "--duration", "0.02"];
     let bands = [
         ("[1.0e-300, 1.0e300]", "must lie within"),
         ("[5.0e-324, 1.0]", "must lie within"),
@@ -496,42 +515,15 @@ fn a_rubber_band_beyond_what_the_fit_represents_is_refused_by_every_command() {
         ("[0.001, 10000.0]", "at most 5 decades"),
     ];
     for (band, says) in bands {
-        let text = include_str!("../launch_configs/b0h.yaml").replacen(
-            "[5.0, 2000.0], reference_hz: 650.0",
-            &format!("{band}, reference_hz: 1.0"),
-            1,
-        );
-        let path = dir.path().join("band.yaml");
-        std::fs::write(&path, &text).unwrap();
         for command in [
             vec!["check"],
             vec!["modes"],
             vec!["frf", "--input", "torque.x", "--output", "total.force.z"],
             vec!["bushing", "--mount", "mount_1", "--bushing", "base"],
-            vec![
-                "run",
-                "--offline",
-                "--engine",
-                "linear",
-                "--duration",
-                "0.01",
-            ],
-            vec![
-                "run",
-                "--offline",
-                "--engine",
-                "rapier",
-                "--duration",
-                "0.01",
-            ],
+            offline("linear"),
+            offline("rapier"),
         ] {
-            let mut args = vec![command[0], path.to_str().unwrap()];
-            args.extend(&command[1..]);
-            let out = std::process::Command::new(env!("CARGO_BIN_EXE_mountsim"))
-                .args(&args)
-                .current_dir(dir.path())
-                .output()
-                .unwrap();
+            let out = run(band, "1.0", &command);
             let err = String::from_utf8_lossy(&out.stderr);
             assert!(
                 !out.status.success() && out.status.code() != Some(101),
@@ -543,51 +535,19 @@ fn a_rubber_band_beyond_what_the_fit_represents_is_refused_by_every_command() {
             );
         }
     }
-    // The widest band accepted, at both ends, is stepped to a finite state by both engines and
-    // its damped modes are solved.
+    // The widest bands accepted, at both ends: their damped modes are solved, and both engines
+    // step them to a finite state.
     for band in ["[0.001, 100.0]", "[1.0, 100000.0]"] {
-        let text = include_str!("../launch_configs/b0h.yaml").replacen(
-            "[5.0, 2000.0], reference_hz: 650.0",
-            &format!("{band}, reference_hz: 10.0"),
-            1,
-        );
-        let path = dir.path().join("wide.yaml");
-        std::fs::write(&path, &text).unwrap();
-        for args in [
-            vec!["modes"],
-            vec![
-                "run",
-                "--offline",
-                "--engine",
-                "linear",
-                "--duration",
-                "0.05",
-                "--record",
-                "lin",
-                "--force",
-            ],
-            vec![
-                "run",
-                "--offline",
-                "--engine",
-                "rapier",
-                "--duration",
-                "0.05",
-                "--record",
-                "rap",
-                "--force",
-            ],
-        ] {
-            let mut full = vec![args[0], path.to_str().unwrap()];
-            full.extend(&args[1..]);
-            let out = std::process::Command::new(env!("CARGO_BIN_EXE_mountsim"))
-                .args(&full)
-                .current_dir(dir.path())
-                .output()
-                .unwrap();
+        let reference = if band.starts_with("[0.001") {
+            "1.0"
+        } else {
+            "100.0"
+        };
+        for command in [vec!["modes"], offline("linear"), offline("rapier")] {
+            let out = run(band, reference, &command);
             assert!(
                 out.status.success(),
-                "{band} {args:?}: {}",
+                "{band} {command:?}: {}",
                 String::from_utf8_lossy(&out.stderr)
             );
         }

@@ -145,3 +145,18 @@ def result(p: subprocess.Popen, timeout: float = 300) -> dict:
     out, err = p.communicate(timeout=timeout)
     assert p.returncode == 0, f"probe failed ({p.returncode}): {err}"
     return json.loads(out.strip().splitlines()[-1])
+
+
+def notch_removed_db(stdout: str) -> float:
+    """The dB an active notch example (active_notch.rs, examples/ros2/active_notch_node.py) says it
+    removed, after checking the tone it saw with control off against the exact model: b0's
+    mount_2 force for 10 N·m at 300 Hz on torque.x (linear, viscous), within 3 %."""
+    last = stdout.strip().splitlines()[-1]
+    baseline = float(last.split(": ")[1].split(" N")[0])
+    removed = float(last.split("N at the end: ")[1].split(" dB")[0])
+    frf = subprocess.run([mountsim(), "frf", "b0", "--input", "torque.x", "--output", "mount_2.force.z",
+                          "--from", "300", "--to", "300", "--step", "1", "--damping", "viscous", "--json"],
+                         capture_output=True, text=True, check=True)
+    exact = 10.0 * json.loads(frf.stdout)["magnitude"][0]
+    assert abs(baseline / exact - 1.0) < 0.03, (baseline, exact)
+    return removed
