@@ -49,22 +49,19 @@ pub fn echo(
         NodeOptions::new().enable_rosout(false),
     )?;
     let forces = wrench_subscription(&mut node, namespace, MOUNT_FORCE)?;
-    // The client exists before the spinner starts, so that the spinner sees it match.
-    let client = match rate {
-        NodeRate::Ask(name) => Some(parameter_client(&mut node, name)?),
-        NodeRate::Given(_) => None,
+    // The rate given, or the client to ask for it: made before the spinner starts, so that the
+    // spinner sees it match.
+    let rate_or_client = match rate {
+        NodeRate::Given(hz) => Ok(*hz),
+        NodeRate::Ask(name) => Err((name, parameter_client(&mut node, name)?)),
     };
     let spinner = node.spinner().map_err(dds)?;
     std::thread::spawn(move || {
         let _ = smol::block_on(spinner.spin());
     });
-    let rate_hz = match (rate, &client) {
-        (NodeRate::Given(hz), _) => *hz,
-        (NodeRate::Ask(name), Some(client)) => ask_rate_hz(&node, client, name)?,
-        (NodeRate::Ask(name), None) => {
-            let client = parameter_client(&mut node, name)?;
-            ask_rate_hz(&node, &client, name)?
-        }
+    let rate_hz = match rate_or_client {
+        Ok(hz) => hz,
+        Err((name, client)) => ask_rate_hz(&node, &client, name)?,
     };
     crate::config::check_rate_hz(rate_hz)
         .map_err(|e| LiveError::NodeRate(format!("the node's rate_hz {e}")))?;
