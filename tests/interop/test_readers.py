@@ -179,19 +179,23 @@ def test_fastdds_readers_with_the_qos_ros2_topic_echo_chooses_match_and_read_the
 @pytest.mark.parametrize("version", FASTDDS_VERSIONS)
 def test_fastdds_publishers_drive_the_torque_and_an_actuator(version, tmp_path):
     """A reliable transient-local torque publisher (what a latched ROS 2 command looks like) and a
-    reliable actuator publisher: every message is accepted and applied as sent."""
+    reliable actuator publisher: every message from the first the node's best-effort reader
+    received to the last is accepted and applied as sent. (What a writer sends before the node's
+    reader has matched it, a best-effort reader never gets: a DDS rule, on a busy machine up to
+    36 ms of this stream after the writer had matched for a second. Printed.)"""
     domain = 52 + 20 * FASTDDS_VERSIONS.index(version)
     bag = tmp_path / "driven"
     node = start_node(domain, "b0", "--duration", "7", "--no-excitation", "--record", str(bag))
+    # Each torque message carries its number on torque.y.
     torque = probe(f"fastdds-{version}", domain, "pub", "--topic", "rt/excitation/torque", "--transient-local",
-                   "--rate", "1000", "--seconds", "2", "--component", "3", "--value", "10.0")
+                   "--rate", "1000", "--seconds", "2", "--component", "3", "--value", "10.0", "--sequence", "4")
     actuator = probe(f"fastdds-{version}", domain, "pub", "--topic", "rt/mount/mount_1/actuator", "--frame", "mount_1",
                      "--rate", "500", "--seconds", "2", "--component", "2", "--value", "100.0")
-    sent = result(torque)["sent"] + result(actuator)["sent"]
+    sent_torque, sent_actuator = result(torque)["sent"], result(actuator)["sent"]
     out = finish(node)
-    assert sent == 3000
+    assert (sent_torque, sent_actuator) == (2000, 1000)
     accepted = int(out.split("inputs ")[1].split(" accepted")[0])
-    assert accepted == sent, out
+    assert "0 rejected" in out, out
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
@@ -199,11 +203,17 @@ def test_fastdds_publishers_drive_the_torque_and_an_actuator(version, tmp_path):
     with open(next(bag.glob("*.mcap")), "rb") as f:
         for _, channel, _, m in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
                 topics=["/excitation/applied"]):
-            applied.append(m.wrench.torque.x)
-    driven = [v for v in applied if v != 0.0]
-    assert set(driven) == {10.0}, sorted(set(driven))[:5]
-    # Held from the first message to the last (2 s), released after the stale timeout.
-    assert len(driven) >= 2 * TICKS_PER_S, len(driven)
+            applied.append((m.wrench.torque.x, m.wrench.torque.y))
+    driven = [a for a in applied if a[0] != 0.0]
+    assert {x for x, _ in driven} == {10.0}, sorted(set(driven))[:5]
+    # Applied in the order sent, to the last one sent. (Messages that reach the node within one
+    # tick apply in turn within it: the tick shows the last, so not every number shows.)
+    numbers = [int(y) for _, y in driven]
+    assert numbers == sorted(numbers) and numbers[-1] == sent_torque, (numbers[:5], numbers[-5:])
+    print(f"Fast DDS {version}: {accepted} of {sent_torque + sent_actuator} accepted; the first torque "
+          f"message applied was number {numbers[0]}")
+    # Every torque message from the first applied on was accepted (the actuator's, on top).
+    assert sent_torque - numbers[0] + 1 <= accepted <= sent_torque + sent_actuator, out
 
 
 DISRUPTIONS = ["late", "mistyped", "killed", "slow"]

@@ -15,8 +15,10 @@
 //       missing between its first and last stamp (stamps step by P ns), counted from S0 seconds
 //       after the first sample.
 //   probe pub --topic rt/excitation/torque [--frame drive_unit] [--rate HZ] [--seconds S]
-//             [--component 0..5] [--value V] [--best-effort] [--transient-local] [--domain D]
-//       Publishes S·HZ WrenchStamped samples stamped now, V on one component; prints how many.
+//             [--component 0..5] [--value V] [--sequence 0..5] [--best-effort] [--transient-local]
+//             [--domain D]
+//       Publishes S·HZ WrenchStamped samples stamped now, V on one component (and with --sequence
+//       the sample's number, 1 on, on another); prints how many.
 #include <fastdds/dds/domain/DomainParticipant.hpp>
 #include <fastdds/dds/domain/DomainParticipantFactory.hpp>
 #include <fastdds/dds/publisher/DataWriter.hpp>
@@ -214,7 +216,7 @@ struct Options {
     std::string mode, topic = "rt/mount/force", type = "WrenchStamped_", frame = "drive_unit";
     std::string ready_file;
     bool reliable = true, keep_all = false, transient_local = false;
-    int depth = 10, domain = 0, component = 5;
+    int depth = 10, domain = 0, component = 5, sequence = -1;
     double seconds = 5.0, rate = 1000.0, value = 1.0;
     long slow_us = 0, period_ns = 250000;
     double skip = 0.0, until_quiet = 0.0;
@@ -245,6 +247,7 @@ Options parse(int argc, char** argv) {
         else if (a == "--depth") o.depth = std::stoi(next());
         else if (a == "--domain") o.domain = std::stoi(next());
         else if (a == "--component") o.component = std::stoi(next());
+        else if (a == "--sequence") o.sequence = std::stoi(next());
         else if (a == "--seconds") o.seconds = std::stod(next());
         else if (a == "--rate") o.rate = std::stod(next());
         else if (a == "--value") o.value = std::stod(next());
@@ -485,6 +488,7 @@ int publish(const Options& o, DomainParticipant* participant) {
         m.nanosec = static_cast<uint32_t>(ns % 1000000000LL);
         m.frame_id = o.frame;
         m.wrench[o.component % 6] = o.value;
+        if (o.sequence >= 0) m.wrench[o.sequence % 6] = static_cast<double>(i + 1);
         sent += written(writer->write(&m)) ? 1 : 0;
     }
     // Let reliable repair finish before the writer goes away.
