@@ -161,8 +161,12 @@ def test_rclpy_sees_the_node_its_topics_types_and_qos(distro):
     status = g["diagnostics"][0]
     for key in ("tick_rate_hz", "lateness_p99_us", "dropped", "inputs_rejected"):
         assert key in status["values"], status
+    # One per tick: every step a whole number of ticks (a keep-last reader's own history may
+    # replace some while this machine keeps Python from running: stress run 3 saw it).
     clock = g["clock_ns"]
-    assert clock and all(b - a == 250_000 for a, b in zip(clock, clock[1:])), clock[:10]
+    steps = [b - a for a, b in zip(clock, clock[1:])]
+    assert clock and all(step > 0 and step % 250_000 == 0 for step in steps), clock[:10]
+    assert 250_000 in steps, steps[:10]
     assert g["use_sim_time"] is True
 
 
