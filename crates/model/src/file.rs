@@ -89,9 +89,30 @@ pub fn check_not_an_input(output: &Path, inputs: &[PathBuf]) -> Result<(), FileE
     Ok(())
 }
 
+/// `text` from outside (a peer's frame id, a line of a user's file) cut to `max` characters for
+/// a message, saying how long it was.
+pub fn clip(text: &str, max: usize) -> std::borrow::Cow<'_, str> {
+    match text.char_indices().nth(max) {
+        None => text.into(),
+        Some((end, _)) => format!("{}… ({} bytes in all)", &text[..end], text.len()).into(),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn outside_text_is_clipped_saying_how_long_it_was() {
+        assert_eq!(clip("drive_unit", 120), "drive_unit");
+        let long = "é".repeat(100_000);
+        let clipped = clip(&long, 120);
+        assert_eq!(
+            clipped.chars().count(),
+            120 + " (200000 bytes in all)".len() + 1
+        );
+        assert!(clipped.ends_with("(200000 bytes in all)"));
+    }
 
     #[test]
     fn a_fifo_is_refused_without_blocking_and_a_file_is_opened() {

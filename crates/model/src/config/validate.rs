@@ -579,7 +579,7 @@ fn read_stiffness_csv(
                 return Err(StiffnessCsvError::Row {
                     path: path.to_path_buf(),
                     line: at,
-                    text: clip(line, 120),
+                    text: crate::file::clip(line, 120).into_owned(),
                 })
             }
             _ => {
@@ -619,14 +619,6 @@ fn inside(path: &std::path::Path, folder: &std::path::Path) -> bool {
     match (path.canonicalize(), folder.canonicalize()) {
         (Ok(p), Ok(f)) => p.starts_with(f),
         _ => false,
-    }
-}
-
-/// `text` cut to `max` characters.
-fn clip(text: &str, max: usize) -> String {
-    match text.char_indices().nth(max) {
-        None => text.to_string(),
-        Some((end, _)) => format!("{}…", &text[..end]),
     }
 }
 

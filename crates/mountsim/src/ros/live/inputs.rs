@@ -35,14 +35,6 @@ fn reject_reason(command: &Command, frame: &str, frames: &[String], limit: f64) 
 /// How much of a peer's text (a frame id, a decoder's complaint) goes into one log line.
 const LOGGED_CHARS: usize = 120;
 
-/// `text` cut to `max` characters, saying how long it was.
-fn clip(text: &str, max: usize) -> std::borrow::Cow<'_, str> {
-    match text.char_indices().nth(max) {
-        None => text.into(),
-        Some((end, _)) => format!("{}… ({} bytes in all)", &text[..end], text.len()).into(),
-    }
-}
-
 /// Takes messages as they arrive (woken by DDS, not polled), validates them and queues them for
 /// the tick; logs each cause of rejection once. Returns when `stop` is set.
 pub(super) fn forward(
@@ -68,7 +60,7 @@ pub(super) fn forward(
                 logged.insert(reason.clone());
                 eprintln!(
                     "warning: input rejected for {reason} ({}); further ones are only counted",
-                    clip(detail, LOGGED_CHARS)
+                    mountsim_model::file::clip(detail, LOGGED_CHARS)
                 );
             }
         };
@@ -103,21 +95,4 @@ pub(super) fn forward(
             }
         }
     });
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn logged_peer_text_is_clipped() {
-        assert_eq!(clip("drive_unit", 120), "drive_unit");
-        let long = "é".repeat(100_000);
-        let clipped = clip(&long, 120);
-        assert_eq!(
-            clipped.chars().count(),
-            120 + " (200000 bytes in all)".len() + 1
-        );
-        assert!(clipped.ends_with("(200000 bytes in all)"));
-    }
 }
