@@ -63,7 +63,7 @@ pub fn run_live(
                 &mut node,
                 &options.namespace,
                 &topic::actuator(m),
-                crate::ros::node::HISTORY_DEPTH,
+                crate::ros::node::repair_depth(crate::ros::node::UNKNOWN_RATE),
             )
         })
         .collect::<Result<_, _>>()?;

@@ -322,6 +322,6 @@ pub fn repair_depth(messages_per_s: f64) -> usize {
     }
 }
 
-/// The history of a publisher whose rate the node does not know (a replayed bag's topic, a
-/// controller's commands): [`REPAIR_WINDOW_S`] at 12 000 messages a second, `/mount/force` at 4 kHz.
-pub const HISTORY_DEPTH: usize = 66_000;
+/// The rate assumed for a publisher whose rate is not known (a replayed bag's topic, a
+/// controller's commands), messages/s: `/mount/force`'s for three mounts at 4 kHz.
+pub const UNKNOWN_RATE: f64 = 12_000.0;

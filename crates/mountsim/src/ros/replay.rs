@@ -95,7 +95,7 @@ pub fn replay(options: &ReplayOptions<'_>, stop: &AtomicBool) -> Result<ReplayRe
                 &mut node,
                 &options.namespace,
                 topic,
-                crate::ros::node::HISTORY_DEPTH,
+                crate::ros::node::repair_depth(crate::ros::node::UNKNOWN_RATE),
             )?,
         );
     }
