@@ -61,8 +61,8 @@ pub fn read_file(
     let mut _padded = None;
     let mut _with_wal = None;
     let wal = wal_beside(path);
-    let open_path = match (&truncated, declared, mode) {
-        (Some(why), Some(size), ReadMode::SkipDamaged) => {
+    let open_path = match (&truncated, declared, mode, &wal) {
+        (Some(why), Some(size), ReadMode::SkipDamaged, _) => {
             let copy = padded_copy(&mut file, size).map_err(|e| BagError::io(path, e))?;
             summary.damage.push(Damage {
                 offset: len,
@@ -76,9 +76,8 @@ pub fn read_file(
         }
         // Its last transactions are in the write-ahead log beside it: SQLite reads those only
         // with a `-shm` index it would write beside the input, so it reads a copy of the two.
-        _ if wal.is_some() => {
-            let copy = copy_with_wal(path, wal.as_deref().unwrap_or(path))
-                .map_err(|e| BagError::io(path, e))?;
+        (.., Some(wal)) => {
+            let copy = copy_with_wal(path, wal).map_err(|e| BagError::io(path, e))?;
             let p = copy.path().join("bag.db3");
             _with_wal = Some(copy);
             p
