@@ -20,7 +20,6 @@ y, z.
 from __future__ import annotations
 
 import json
-import math
 import numbers
 import operator
 import os
@@ -426,7 +425,7 @@ def run(
     if isinstance(delay, bool) or not isinstance(delay, int) or delay < 1:
         raise ValueError(f"delay {delay!r}: the transport delay is a whole number of ticks, at "
                          "least 1 tick")
-    most = max(1, math.floor(m.rate_hz))  # a second of ticks: the library's own bound
+    most = _native.max_delay_ticks(m.rate_hz)  # the library's bound: a second of ticks
     if delay > most:
         raise ValueError(f"delay {delay}: the transport delay must be at most {most} ticks (1 s at "
                          f"the model's {m.rate_hz:g} Hz)")

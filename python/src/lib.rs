@@ -21,5 +21,5 @@ mod _native {
     #[pymodule_export]
     use super::model::{builtin_models, Model};
     #[pymodule_export]
-    use super::run::{run, Sample};
+    use super::run::{max_delay_ticks, run, Sample};
 }

@@ -256,6 +256,12 @@ impl Controller for PyController<'_, '_> {
 
 /// Runs `model` offline for `duration` s: returns a dict of arrays (and the run's report), the
 /// same numbers as `mountsim run --offline` records.
+/// The most ticks of transport delay a run at `rate_hz` takes (the library's bound: a second).
+#[pyfunction]
+pub fn max_delay_ticks(rate_hz: f64) -> u32 {
+    mountsim_plant::rig::control::max_delay_ticks(rate_hz)
+}
+
 #[pyfunction]
 #[pyo3(signature = (
     model, duration, engine="rapier", substeps=None, auto_substeps=false, record=None,
