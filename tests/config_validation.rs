@@ -126,6 +126,34 @@ fn missing_stiffness_entry() {
 }
 
 #[test]
+fn a_table_error_names_its_dof_key() {
+    // The DOF keying a table is named in the path, as every other key is (it used to print `?`).
+    let bushing = "damping: {x: 112.0, y: 112.0, z: 112.0, rx: 2.65e-3, ry: 2.65e-3, rz: 2.65e-3}";
+    let short_row = "hysteresis: {band_hz: [5, 2000]}\n      dynamic_stiffness: {ry: {table: [[10, 1, 0.1], [20, 2]]}}";
+    let e = reject(bushing, short_row);
+    assert_names(
+        &e,
+        "mounts[0].base_bushing.dynamic_stiffness.ry.table[1]",
+        "length 2",
+    );
+    let not_a_number = "hysteresis: {band_hz: [5, 2000]}\n      dynamic_stiffness: {x: {table: [[10, 1, 0.1], [20, 2, abc]]}}";
+    let e = reject(bushing, not_a_number);
+    assert_names(
+        &e,
+        "mounts[0].base_bushing.dynamic_stiffness.x.table[1][2]",
+        "`abc`",
+    );
+    let unknown =
+        "hysteresis: {band_hz: [5, 2000]}\n      dynamic_stiffness: {q: {table: [[10, 1, 0.1]]}}";
+    let e = reject(bushing, unknown);
+    assert_names(
+        &e,
+        "mounts[0].base_bushing.dynamic_stiffness.q",
+        "unknown variant `q`",
+    );
+}
+
+#[test]
 fn infinite_position() {
     let e = reject("[-0.22, 0.30, -0.02]", "[-0.22, .inf, -0.02]");
     assert_names(&e, "mounts[1].position[1]", "finite");

@@ -462,7 +462,7 @@ impl Axes6 {
 }
 
 /// A rigid-body degree of freedom in base axes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Dof {
     X,
@@ -489,6 +489,28 @@ impl Dof {
 impl fmt::Display for Dof {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.name())
+    }
+}
+
+/// Read from its name as a string, not as an enum: a DOF keys the maps of stiffness tables, and
+/// only a key read as a string is named in an error's field path (`dynamic_stiffness.z`, not `?`).
+impl<'de> Deserialize<'de> for Dof {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct Name;
+        impl serde::de::Visitor<'_> for Name {
+            type Value = Dof;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("a degree of freedom: x, y, z, rx, ry or rz")
+            }
+            fn visit_str<E: serde::de::Error>(self, name: &str) -> Result<Dof, E> {
+                const NAMES: &[&str] = &["x", "y", "z", "rx", "ry", "rz"];
+                Dof::ALL
+                    .into_iter()
+                    .find(|dof| dof.name() == name)
+                    .ok_or_else(|| E::unknown_variant(name, NAMES))
+            }
+        }
+        deserializer.deserialize_str(Name)
     }
 }
 

@@ -63,12 +63,24 @@ pub fn from_str<T: DeserializeOwned>(text: &str) -> Result<T, YamlError> {
 /// point" says neither what was written nor that a number was expected).
 fn describe(error: &serde_saphyr::Error, text: &str) -> String {
     let message = error.to_string();
-    if message.contains("recursion limit")
-        || matches!(error.original_error(), serde_saphyr::Error::Budget { .. })
-    {
+    if message.contains("recursion limit") {
+        return format!("nested deeper than {MAX_DEPTH} levels: {message}");
+    }
+    if let serde_saphyr::Error::Budget { breach, location } = error.original_error() {
+        use serde_saphyr::budget::BudgetBreach;
+        let what = match breach {
+            BudgetBreach::Depth { .. } => format!("nested deeper than {MAX_DEPTH} levels"),
+            BudgetBreach::Nodes { .. } => format!(
+                "more than {} values (mappings, sequences and scalars) in one document, the \
+                 parser's limit",
+                serde_saphyr::Budget::default().max_nodes
+            ),
+            other => format!("beyond the parser's limits ({other:?})"),
+        };
         return format!(
-            "nested or repeated beyond the parser's limits (at most {MAX_DEPTH} levels of \
-             nesting): {message}"
+            "{what}, at line {}, column {}",
+            location.line(),
+            location.column()
         );
     }
     let serde_saphyr::Error::InvalidScalar { ty, location } = error.original_error() else {
@@ -109,6 +121,13 @@ mod tests {
             .map(|i| format!("{}k{i}:\n", " ".repeat(i)))
             .collect();
         assert!(from_str::<serde_json::Value>(&block).is_err());
+        // A long list breaks the node budget, and says so (not "nesting").
+        let long = format!("[{}]", vec!["1"; 300_000].join(","));
+        let e = from_str::<serde_json::Value>(&long).unwrap_err();
+        assert!(
+            e.message.starts_with("more than 250000 values") && !e.message.contains("nest"),
+            "{e}"
+        );
         let fine = "a:\n  b:\n    c: [1, [2, {d: 3}]]\n";
         assert!(from_str::<serde_json::Value>(fine).is_ok());
     }
