@@ -7,7 +7,7 @@ use pyo3::types::{PyDict, PyList};
 
 use mountsim_analysis::spectrum::from_bag::{read_wrenches, welch_from_bag, Signal};
 use mountsim_analysis::spectrum::welch::MAX_NPERSEG;
-use mountsim_bag::bag::{Bag, FileSummary, ReadMode};
+use mountsim_bag::bag::{Bag, ReadMode};
 use mountsim_model::config::Component;
 
 use crate::{arrays, errors};
@@ -17,15 +17,6 @@ fn mode(skip_damaged: bool) -> ReadMode {
         true => ReadMode::SkipDamaged,
         false => ReadMode::Strict,
     }
-}
-
-/// What each file's pass should tell the reader (skipped chunks, a missing footer).
-fn problems(bag: &Bag, files: &[FileSummary]) -> Vec<String> {
-    files
-        .iter()
-        .zip(&bag.files)
-        .flat_map(|(summary, file)| summary.problems(file))
-        .collect()
 }
 
 /// Every `geometry_msgs/msg/WrenchStamped` message of the bag at `path` (a rosbag2 directory,
@@ -59,7 +50,7 @@ pub fn read_bag<'py>(
     d.set_item("series", series)?;
     d.set_item("config", read.config.map(|c| c.to_yaml()))?;
     let mut warnings = read.warnings;
-    warnings.extend(problems(&bag, &read.files));
+    warnings.extend(bag.problems(&read.files));
     d.set_item("warnings", warnings)?;
     Ok(d)
 }
@@ -121,7 +112,7 @@ pub fn fft<'py>(
     d.set_item("samples", result.samples)?;
     d.set_item("irregular_steps", result.irregular_steps)?;
     let mut warnings = result.warnings;
-    warnings.extend(problems(&bag, &result.files));
+    warnings.extend(bag.problems(&result.files));
     d.set_item("warnings", warnings)?;
     Ok(d)
 }

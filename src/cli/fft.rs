@@ -79,7 +79,7 @@ pub fn fft(args: &FftArgs) -> anyhow::Result<()> {
         super::simulate::read_mode(args.skip_damaged),
     )
     .with_context(|| format!("reading {}", args.bag.display()))?;
-    super::simulate::report_damage(&result.files, &bag.files);
+    super::simulate::report_problems(&bag, &result.files);
     for warning in &result.warnings {
         eprintln!("warning: {warning}");
     }

@@ -514,19 +514,18 @@ pub fn read_mode(skip_damaged: bool) -> ReadMode {
     }
 }
 
-/// Prints what a lenient pass skipped.
-pub fn report_damage(summaries: &[mountsim::bag::FileSummary], files: &[PathBuf]) {
-    for (summary, file) in summaries.iter().zip(files) {
-        for problem in summary.problems(file) {
-            eprintln!("warning: {problem}");
-        }
+/// Prints what a pass over `bag` should tell its reader: what it skipped, where the bag
+/// disagrees with its metadata.yaml.
+pub fn report_problems(bag: &Bag, summaries: &[mountsim::bag::FileSummary]) {
+    for problem in bag.problems(summaries) {
+        eprintln!("warning: {problem}");
     }
 }
 
 fn info(path: &std::path::Path, mode: ReadMode) -> anyhow::Result<()> {
     let bag = Bag::open(path)?;
     let summary = summarize(&bag, mode)?;
-    report_damage(&summary.files, &bag.files);
+    report_problems(&bag, &summary.files);
     println!("bag:       {}", path.display());
     println!(
         "files:     {}",
@@ -573,13 +572,6 @@ fn info(path: &std::path::Path, mode: ReadMode) -> anyhow::Result<()> {
             t.frames,
             t.rate_hz(summary.duration_s)
         );
-    }
-    match &bag.info {
-        Some(info) if info.message_count != summary.messages => {
-            println!("warning: metadata.yaml says {} messages", info.message_count)
-        }
-        Some(_) => {}
-        None => println!("warning: no metadata.yaml (ros2 bag play needs one: run `mountsim bag recover` to rebuild one)"),
     }
     Ok(())
 }

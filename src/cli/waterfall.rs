@@ -82,7 +82,7 @@ pub fn waterfall(args: &WaterfallArgs) -> anyhow::Result<()> {
         super::simulate::read_mode(args.skip_damaged),
     )
     .with_context(|| format!("reading {}", args.bag.display()))?;
-    super::simulate::report_damage(&recorded.files, &bag.files);
+    super::simulate::report_problems(&bag, &recorded.files);
     let orders: Vec<f64> = match (args.orders.is_empty(), &recorded.runup) {
         (false, _) => args.orders.clone(),
         (true, Some(runup)) => runup.orders.iter().map(|(o, _)| *o).collect(),

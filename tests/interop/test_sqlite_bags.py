@@ -217,20 +217,87 @@ def test_a_damaged_sqlite3_bag_is_refused_by_name_and_recovered_without_touching
     assert set(got) <= set(written)
 
 
-def test_a_truncated_sqlite3_bag_is_refused_by_name(recorded, tmp_path):
+@pytest.mark.parametrize("kept_fraction", [0.25, 0.5, 2 / 3, 0.9])
+def test_a_truncated_sqlite3_bag_is_refused_by_name_and_what_is_left_recovered(recorded, tmp_path,
+                                                                                kept_fraction):
+    """Cut short, a bag loses the B-tree pages SQLite appended last, which lead to leaves still in
+    the file (#33: cut at a half or a quarter, SQLite reached none of them): recovery reads those
+    from the pages, so what comes back is about the fraction of the file that is left."""
     bag = tmp_path / "truncated"
-    rewrite_as_sqlite3(recorded, bag)
+    written = rewrite_as_sqlite3(recorded, bag)
     db3 = next(bag.glob("*.db3"))
     with open(db3, "r+b") as f:
-        f.truncate(db3.stat().st_size * 2 // 3)
+        f.truncate(int(db3.stat().st_size * kept_fraction))
     done = subprocess.run([mountsim(), "bag", "info", str(bag)], capture_output=True, text=True, timeout=120)
     assert done.returncode != 0 and str(db3) in done.stderr, (done.stdout, done.stderr)
     assert "panicked" not in done.stderr
+    before = sha256(db3)
     done = subprocess.run([mountsim(), "bag", "recover", str(bag), "--out", str(tmp_path / "back")],
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
-    kept = 0
+    assert sha256(db3) == before, "recovery must never write to its input"
+    got = []
     for f in (tmp_path / "back").glob("*.mcap"):
         with open(f, "rb") as stream:
+            for schema, channel, message in make_reader(stream, validate_crcs=True).iter_messages():
+                got.append((channel.topic, schema.name, message.log_time, bytes(message.data)))
+    assert set(got) <= set(written) and len(set(got)) == len(got)
+    assert 0.8 * kept_fraction * len(written) < len(got) < len(written), (len(got), len(written))
+
+
+def test_a_bag_that_disagrees_with_itself_is_told_not_read_silently(recorded, tmp_path):
+    """#33: a .db3 missing only its last byte is refused (SQLite's check finds nothing there); a
+    row logged at i64::MAX and a metadata.yaml claiming twice the messages are read, and every
+    command that reads the bag says where it disagrees with its metadata.yaml."""
+    base = tmp_path / "base"
+    rewrite_as_sqlite3(recorded, base, other_topic=False)
+
+    def variant(name, edit):
+        bag = tmp_path / name
+        shutil.copytree(base, bag)
+        edit(bag, next(bag.glob("*.db3")))
+        return bag
+
+    def last_byte(bag, db3):
+        with open(db3, "r+b") as f:
+            f.truncate(db3.stat().st_size - 1)
+
+    def far_future(bag, db3):
+        with sqlite3.connect(db3) as db:
+            db.execute("INSERT INTO messages(topic_id, timestamp, data) SELECT topic_id, "
+                       "9223372036854775807, data FROM messages LIMIT 1")
+
+    def twice(bag, db3):
+        meta = yaml.safe_load((bag / "metadata.yaml").read_text())
+        meta["rosbag2_bagfile_information"]["message_count"] *= 2
+        (bag / "metadata.yaml").write_text(yaml.safe_dump(meta))
+
+    commands = lambda bag: (["bag", "info", str(bag)],
+                            ["fft", str(bag), "--input", "torque.x", "--band", "100", "1000"])
+    bag = variant("last_byte", last_byte)
+    db3 = next(bag.glob("*.db3"))
+    before = sha256(db3)
+    for command in commands(bag):
+        done = subprocess.run([mountsim(), *command], capture_output=True, text=True, timeout=120)
+        assert done.returncode != 0 and str(db3) in done.stderr, (done.stdout, done.stderr)
+        assert "cut short" in done.stderr and "panicked" not in done.stderr, done.stderr
+    back = tmp_path / "last_byte_back"
+    done = subprocess.run([mountsim(), "bag", "recover", str(bag), "--out", str(back)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert sha256(db3) == before
+    kept = 0
+    for f in back.glob("*.mcap"):
+        with open(f, "rb") as stream:
             kept += sum(1 for _ in make_reader(stream, validate_crcs=True).iter_messages())
-    assert 0 < kept < 60060, kept
+    assert kept == len(raw_messages(base)), kept
+
+    for name, edit, words in (("far_future", far_future, ["9223372036854775807 ns", "hold 60001"]),
+                              ("twice", twice, ["says 120000 messages; the bag's files hold 60000"])):
+        bag = variant(name, edit)
+        for command in commands(bag):
+            done = subprocess.run([mountsim(), *command], capture_output=True, text=True, timeout=120)
+            assert done.returncode == 0, done.stderr
+            warnings = [line for line in done.stderr.splitlines() if line.startswith("warning:")]
+            for word in words:
+                assert any(word in w and "metadata.yaml" in w for w in warnings), (name, command, done.stderr)

@@ -119,6 +119,8 @@ pub struct FileSummary {
     pub metadata: BTreeMap<String, BTreeMap<String, String>>,
     /// Messages delivered.
     pub messages: u64,
+    /// The earliest and latest log time (ns) of the messages delivered.
+    pub log_times: Option<(u64, u64)>,
     /// Chunks whose messages were delivered.
     pub chunks: u64,
     /// The file ended with a footer and the closing magic (a finished recording).
@@ -132,6 +134,15 @@ pub struct FileSummary {
 }
 
 impl FileSummary {
+    /// Counts one message delivered, logged at `log_time` ns.
+    pub(crate) fn delivered(&mut self, log_time: u64) {
+        self.messages += 1;
+        self.log_times = Some(match self.log_times {
+            None => (log_time, log_time),
+            Some((first, last)) => (first.min(log_time), last.max(log_time)),
+        });
+    }
+
     /// What a reader of `file` should be told of this pass: each part skipped, messages without
     /// a channel, a missing footer.
     pub fn problems(&self, file: &Path) -> Vec<String> {
@@ -230,6 +241,58 @@ impl Bag {
             files,
             info: None,
         })
+    }
+
+    /// What a reader of this bag should be told of a pass over it (`files`: each file's summary,
+    /// in file order): what each file's pass skipped, then where the files' messages disagree
+    /// with metadata.yaml (its count, its span of log times). A bag without metadata.yaml says so.
+    pub fn problems(&self, files: &[FileSummary]) -> Vec<String> {
+        let mut problems: Vec<String> = files
+            .iter()
+            .zip(&self.files)
+            .flat_map(|(summary, file)| summary.problems(file))
+            .collect();
+        let metadata = self.path.join("metadata.yaml");
+        let Some(info) = &self.info else {
+            if self.path.is_dir() {
+                problems.push(format!(
+                    "{}: no metadata.yaml (ros2 bag play needs one: `mountsim bag recover` \
+                     rebuilds one)",
+                    self.path.display()
+                ));
+            }
+            return problems;
+        };
+        if files.len() != self.files.len() {
+            return problems;
+        }
+        let read: u64 = files.iter().map(|f| f.messages).sum();
+        let skipped = files.iter().any(|f| !f.is_intact());
+        if read != info.message_count && !skipped {
+            problems.push(format!(
+                "{}: says {} messages; the bag's files hold {read}",
+                metadata.display(),
+                info.message_count
+            ));
+        }
+        let first = info.starting_time.nanoseconds_since_epoch;
+        let last = first.saturating_add(info.duration.nanoseconds);
+        let span = files
+            .iter()
+            .filter_map(|f| f.log_times)
+            .reduce(|a, b| (a.0.min(b.0), a.1.max(b.1)));
+        if let Some((early, late)) = span {
+            // A millisecond of slack for writers that round the span; a stamp years away is not that.
+            let slack = 1_000_000;
+            if early.saturating_add(slack) < first || late > last.saturating_add(slack) {
+                problems.push(format!(
+                    "{}: says the messages were logged from {first} to {last} ns; the bag's files \
+                     hold messages logged from {early} to {late} ns",
+                    metadata.display()
+                ));
+            }
+        }
+        problems
     }
 
     /// Streams every message of every file, in file order, to `visit`; any damage is an error.
@@ -835,7 +898,7 @@ fn deliver(
                 publish_time: header.publish_time,
                 data,
             })?;
-            summary.messages += 1;
+            summary.delivered(header.log_time);
             Ok(())
         }
         None if mode == ReadMode::SkipDamaged => {

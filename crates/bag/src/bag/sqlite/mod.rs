@@ -18,6 +18,8 @@ use rusqlite::{Connection, OpenFlags};
 use super::reader::{Channel, Damage, FileSummary, MessageRef, ReadMode, Schema, RECORD_LIMIT};
 use super::BagError;
 
+mod pages;
+
 /// The 16 bytes every SQLite 3 database starts with.
 pub(crate) const MAGIC: &[u8; 16] = b"SQLite format 3\0";
 /// `quick_check` lines reported in an error (SQLite stops at 100 by itself).
@@ -114,6 +116,12 @@ pub fn read_file(
         if !problems.is_empty() {
             return Err(damaged(problems.join("; ")));
         }
+        // Cut short by less than a page (its last byte, say), the check may find nothing amiss.
+        if let Some(why) = &truncated {
+            return Err(corrupt(format!(
+                "{why} (`mountsim bag recover` copies every readable row into a new bag)"
+            )));
+        }
     }
     let channels = read_topics(&db).map_err(|e| match e {
         TopicsError::Sql(e) => corrupt(format!("its topics table cannot be read: {e}")),
@@ -136,7 +144,15 @@ pub fn read_file(
                 Err(Stop::Row(Undeliverable::Invalid(what))) => return Err(corrupt(what)),
             }
         }
-        ReadMode::SkipDamaged => read_skipping_damage(&db, &channels, &mut summary, visit)?,
+        ReadMode::SkipDamaged => {
+            let file = (&file, len);
+            read_skipping_damage(&db, file, &channels, &mut summary, visit).map_err(
+                |e| match e {
+                    Skipping::Bag(e) => e,
+                    Skipping::Pages(e) => BagError::io(path, e),
+                },
+            )?
+        }
     }
     summary.complete = true;
     Ok(summary)
@@ -420,18 +436,28 @@ fn deliver(
         data: row.data,
     })
     .map_err(Undeliverable::Fatal)?;
-    summary.messages += 1;
+    summary.delivered(time);
     Ok(())
 }
 
-/// Reads every row that SQLite can reach, by id: after a read fails, it goes on from the first
-/// later row id that reads, and reports the ids it skipped.
+/// Why a lenient pass stopped.
+enum Skipping {
+    Bag(BagError),
+    /// Reading the file's pages failed (an I/O error).
+    Pages(std::io::Error),
+}
+
+/// Reads every row that SQLite can reach, by id: after a read fails, it reads the rows it
+/// cannot reach from the file's pages ([`pages`]), goes on from the first later row id that
+/// reads, and reports what it skipped. `file` is the database as found, and its length.
 fn read_skipping_damage(
     db: &Connection,
+    file: (&std::fs::File, u64),
     channels: &HashMap<i64, Channel>,
     summary: &mut FileSummary,
     visit: &mut dyn FnMut(MessageRef<'_>) -> Result<(), BagError>,
-) -> Result<(), BagError> {
+) -> Result<(), Skipping> {
+    let mut index = None;
     let mut from = i64::MIN;
     loop {
         let mut last = None;
@@ -456,7 +482,7 @@ fn read_skipping_damage(
             }));
         let error = match result {
             Ok(()) => return Ok(()),
-            Err(Stop::Row(Undeliverable::Fatal(e))) => return Err(e),
+            Err(Stop::Row(Undeliverable::Fatal(e))) => return Err(Skipping::Bag(e)),
             Err(Stop::Row(Undeliverable::Invalid(_))) => unreachable!("collected above"),
             Err(Stop::Sql(e)) => e,
         };
@@ -465,19 +491,60 @@ fn read_skipping_damage(
             None => from,
         };
         let resume = first_readable_after(db, failed_from);
-        let what = match resume {
-            Some(id) => format!(
-                "message rows {failed_from} to {} unreadable: {error}",
-                id - 1
-            ),
-            None => format!("message rows from {failed_from} on unreadable: {error}"),
+        if index.is_none() {
+            index = Some(pages::Pages::index(file.0, file.1).map_err(Skipping::Pages)?);
+        }
+        let (found, broken) = match index.as_ref().and_then(Option::as_ref) {
+            Some(pages) => pages
+                .rows_in(failed_from, resume.map_or(i64::MAX, |id| id - 1))
+                .map_err(Skipping::Pages)?,
+            None => (Vec::new(), 0),
         };
+        let rows = match resume {
+            Some(id) => format!("message rows {failed_from} to {}", id - 1),
+            None if failed_from == i64::MIN => "every message row".to_string(),
+            None => format!("message rows from {failed_from} on"),
+        };
+        let mut what = format!("{rows} unreadable through SQLite ({error})");
+        if !found.is_empty() || broken > 0 {
+            what.push_str(&format!(
+                "; {} of them read from the file's pages instead",
+                found.len()
+            ));
+        }
+        if broken > 0 {
+            what.push_str(&format!(
+                ", {broken} more found there without the pages that held the rest of them"
+            ));
+        }
         summary.damage.push(Damage {
             offset: 0,
             bytes: 0,
             what,
             log_times: None,
         });
+        let mut invalid = Vec::new();
+        for row in &found {
+            let row = Row {
+                id: row.id,
+                topic_id: row.topic_id,
+                timestamp: row.timestamp,
+                data: &row.data,
+            };
+            match deliver(&row, channels, summary, ReadMode::SkipDamaged, visit) {
+                Ok(()) => {}
+                Err(Undeliverable::Invalid(what)) => invalid.push(what),
+                Err(Undeliverable::Fatal(e)) => return Err(Skipping::Bag(e)),
+            }
+        }
+        summary
+            .damage
+            .extend(invalid.into_iter().map(|what| Damage {
+                offset: 0,
+                bytes: 0,
+                what,
+                log_times: None,
+            }));
         match resume {
             Some(id) => from = id,
             None => return Ok(()),
