@@ -154,6 +154,24 @@ fn a_table_error_names_its_dof_key() {
 }
 
 #[test]
+fn extreme_numbers_are_quoted_as_written_not_as_hundreds_of_digits() {
+    let bushing = "damping: {x: 112.0, y: 112.0, z: 112.0, rx: 2.65e-3, ry: 2.65e-3, rz: 2.65e-3}";
+    let extreme = "hysteresis: {band_hz: [5, 2000]}\n      dynamic_stiffness: {z: {table: [[5e-324, 1e300, 0.1], [10, 1, 0.1]]}}";
+    let e = reject(bushing, extreme);
+    assert_names(
+        &e,
+        "mounts[0].base_bushing.dynamic_stiffness.z",
+        "got [5e-324, 10.0]",
+    );
+    assert_names(
+        &e,
+        "mounts[0].base_bushing.dynamic_stiffness.z.table[0]",
+        "got 1e300",
+    );
+    assert!(e.to_string().lines().all(|l| l.len() < 200), "{e}");
+}
+
+#[test]
 fn infinite_position() {
     let e = reject("[-0.22, 0.30, -0.02]", "[-0.22, .inf, -0.02]");
     assert_names(&e, "mounts[1].position[1]", "finite");

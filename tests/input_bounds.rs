@@ -288,7 +288,7 @@ fn a_bag_made_of_fifos_or_an_alias_bomb_is_refused_without_blocking() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(
-        stderr.contains("metadata.yaml") && stderr.contains("limits"),
+        stderr.contains("metadata.yaml") && stderr.contains("parser's limit"),
         "{stderr}"
     );
 }

@@ -54,14 +54,14 @@ impl Checker {
         if value.is_finite() {
             true
         } else {
-            self.fail(field, format!("must be a finite number, got {value}"));
+            self.fail(field, format!("must be a finite number, got {value:?}"));
             false
         }
     }
 
     fn positive(&mut self, field: &str, value: f64) {
         if self.finite(field, value) && value <= 0.0 {
-            self.fail(field, format!("must be positive, got {value}"));
+            self.fail(field, format!("must be positive, got {value:?}"));
         }
     }
 
@@ -72,9 +72,9 @@ impl Checker {
             return;
         }
         let message = if lo > 0.0 && value <= 0.0 {
-            format!("must be positive, got {value}")
+            format!("must be positive, got {value:?}")
         } else if lo == 0.0 && value < 0.0 {
-            format!("must not be negative, got {value}")
+            format!("must not be negative, got {value:?}")
         } else {
             format!(
                 "must lie within {lo:e}–{hi:e} {unit} (the range this model is sound for), got {value:e}"
@@ -92,7 +92,7 @@ impl Checker {
 
     fn non_negative(&mut self, field: &str, value: f64) {
         if self.finite(field, value) && value < 0.0 {
-            self.fail(field, format!("must not be negative, got {value}"));
+            self.fail(field, format!("must not be negative, got {value:?}"));
         }
     }
 
@@ -103,7 +103,7 @@ impl Checker {
                 self.fail(
                     field,
                     format!(
-                        "must be above 0 and below half the tick rate ({} Hz), got {f}",
+                        "must be above 0 and below half the tick rate ({} Hz), got {f:?}",
                         0.5 * rate_hz
                     ),
                 );
@@ -213,7 +213,7 @@ impl Checker {
             self.fail(
                 eta,
                 format!(
-                    "must lie in [0, 2] (rubber is 0.02–1), got {}",
+                    "must lie in [0, 2] (rubber is 0.02–1), got {:?}",
                     bushing.loss_factor
                 ),
             );
@@ -244,7 +244,7 @@ impl Checker {
             let band = format!("{field}.hysteresis.band_hz");
             let [lo, hi] = h.band_hz;
             if self.finite(&band, lo) && self.finite(&band, hi) && !(lo > 0.0 && lo < hi) {
-                self.fail(&band, format!("needs 0 < low < high, got [{lo}, {hi}]"));
+                self.fail(&band, format!("needs 0 < low < high, got [{lo:?}, {hi:?}]"));
             } else if let Some(why) = band_problem(lo, hi) {
                 self.fail(&band, why);
             } else if let Some(r) = h.reference_hz {
@@ -252,7 +252,7 @@ impl Checker {
                 if self.finite(&reference, r) && !(lo..=hi).contains(&r) {
                     self.fail(
                         reference,
-                        format!("must lie inside band_hz [{lo}, {hi}], got {r}"),
+                        format!("must lie inside band_hz [{lo:?}, {hi:?}], got {r:?}"),
                     );
                 }
             }
@@ -301,12 +301,12 @@ impl Checker {
                 if !(f.is_finite() && storage.is_finite() && eta.is_finite()) {
                     self.fail(
                         &row,
-                        format!("must be finite numbers, got [{f}, {storage}, {eta}]"),
+                        format!("must be finite numbers, got [{f:?}, {storage:?}, {eta:?}]"),
                     );
                 } else if f <= previous {
                     self.fail(
                         &row,
-                        format!("frequencies must be positive and increasing: {f} Hz after {previous} Hz"),
+                        format!("frequencies must be positive and increasing: {f:?} Hz after {previous:?} Hz"),
                     );
                 } else if !(MIN_TABLE_STORAGE..=MAX_STIFFNESS).contains(&storage) {
                     // The bushings' own limit, whether or not `stiffness` is given (#33); below
@@ -315,11 +315,11 @@ impl Checker {
                         &row,
                         format!(
                             "storage stiffness must lie in [{MIN_TABLE_STORAGE:e}, \
-                             {MAX_STIFFNESS:e}] N/m or N·m/rad, got {storage}"
+                             {MAX_STIFFNESS:e}] N/m or N·m/rad, got {storage:?}"
                         ),
                     );
                 } else if !(0.0..=2.0).contains(&eta) {
-                    self.fail(&row, format!("loss factor must lie in [0, 2], got {eta}"));
+                    self.fail(&row, format!("loss factor must lie in [0, 2], got {eta:?}"));
                 }
                 previous = if f.is_finite() { f } else { previous };
             }
@@ -431,7 +431,7 @@ fn band_problem(lo: f64, hi: f64) -> Option<String> {
     }
     if lo < MIN_BAND_HZ || hi > MAX_BAND_HZ {
         Some(format!(
-            "must lie within [{MIN_BAND_HZ}, {MAX_BAND_HZ}] Hz, got [{lo}, {hi}]"
+            "must lie within [{MIN_BAND_HZ}, {MAX_BAND_HZ}] Hz, got [{lo:?}, {hi:?}]"
         ))
     } else if (hi / lo).log10() > MAX_BAND_DECADES {
         Some(format!(
