@@ -342,8 +342,9 @@ fn statics_use_the_relaxed_stiffness() {
     let sag = |l: &LinearModel| l.static_equilibrium().unwrap().displacement[2];
     let ratio = sag(&rubber) / sag(&viscous);
     let fit = &fits(&b0h())[2].fit;
+    // docs/configuration.md: "b0h sags 25.7 % further than b0".
     assert!(
-        ratio > 1.05 && ratio < 1.3,
+        (ratio - 1.257).abs() < 0.0005,
         "sag ratio {ratio}, relaxed k0 {}",
         fit.relaxed
     );
@@ -645,5 +646,71 @@ fn stiffness_csvs_are_read_as_written_and_every_refusal_names_the_file_and_line(
     assert!(
         e.contains("secret.csv line 1") && !e.contains("hunter2"),
         "{e}"
+    );
+}
+
+/// `check` (text and `--json`) warns where a fit misses its target by more than 5 % (#34): a
+/// constant-Q η of 2, a table that breaks Kramers–Kronig; never on the built-in rubber, nor on η = 1,
+/// which the exact constant-Q law fits within 2.5 %. A table whose fit keeps no stiffness at 0 Hz is
+/// refused naming it.
+#[test]
+fn a_fit_that_misses_its_target_is_told_and_one_without_static_stiffness_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let check = |name: &str, text: &str| {
+        let path = dir.path().join(name);
+        std::fs::write(&path, text).unwrap();
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_mountsim"))
+            .args(["check", "--json"])
+            .arg(&path)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+        if !out.status.success() {
+            return Err(stderr);
+        }
+        let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let warnings: Vec<String> = report["warnings"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|w| w.as_str().unwrap().to_string())
+            .collect();
+        assert_eq!(report["fits"].as_array().unwrap().len(), 36, "{report}");
+        Ok(warnings)
+    };
+    let b0h = include_str!("../launch_configs/b0h.yaml");
+    for builtin in ["b0h", "b0m"] {
+        let config = LinearModel::resolve_config(builtin).unwrap();
+        assert!(
+            fits(&config).iter().all(|f| f.miss().is_none()),
+            "{builtin}"
+        );
+    }
+    let eta = |v: &str| b0h.replace("loss_factor: 0.05", &format!("loss_factor: {v}"));
+    assert_eq!(
+        check("eta1.yaml", &eta("1.0")).unwrap(),
+        Vec::<String>::new()
+    );
+    let warnings = check("eta2.yaml", &eta("2.0")).unwrap();
+    assert_eq!(warnings.len(), 36, "{warnings:?}");
+    assert!(
+        warnings[0].starts_with("mount_1.base_bushing x: the fitted rubber misses its target")
+            && warnings[0].contains("more than 5 %"),
+        "{warnings:?}"
+    );
+    let constant = |eta: f64| {
+        with_base_bushing(&format!(
+            "      dynamic_stiffness: {{z: {{table: [[5, 8.4e6, {eta}], [2000, 8.4e6, {eta}]]}}}}"
+        ))
+    };
+    let warnings = check("kk.yaml", &constant(0.1)).unwrap();
+    assert!(
+        warnings.len() == 6 && warnings.iter().all(|w| w.contains("Kramers–Kronig")),
+        "{warnings:?}"
+    );
+    let refused = check("k0.yaml", &constant(0.3)).unwrap_err();
+    assert!(
+        refused.contains("dynamic_stiffness.z`: the fitted rubber has no stiffness at 0 Hz"),
+        "{refused}"
     );
 }

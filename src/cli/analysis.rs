@@ -8,17 +8,22 @@ use mountsim::config::Config;
 use mountsim::design::CylindricalMount;
 use mountsim::linear::{frequency_grid, Frf, LinearModel};
 use mountsim::report::plot::{Curve, Figure};
-use mountsim::report::response::{FrfReport, ModesReport, Response};
+use mountsim::report::response::{CheckReport, FitReport, FrfReport, ModesReport, Response};
 use mountsim::report::write_frf_csv;
 
 use super::{DesignArgs, FrfArgs};
 
-pub fn check(config: &Config) -> anyhow::Result<()> {
+pub fn check(config: &Config, as_json: bool) -> anyhow::Result<()> {
+    let report = CheckReport::of(config)?;
+    if as_json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
     let linear = LinearModel::new(config);
     let model = &linear.model;
-    println!("model {}: valid", config.name);
-    if !config.description.is_empty() {
-        println!("  {}", config.description);
+    println!("model {}: valid", report.model);
+    if !report.description.is_empty() {
+        println!("  {}", report.description);
     }
     let du = &model.bodies[0];
     println!(
@@ -31,21 +36,21 @@ pub fn check(config: &Config) -> anyhow::Result<()> {
         du.center_of_mass.y,
         du.center_of_mass.z
     );
+    let g = report.gravity;
     println!(
         "mounts: {}, total mass {:.3} kg, {} coordinates, gravity ({:.3}, {:.3}, {:.3}) m/s²",
         model.mounts.len(),
-        model.total_mass(),
-        linear.len(),
-        model.gravity.x,
-        model.gravity.y,
-        model.gravity.z
+        report.total_mass_kg,
+        report.coordinates,
+        g[0],
+        g[1],
+        g[2]
     );
-    let statics = linear.static_equilibrium()?;
     println!(
         "\n{:<12} {:>22} {:>8}  {:>32}",
         "mount", "position (m)", "mass kg", "static load on base Fx Fy Fz (N)"
     );
-    for (mount, load) in model.mounts.iter().zip(&statics.mount_loads) {
+    for (mount, load) in model.mounts.iter().zip(&report.static_loads) {
         let ring = &model.bodies[mount.ring];
         println!(
             "{:<12} ({:>6.3}, {:>6.3}, {:>6.3}) {:>8.3}  {:>10.2} {:>10.2} {:>10.2}",
@@ -59,9 +64,12 @@ pub fn check(config: &Config) -> anyhow::Result<()> {
             load.force[2]
         );
     }
-    print_fits(config);
+    print_fits(&report.fits);
     println!();
-    print_modes(&ModesReport::of(config)?);
+    print_modes(&report.modes);
+    for warning in &report.warnings {
+        eprintln!("warning: {warning}");
+    }
     Ok(())
 }
 
@@ -107,6 +115,9 @@ pub fn bushing(
             band[0],
             band[1]
         );
+        if let Some(warning) = f.miss() {
+            eprintln!("warning: {warning}");
+        }
         println!(
             "  {:>10} {:>14} {:>8} {:>14} {:>8}",
             "f (Hz)", "target k'", "η", "fit k'", "η"
@@ -201,8 +212,7 @@ pub fn bushing(
 }
 
 /// The fit of every bushing DOF that is not viscous.
-fn print_fits(config: &Config) {
-    let fits = mountsim::model::viscoelastic::fits(config);
+fn print_fits(fits: &[FitReport]) {
     if fits.is_empty() {
         return;
     }
@@ -216,15 +226,15 @@ fn print_fits(config: &Config) {
         "storage err",
         "loss-factor err"
     );
-    for f in &fits {
+    for f in fits {
         println!(
             "{:<24} {:>3} {:>9} {:>6}–{:<6} {:>9} {:>11.3}% {:>15.2}%",
             f.bushing,
             f.dof.name(),
-            if f.is_measured() { "measured" } else { "η" },
-            f.band[0],
-            f.band[1],
-            f.fit.branches.len(),
+            if f.measured { "measured" } else { "η" },
+            f.band_hz[0],
+            f.band_hz[1],
+            f.branches,
             100.0 * f.quality.storage_error,
             100.0 * f.quality.loss_factor_error
         );

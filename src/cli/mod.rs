@@ -41,8 +41,14 @@ enum Command {
     Frf(FrfArgs),
     /// Mass ring and cylinder geometry that move a mount's resonance at unchanged stiffness.
     DesignMount(DesignArgs),
-    /// Validate a configuration and summarise it: masses, static load per mount, modes.
-    Check { config: Option<String> },
+    /// Validate a configuration and summarise it: masses, static load per mount, rubber fits,
+    /// modes, and warnings (a rubber fit that misses its target).
+    Check {
+        config: Option<String>,
+        /// Print the summary as JSON (`model`, `static_loads`, `fits`, `modes`, `warnings`, …).
+        #[arg(long)]
+        json: bool,
+    },
     /// A rubber bushing's target (hysteresis or measured table) against its fitted model:
     /// storage stiffness and loss factor per DOF over the band.
     Bushing {
@@ -320,8 +326,8 @@ fn load(spec: Option<&str>) -> anyhow::Result<Config> {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
-        None => analysis::check(&load(None)?),
-        Some(Command::Check { config }) => analysis::check(&load(config.as_deref())?),
+        None => analysis::check(&load(None)?, false),
+        Some(Command::Check { config, json }) => analysis::check(&load(config.as_deref())?, json),
         Some(Command::Bushing {
             config,
             mount,

@@ -8,8 +8,9 @@ use crate::spectrum::{
     antiresonances, bands_below, peaks, Band, Extremum, DEFAULT_PROMINENCE_DB,
     MEASURED_PROMINENCE_DB,
 };
-use mountsim_model::config::{Component, Config, Input};
-use mountsim_model::linear::{DampedMode, Damping, Frf, LinearError, LinearModel, Mode};
+use mountsim_model::config::{Component, Config, Dof, Input};
+use mountsim_model::linear::{DampedMode, Damping, Frf, LinearError, LinearModel, Mode, MountLoad};
+use mountsim_model::model::viscoelastic::{fits, FitQuality, FittedDof};
 use mountsim_model::sensor::Sensor;
 
 /// A configuration's natural modes (`mountsim modes`).
@@ -33,6 +34,69 @@ impl ModesReport {
                 true => Some(linear.damped_modes()?),
                 false => None,
             },
+        })
+    }
+}
+
+/// A configuration's summary (`mountsim check`): its masses, the static load on each mount, each
+/// rubber fit, its modes, and what its user should be told (a fit that misses its target).
+#[derive(Debug, Clone, Serialize)]
+pub struct CheckReport {
+    pub model: String,
+    pub description: String,
+    /// Every body, kg.
+    pub total_mass_kg: f64,
+    pub coordinates: usize,
+    /// m/s², base axes.
+    pub gravity: [f64; 3],
+    /// Under gravity, per mount.
+    pub static_loads: Vec<MountLoad>,
+    /// Every bushing DOF that is not viscous.
+    pub fits: Vec<FitReport>,
+    pub modes: ModesReport,
+    pub warnings: Vec<String>,
+}
+
+/// One fitted bushing DOF, as `check` lists it.
+#[derive(Debug, Clone, Serialize)]
+pub struct FitReport {
+    /// `<mount>.base_bushing` or `<mount>.unit_bushing`.
+    pub bushing: String,
+    pub dof: Dof,
+    /// Fitted to a measured table (else to hysteresis' constant loss factor).
+    pub measured: bool,
+    pub band_hz: [f64; 2],
+    pub branches: usize,
+    #[serde(flatten)]
+    pub quality: FitQuality,
+}
+
+impl CheckReport {
+    pub fn of(config: &Config) -> Result<CheckReport, LinearError> {
+        let linear = LinearModel::new(config);
+        let statics = linear.static_equilibrium()?;
+        let fitted = fits(config);
+        let g = linear.model.gravity;
+        Ok(CheckReport {
+            model: config.name.clone(),
+            description: config.description.clone(),
+            total_mass_kg: linear.model.total_mass(),
+            coordinates: linear.len(),
+            gravity: [g.x, g.y, g.z],
+            static_loads: statics.mount_loads,
+            warnings: fitted.iter().filter_map(FittedDof::miss).collect(),
+            fits: fitted
+                .into_iter()
+                .map(|f| FitReport {
+                    measured: f.is_measured(),
+                    branches: f.fit.branches.len(),
+                    bushing: f.bushing,
+                    dof: f.dof,
+                    band_hz: f.band,
+                    quality: f.quality,
+                })
+                .collect(),
+            modes: ModesReport::of(config)?,
         })
     }
 }

@@ -485,6 +485,9 @@ impl LinearModel {
         if let Some(error) = linear.mass_problem() {
             return Some(error);
         }
+        if let Some(error) = linear.relaxed_problem(config) {
+            return Some(error);
+        }
         let (j, _) = linear.softest_coordinate()?;
         let c = linear.coordinates[j];
         let field = if c.body == DRIVE_UNIT {
@@ -499,6 +502,44 @@ impl LinearModel {
                 c.dof, linear.model.bodies[c.body].name
             ),
             field,
+        })
+    }
+}
+
+impl LinearModel {
+    /// Statics, and the springs the engines step, are each fitted rubber DOF's relaxed k₀: a fit
+    /// whose k₀ is nothing (a table that breaks Kramers–Kronig, a very high η: the least-squares
+    /// fit puts all its stiffness into branches) can leave nothing to hold the model at 0 Hz
+    /// although its storage stiffness holds it at every frequency of its band.
+    fn relaxed_problem(&self, config: &Config) -> Option<FieldError> {
+        let soft: Vec<_> = crate::model::viscoelastic::fits(config)
+            .into_iter()
+            .filter(|f| f.fit.relaxed <= 1e-9 * f.target.at(f.band[0]).0)
+            .collect();
+        let first = soft.first()?;
+        if self.relaxed_stiffness.clone().cholesky().is_some() {
+            return None;
+        }
+        let (mount, side) = first.bushing.split_once('.')?;
+        let index = config.mounts.iter().position(|m| m.name == mount)?;
+        let source = if first.is_measured() {
+            format!("dynamic_stiffness.{}", first.dof)
+        } else {
+            "hysteresis".to_string()
+        };
+        let names: Vec<String> = soft
+            .iter()
+            .map(|f| format!("{} {}", f.bushing, f.dof))
+            .collect();
+        Some(FieldError {
+            field: format!("mounts[{index}].{side}.{source}"),
+            reason: format!(
+                "the fitted rubber has no stiffness at 0 Hz (k₀ = 0 in {}), so nothing holds the \
+                 model statically: a storage stiffness that does not rise with its loss factor \
+                 breaks Kramers–Kronig (see `mountsim bushing`); give a table whose storage \
+                 falls towards low frequency, or a lower loss factor",
+                names.join(", ")
+            ),
         })
     }
 }

@@ -45,7 +45,7 @@ pub struct Prony {
 }
 
 /// How well a fit holds its target over the band.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct FitQuality {
     /// Largest |storage / target − 1| over the band.
     pub storage_error: f64,
@@ -168,10 +168,42 @@ pub struct FittedDof {
     pub quality: FitQuality,
 }
 
+/// A fit that misses its target by more than this (relative, in storage or in loss factor, anywhere
+/// in its band) is reported: the built-in rubber is within 2 %, and beyond 5 % the time engines
+/// and `--damping model` no longer step what the configuration asks for.
+pub const FIT_MISS_BOUND: f64 = 0.05;
+
 impl FittedDof {
     /// Fitted to measured data (else to hysteresis' constant loss factor).
     pub fn is_measured(&self) -> bool {
         matches!(self.target, Target::Table(_))
+    }
+
+    /// What to tell the user when the fit misses its target by more than [`FIT_MISS_BOUND`].
+    pub fn miss(&self) -> Option<String> {
+        let q = self.quality;
+        if q.storage_error <= FIT_MISS_BOUND && q.loss_factor_error <= FIT_MISS_BOUND {
+            return None;
+        }
+        let why = if self.is_measured() {
+            "the table may break Kramers–Kronig (no causal model has a storage that does not \
+             rise with its loss factor), or change faster than 8 branches follow"
+        } else {
+            "a loss factor this high makes the storage the constant-Q law asks for rise faster \
+             over the band than 8 branches follow"
+        };
+        Some(format!(
+            "{} {}: the fitted rubber misses its target by up to {:.1} % in storage and {:.1} % \
+             in loss factor over {}–{} Hz (more than {:.0} %): {why}; what the engines step is \
+             the fit (`mountsim bushing` shows both)",
+            self.bushing,
+            self.dof,
+            100.0 * q.storage_error,
+            100.0 * q.loss_factor_error,
+            self.band[0],
+            self.band[1],
+            100.0 * FIT_MISS_BOUND
+        ))
     }
 }
 
