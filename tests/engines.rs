@@ -257,6 +257,86 @@ fn rapier_chirp_worst_db(
     }
 }
 
+/// Rapier's response agrees with the exact zero-order hold in phase, not only in magnitude (#34:
+/// it led by half a substep, +2.25° at 400 Hz and about 5° at the mount resonance at 8 substeps,
+/// so a feedforward designed on the exact model cancelled no better than 21 dB in a rapier run).
+/// A sine dwell on each engine, the steady tone's phasor of total.force.z compared at several
+/// frequencies and substep counts; the engines start from the same state, so whatever the
+/// start-up leaves ringing rings alike in both and the phasor is read after it has decayed.
+#[test]
+fn rapier_agrees_with_the_exact_hold_in_phase_at_every_substep_count() {
+    let sensor: Sensor = "total.force.z".parse().unwrap();
+    let input: Component = "torque.x".parse().unwrap();
+    let cases: Vec<(&str, f64, u32)> = vec![
+        ("b0", 100.0, 8),
+        ("b0", 400.0, 8),
+        ("b0", 656.0, 8),
+        ("b0", 400.0, 16),
+        ("b0", 656.0, 16),
+        ("b0", 656.0, 4),
+        ("b0h", 400.0, 8),
+        ("b0h", 656.0, 8),
+    ];
+    let results = std::thread::scope(|scope| {
+        let runs: Vec<_> = cases
+            .iter()
+            .map(|&(name, f, substeps)| {
+                let sensor = sensor.clone();
+                scope.spawn(move || {
+                    let config = config(name);
+                    let tone = Signal::Sine {
+                        frequency_hz: f,
+                        amplitude: 1.0,
+                        phase_deg: 0.0,
+                    };
+                    // b0's least damped mode holds ζ ≈ 0.1 %: 2 s leaves the start-up's ringing
+                    // alike in both engines; the phasor is taken over the last 0.25 s.
+                    let ticks = 2 * RATE as usize;
+                    let window = RATE as usize / 4;
+                    let phasor = |kind: EngineKind| {
+                        let mut engine = build(kind, &config, Some(substeps)).unwrap();
+                        let mut excitation = Excitation::single(input, tone.clone(), RATE);
+                        let (_, y) = run(engine.as_mut(), &mut excitation, ticks, input, &sensor);
+                        let mean = y[ticks - window..].iter().sum::<f64>() / window as f64;
+                        (ticks - window..ticks).fold(Complex::new(0.0, 0.0), |z, k| {
+                            let t = k as f64 / RATE;
+                            z + Complex::from_polar(
+                                y[k] - mean,
+                                -2.0 * std::f64::consts::PI * f * t,
+                            )
+                        })
+                    };
+                    let ratio = phasor(EngineKind::Rapier) / phasor(EngineKind::Linear);
+                    (ratio.arg().to_degrees(), db(ratio))
+                })
+            })
+            .collect();
+        runs.into_iter()
+            .map(|r| r.join().unwrap())
+            .collect::<Vec<_>>()
+    });
+    for ((name, f, substeps), (phase, gain)) in cases.iter().zip(results) {
+        // Half a substep at 8 substeps was 2.25° at 400 Hz. What is left is the integrator's
+        // second-order frequency error, (ωh)²/24 (0.07 % at 652 Hz and 8 substeps), which only
+        // near a mode's resonance turns into phase (2Q times it: 1.4°), and falls fourfold with
+        // twice the substeps.
+        let h = 1.0 / (RATE * f64::from(*substeps));
+        let warp = (2.0 * std::f64::consts::PI * 652.0 * h).powi(2) / 24.0;
+        let bound = if (*f - 652.0).abs() < 20.0 {
+            (2.0 * 20.0 * warp * 1.5).to_degrees()
+        } else {
+            0.05
+        };
+        println!(
+            "{name} {f} Hz, {substeps} substeps: {phase:+.3}° (bound {bound:.3}°), {gain:+.4} dB"
+        );
+        assert!(
+            phase.abs() < bound && gain.abs() < 0.1,
+            "{name} at {f} Hz, {substeps} substeps: rapier {phase:+.3}°, {gain:+.4} dB from the exact hold"
+        );
+    }
+}
+
 fn preload_of(model: &DiscreteModel, sensor: &Sensor) -> f64 {
     let c = sensor.component.index();
     match &sensor.location {

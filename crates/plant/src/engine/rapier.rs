@@ -350,6 +350,8 @@ pub struct RapierEngine {
     substeps: u32,
     period: f64,
     tick: u64,
+    /// The input of the tick before (zero before the first): see [`Engine::step`].
+    held: Wrench,
     motion: super::MotionTracker,
 }
 
@@ -480,6 +482,7 @@ impl RapierEngine {
             substeps,
             period,
             tick: 0,
+            held: [0.0; 6],
             motion: super::MotionTracker::new(model.bodies.iter().map(|b| b.name.clone())),
         };
         engine.settle(linear)?;
@@ -754,8 +757,16 @@ impl Engine for RapierEngine {
     fn step(&mut self, input: &Wrench, out: &mut Sample) -> Result<(), EngineError> {
         out.tick = self.tick;
         out.applied = *input;
+        // Symplectic Euler's kick at a substep's start stands for the half substeps either side
+        // of it (velocities live at half steps): the first kick of a tick spans half a substep
+        // of the tick before, whose input was still held. Given the new input there, the input
+        // led the exact zero-order hold by half a substep (15.6 µs at 8 substeps: +2.25° at
+        // 400 Hz, #34); the mean of the two puts each input where the hold has it.
+        let first: Wrench = std::array::from_fn(|i| 0.5 * (self.held[i] + input[i]));
+        self.held = *input;
         for substep in 0..self.substeps {
-            self.apply_forces(input, (substep == 0).then_some(&mut *out));
+            let applied = if substep == 0 { &first } else { input };
+            self.apply_forces(applied, (substep == 0).then_some(&mut *out));
             self.integrate();
             self.hold_locked_rotations();
         }
