@@ -455,6 +455,7 @@ fn config_row(
         config.simulation.rate_hz,
     )?
     .form();
+    let setup = setup_times(config, repeat)?;
     let (rapier, linear) = plain_times(config, seconds, linear_seconds, repeat)?;
     let viscous = match config.has_rubber() {
         true => {
@@ -485,9 +486,33 @@ fn config_row(
         rapier_mode_error: mode_error(config, EngineKind::Rapier)?,
         linear_mode_error: mode_error(config, EngineKind::Linear)?,
         linear_form,
+        setup,
         rapier_recording: extra(rapier_rec, rapier),
         linear_recording: extra(linear_rec, (linear.0 * per_second, linear.1 * per_second)),
         viscous,
+    })
+}
+
+/// The best of `repeat` set-ups of each engine from the configuration (what a run does before its
+/// first tick), and of `modes`.
+fn setup_times(config: &Config, repeat: u32) -> anyhow::Result<report::Setup> {
+    let best = |work: &dyn Fn() -> anyhow::Result<()>| -> anyhow::Result<f64> {
+        let mut best = f64::INFINITY;
+        for _ in 0..repeat.max(1) {
+            let started = std::time::Instant::now();
+            work()?;
+            best = best.min(started.elapsed().as_secs_f64());
+        }
+        Ok(best)
+    };
+    let substeps = Some(config.simulation.substeps);
+    let rapier = || mountsim::engine::build(EngineKind::Rapier, config, substeps).map(|_| ());
+    let linear = || mountsim::engine::build(EngineKind::Linear, config, substeps).map(|_| ());
+    let modes = || mountsim::report::response::ModesReport::of(config).map(|_| ());
+    Ok(report::Setup {
+        rapier_s: best(&|| Ok(rapier()?))?,
+        linear_s: best(&|| Ok(linear()?))?,
+        modes_s: best(&|| Ok(modes()?))?,
     })
 }
 

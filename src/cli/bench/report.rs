@@ -58,12 +58,23 @@ pub struct ConfigRow {
     pub linear_mode_error: Option<f64>,
     /// The linear engine's state form (modal with its condition, or dense and why).
     pub linear_form: String,
+    /// Seconds before the first tick, best of the repeats: the model and each engine built from
+    /// the configuration, and `modes` (undamped and, with rubber, damped).
+    pub setup: Setup,
     /// Recording every tick as a bag (the writer on its own thread) against the same run without.
     pub rapier_recording: ExtraTime,
     pub linear_recording: ExtraTime,
     /// With rubber: the same layout with viscous bushings of the same storage and loss at the
     /// middle of each band (the Maxwell branches are the difference).
     pub viscous: Option<ViscousSpeed>,
+}
+
+/// Set-up times, seconds.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+pub struct Setup {
+    pub rapier_s: f64,
+    pub linear_s: f64,
+    pub modes_s: f64,
 }
 
 /// Extra time relative to the same run without, as fractions.
@@ -247,6 +258,29 @@ impl EngineBench {
             .map(|r| format!("{} {}", r.config, r.linear_form))
             .collect();
         writeln!(f, "linear engine's form per config: {}", forms.join("; "))?;
+        if let Some(first) = self.configs.first() {
+            let rows: Vec<String> = self
+                .configs
+                .iter()
+                .map(|r| {
+                    format!(
+                        "{}: rapier {:.3} s, linear {:.3} s ({:.0}× {}'s), modes {:.3} s ({:.0}×)",
+                        r.config,
+                        r.setup.rapier_s,
+                        r.setup.linear_s,
+                        r.setup.linear_s / first.setup.linear_s,
+                        first.config,
+                        r.setup.modes_s,
+                        r.setup.modes_s / first.setup.modes_s,
+                    )
+                })
+                .collect();
+            writeln!(
+                f,
+                "set-up before the first tick (model and engine from the configuration), and `modes`:\n  {}",
+                rows.join("\n  ")
+            )?;
+        }
         let rubber: Vec<String> = self
             .configs
             .iter()

@@ -36,11 +36,18 @@ pub fn balance(a: &DMatrix<f64>) -> Vec<f64> {
 /// times its neighbours on the diagonal; at machine epsilon that never happens for some matrices
 /// (b0h with its 216 Maxwell branches, whose eigenvalues span five decades), so looser eps are
 /// tried in turn. Callers check what they need of the result (a reconstruction, a residual).
+///
+/// QR iteration takes two to three sweeps per eigenvalue where it converges, so each rung but the
+/// last gets 4n sweeps: a rung that stalls used to spend 50n of them first (b0h: 1.1 to 2.3 s
+/// each, five sixths of the linear engine's set-up and of `modes`, for the 1e-12 rung to succeed
+/// in 0.35 s, #34).
 pub fn schur(a: DMatrix<Complex<f64>>) -> Option<Schur<Complex<f64>, nalgebra::Dyn>> {
-    let n = a.nrows();
-    [f64::EPSILON, 1e-14, 1e-13, 1e-12, 1e-11, 1e-10]
-        .into_iter()
-        .find_map(|eps| Schur::try_new(a.clone(), eps, 50 * n.max(10)))
+    let n = a.nrows().max(10);
+    let rungs = [f64::EPSILON, 1e-14, 1e-13, 1e-12, 1e-11, 1e-10];
+    rungs.iter().enumerate().find_map(|(k, &eps)| {
+        let sweeps = if k + 1 == rungs.len() { 50 * n } else { 4 * n };
+        Schur::try_new(a.clone(), eps, sweeps)
+    })
 }
 
 /// The eigenvalues of `a`, from the Schur form of its balanced matrix; `None` if it did not
