@@ -713,4 +713,26 @@ fn a_fit_that_misses_its_target_is_told_and_one_without_static_stiffness_refused
         refused.contains("dynamic_stiffness.z`: the fitted rubber has no stiffness at 0 Hz"),
         "{refused}"
     );
+    // A run says so too, once, not 36 times.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_mountsim"))
+        .args([
+            "run",
+            "--offline",
+            "--duration",
+            "0.01",
+            "--engine",
+            "linear",
+        ])
+        .arg(dir.path().join("kk.yaml"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let told: Vec<&str> = stderr.lines().filter(|l| l.contains("rubber")).collect();
+    assert!(
+        told.len() == 2
+            && told[0].contains("misses its target")
+            && told[1].contains("and 5 more rubber fits miss their targets"),
+        "{stderr}"
+    );
 }

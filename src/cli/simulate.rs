@@ -187,6 +187,16 @@ pub fn stop_on_signals() -> anyhow::Result<Arc<AtomicBool>> {
 
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let config = effective_config(args)?;
+    let misses = mountsim::model::viscoelastic::misses(&config);
+    if let Some(first) = misses.first() {
+        eprintln!("warning: {first}");
+        if misses.len() > 1 {
+            eprintln!(
+                "warning: and {} more rubber fits miss their targets (`mountsim check` lists them)",
+                misses.len() - 1
+            );
+        }
+    }
     let stop = stop_on_signals()?;
     if !args.offline {
         return live(args, &config, stop);

@@ -234,6 +234,12 @@ pub fn fits(config: &crate::config::Config) -> Vec<FittedDof> {
     out
 }
 
+/// What to tell a user of `config` about its rubber: each fit that misses its target by more than
+/// [`FIT_MISS_BOUND`] (see [`FittedDof::miss`]).
+pub fn misses(config: &crate::config::Config) -> Vec<String> {
+    fits(config).iter().filter_map(FittedDof::miss).collect()
+}
+
 /// Frequencies log-spaced over `band` (both ends included), `per_decade` of them per decade.
 ///
 /// A band validation refuses ([`crate::config::MAX_BAND_DECADES`]) still gives a grid, of at most
