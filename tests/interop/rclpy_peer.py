@@ -265,12 +265,17 @@ def publish(node, args) -> dict:
 
 
 def controller(node, args) -> dict:
+    # The publisher first: a lock-step node waits 30 s to match it and a subscriber of its forces
+    # before its first tick, and creating it only after the rate was asked for put Python's start,
+    # discovery and a parameter call inside that wait (stress run 8 of 10 on a busy machine: "not
+    # matched within 30 s: a publisher on /mount/mount_1/actuator"). The subscription still comes
+    # after the parameter call: spinning for the answer would run its callback and drop samples.
+    commands = node.create_publisher(WrenchStamped, f"/mount/{args.mount}/actuator", RELIABLE_1000)
     client = AsyncParameterClient(node, args.node)
     wait_for(lambda: client.services_are_ready(), 30, f"{args.node}'s parameter services", node)
     rate_hz = parameter_values(node, client, ["rate_hz"])["rate_hz"]
     period_ns = round(1e9 / rate_hz)
     forces = node.create_subscription(WrenchStamped, "/mount/force", lambda m: None, RELIABLE_1000)
-    commands = node.create_publisher(WrenchStamped, f"/mount/{args.mount}/actuator", RELIABLE_1000)
     answered, end = 0, time.monotonic() + args.seconds
     last_at = time.monotonic()
     while time.monotonic() < end and time.monotonic() - last_at < args.until_quiet:
