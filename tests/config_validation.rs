@@ -125,27 +125,31 @@ fn missing_stiffness_entry() {
     assert_names(&e, "mounts[2].unit_bushing.stiffness.z", "is missing");
 }
 
+/// The error b0 must give with hysteresis in place of its dampers and `tables` as every bushing's
+/// `dynamic_stiffness`.
+fn reject_tables(tables: &str) -> ConfigError {
+    reject(
+        "damping: {x: 112.0, y: 112.0, z: 112.0, rx: 2.65e-3, ry: 2.65e-3, rz: 2.65e-3}",
+        &format!("hysteresis: {{band_hz: [5, 2000]}}\n      dynamic_stiffness: {tables}"),
+    )
+}
+
 #[test]
 fn a_table_error_names_its_dof_key() {
     // The DOF keying a table is named in the path, as every other key is (it used to print `?`).
-    let bushing = "damping: {x: 112.0, y: 112.0, z: 112.0, rx: 2.65e-3, ry: 2.65e-3, rz: 2.65e-3}";
-    let short_row = "hysteresis: {band_hz: [5, 2000]}\n      dynamic_stiffness: {ry: {table: [[10, 1, 0.1], [20, 2]]}}";
-    let e = reject(bushing, short_row);
+    let e = reject_tables("{ry: {table: [[10, 1, 0.1], [20, 2]]}}");
     assert_names(
         &e,
         "mounts[0].base_bushing.dynamic_stiffness.ry.table[1]",
         "length 2",
     );
-    let not_a_number = "hysteresis: {band_hz: [5, 2000]}\n      dynamic_stiffness: {x: {table: [[10, 1, 0.1], [20, 2, abc]]}}";
-    let e = reject(bushing, not_a_number);
+    let e = reject_tables("{x: {table: [[10, 1, 0.1], [20, 2, abc]]}}");
     assert_names(
         &e,
         "mounts[0].base_bushing.dynamic_stiffness.x.table[1][2]",
         "`abc`",
     );
-    let unknown =
-        "hysteresis: {band_hz: [5, 2000]}\n      dynamic_stiffness: {q: {table: [[10, 1, 0.1]]}}";
-    let e = reject(bushing, unknown);
+    let e = reject_tables("{q: {table: [[10, 1, 0.1]]}}");
     assert_names(
         &e,
         "mounts[0].base_bushing.dynamic_stiffness.q",
@@ -155,9 +159,7 @@ fn a_table_error_names_its_dof_key() {
 
 #[test]
 fn extreme_numbers_are_quoted_as_written_not_as_hundreds_of_digits() {
-    let bushing = "damping: {x: 112.0, y: 112.0, z: 112.0, rx: 2.65e-3, ry: 2.65e-3, rz: 2.65e-3}";
-    let extreme = "hysteresis: {band_hz: [5, 2000]}\n      dynamic_stiffness: {z: {table: [[5e-324, 1e300, 0.1], [10, 1, 0.1]]}}";
-    let e = reject(bushing, extreme);
+    let e = reject_tables("{z: {table: [[5e-324, 1e300, 0.1], [10, 1, 0.1]]}}");
     assert_names(
         &e,
         "mounts[0].base_bushing.dynamic_stiffness.z",

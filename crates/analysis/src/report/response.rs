@@ -26,7 +26,11 @@ pub struct ModesReport {
 
 impl ModesReport {
     pub fn of(config: &Config) -> Result<ModesReport, LinearError> {
-        let linear = LinearModel::new(config);
+        ModesReport::of_model(config, &LinearModel::new(config))
+    }
+
+    /// Of `linear`, the model built from `config`.
+    pub fn of_model(config: &Config, linear: &LinearModel) -> Result<ModesReport, LinearError> {
         Ok(ModesReport {
             model: config.name.clone(),
             modes: linear.modes()?,
@@ -96,7 +100,7 @@ impl CheckReport {
                     quality: f.quality,
                 })
                 .collect(),
-            modes: ModesReport::of(config)?,
+            modes: ModesReport::of_model(config, &linear)?,
         })
     }
 }

@@ -91,6 +91,18 @@ pub struct Damage {
     pub log_times: Option<(u64, u64)>,
 }
 
+impl Damage {
+    /// Damage not located by offset (an SQLite3 bag's rows say where they are themselves).
+    pub fn unlocated(what: String) -> Damage {
+        Damage {
+            offset: 0,
+            bytes: 0,
+            what,
+            log_times: None,
+        }
+    }
+}
+
 impl std::fmt::Display for Damage {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         if self.offset == 0 && self.bytes == 0 {
@@ -673,12 +685,7 @@ fn read_mcap_file(
         match mode {
             ReadMode::Strict => return Err(corrupt(0, &what)),
             ReadMode::SkipDamaged => {
-                summary.damage.push(Damage {
-                    offset: 0,
-                    bytes: 0,
-                    what,
-                    log_times: None,
-                });
+                summary.damage.push(Damage::unlocated(what));
                 if short {
                     return Ok(summary);
                 }

@@ -512,14 +512,15 @@ impl LinearModel {
     /// fit puts all its stiffness into branches) can leave nothing to hold the model at 0 Hz
     /// although its storage stiffness holds it at every frequency of its band.
     fn relaxed_problem(&self, config: &Config) -> Option<FieldError> {
+        // The factorisation first: the fits are the model's own, done again only to name one.
+        if self.relaxed_stiffness.clone().cholesky().is_some() {
+            return None;
+        }
         let soft: Vec<_> = crate::model::viscoelastic::fits(config)
             .into_iter()
             .filter(|f| f.fit.relaxed <= 1e-9 * f.target.at(f.band[0]).0)
             .collect();
         let first = soft.first()?;
-        if self.relaxed_stiffness.clone().cholesky().is_some() {
-            return None;
-        }
         let (mount, side) = first.bushing.split_once('.')?;
         let index = config.mounts.iter().position(|m| m.name == mount)?;
         let source = if first.is_measured() {

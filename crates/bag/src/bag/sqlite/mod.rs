@@ -474,12 +474,7 @@ fn read_skipping_damage(
         });
         summary
             .damage
-            .extend(invalid.into_iter().map(|what| Damage {
-                offset: 0,
-                bytes: 0,
-                what,
-                log_times: None,
-            }));
+            .extend(invalid.into_iter().map(Damage::unlocated));
         let error = match result {
             Ok(()) => return Ok(()),
             Err(Stop::Row(Undeliverable::Fatal(e))) => return Err(Skipping::Bag(e)),
@@ -517,12 +512,7 @@ fn read_skipping_damage(
                 ", {broken} more found there without the pages that held the rest of them"
             ));
         }
-        summary.damage.push(Damage {
-            offset: 0,
-            bytes: 0,
-            what,
-            log_times: None,
-        });
+        summary.damage.push(Damage::unlocated(what));
         let mut invalid = Vec::new();
         for row in &found {
             let row = Row {
@@ -539,12 +529,7 @@ fn read_skipping_damage(
         }
         summary
             .damage
-            .extend(invalid.into_iter().map(|what| Damage {
-                offset: 0,
-                bytes: 0,
-                what,
-                log_times: None,
-            }));
+            .extend(invalid.into_iter().map(Damage::unlocated));
         match resume {
             Some(id) => from = id,
             None => return Ok(()),
