@@ -227,14 +227,22 @@ def test_rclpy_inputs_drive_the_node_and_bad_ones_are_counted(distro, tmp_path):
     domain = 156 + DISTROS.index(distro)
     bag = tmp_path / "driven"
     stale_s = 0.5
-    node = start_node(domain, "b0", "--duration", "14", "--record", str(bag), "--json",
+    # The node runs until the four peers are done, and is then stopped: a fixed duration (14 s) was
+    # outlived by four Python starts in a row on a busy CI machine, the last peer finding no node.
+    node = start_node(domain, "b0", "--duration", "600", "--record", str(bag), "--json",
                       "--stale-timeout", str(stale_s))
-    torque = answer(peer(distro, domain, "publish", "/excitation/torque", "--rate", "500", "--seconds", "2",
-                         "--component", "3", "--value", "5.0"))
-    ahead = answer(peer(distro, domain, "publish", "/mount/mount_1/actuator", "--frame", "mount_1",
-                        "--component", "2", "--value", "100.0", "--rate", "4000", "--ahead-ticks", "2000"))
-    bad = [answer(peer(distro, domain, "publish", "/excitation/torque", "--rate", "100", "--seconds", "0.5",
-                       "--component", "3", "--value", value)) for value in ("nan", "1e30")]
+    try:
+        torque = answer(peer(distro, domain, "publish", "/excitation/torque", "--rate", "500", "--seconds", "2",
+                             "--component", "3", "--value", "5.0"))
+        ahead = answer(peer(distro, domain, "publish", "/mount/mount_1/actuator", "--frame", "mount_1",
+                            "--component", "2", "--value", "100.0", "--rate", "4000", "--ahead-ticks", "2000"))
+        bad = [answer(peer(distro, domain, "publish", "/excitation/torque", "--rate", "100", "--seconds", "0.5",
+                           "--component", "3", "--value", value)) for value in ("nan", "1e30")]
+        # Past the torque's release and the command's due tick before the node stops.
+        while time.time_ns() < max(torque["last_ns"] + int((stale_s + 1.0) * 1e9), ahead["due_ns"] + 1_000_000_000):
+            time.sleep(0.1)
+    finally:
+        node.send_signal(signal.SIGINT)
     report = json.loads(finish(node, timeout=120))
     assert torque["sent"] == 1000 and [b["sent"] for b in bad] == [50, 50]
     assert report["inputs_rejected"] == 100, report
