@@ -248,7 +248,11 @@ def publish(node, args) -> dict:
     if args.ahead_ticks is not None:
         forces = node.create_subscription(WrenchStamped, "/mount/force", lambda m: None, QOS["best-effort"])
         latest = wait_for(lambda: take_all(forces), 30, "a /mount/force sample")
-        due = max(stamp_ns(m.header) for m in latest) + args.ahead_ticks * round(1e9 / args.rate)
+        # On the node's tick grid (the sample's stamp), ahead of the node's clock now (its stamps
+        # are wall time): a sample taken from a queue while Python was held off the CPU may be old.
+        period = round(1e9 / args.rate)
+        seen = max(stamp_ns(m.header) for m in latest)
+        due = seen + max(args.ahead_ticks, -(-(time.time_ns() - seen) // period) + args.ahead_ticks) * period
         publisher.publish(message(due, args.frame, args.component, args.value))
         publisher.wait_for_all_acked(rclpy.duration.Duration(seconds=5))
         return {"sent": 1, "due_ns": due}

@@ -114,7 +114,11 @@ def test_rclpy_receives_every_topic_exactly_with_echo_reliable_and_best_effort_q
         for topic, frames in TOPICS.items():
             for frame in frames:
                 stamps = sorted(s for t, f, s, *_ in rows if t == topic and f == frame)
-                assert stamps and stamps[-1] == last, f"{topic} {frame}: the last tick is missing"
+                # A reader still catching up when the node's wait for acknowledgements ran out (a
+                # busy machine holding Python off the CPU) loses the tail, and the node says so.
+                assert stamps and (stamps[-1] == last or not report["acknowledged"]), (
+                    f"{topic} {frame}: the last tick is missing, and the node said every reliable "
+                    f"subscriber acknowledged it: {report['unacknowledged']}")
                 assert stamps == list(range(stamps[0], last + 1, PERIOD_NS)), (
                     f"{topic} {frame}: {len(stamps)} received of {(last - stamps[0]) // PERIOD_NS + 1}")
 
@@ -221,7 +225,7 @@ def test_rclpy_lists_gets_describes_and_sets_parameters_and_the_tick_follows(dis
 @pytest.mark.parametrize("distro", DISTROS)
 def test_rclpy_inputs_drive_the_node_and_bad_ones_are_counted(distro, tmp_path):
     """An rclpy torque publisher's 5 N·m sums with the built-in 10 N·m chirp and is released once
-    it has been silent for the stale timeout; an actuator command stamped half a second ahead
+    it has been silent for the stale timeout; an actuator command stamped two seconds ahead
     applies at exactly its tick; NaN and out-of-limit inputs are refused, each counted, as the
     node's summary says, and never reach the tick."""
     domain = 156 + DISTROS.index(distro)
@@ -235,7 +239,7 @@ def test_rclpy_inputs_drive_the_node_and_bad_ones_are_counted(distro, tmp_path):
         torque = answer(peer(distro, domain, "publish", "/excitation/torque", "--rate", "500", "--seconds", "2",
                              "--component", "3", "--value", "5.0"))
         ahead = answer(peer(distro, domain, "publish", "/mount/mount_1/actuator", "--frame", "mount_1",
-                            "--component", "2", "--value", "100.0", "--rate", "4000", "--ahead-ticks", "2000"))
+                            "--component", "2", "--value", "100.0", "--rate", "4000", "--ahead-ticks", "8000"))
         bad = [answer(peer(distro, domain, "publish", "/excitation/torque", "--rate", "100", "--seconds", "0.5",
                            "--component", "3", "--value", value)) for value in ("nan", "1e30")]
         # Past the torque's release and the command's due tick before the node stops.
