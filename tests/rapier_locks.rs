@@ -10,6 +10,7 @@ use mountsim::config::{
 use mountsim::engine::{build, EngineKind, Sample};
 use mountsim::excitation::Excitation;
 use mountsim::linear::LinearModel;
+use nalgebra::{DMatrix, DVector, Rotation3, Vector3};
 
 mod common;
 use common::Rng;
@@ -211,14 +212,6 @@ fn random_layouts_agree_with_the_linear_engine() {
         let Some((config, input)) = random_layout(&mut rng, true) else {
             continue;
         };
-        if known_gap(&config) {
-            println!(
-                "not compared: {} mounts, locked {:?}, gravity on (a known gap, see known_gap)",
-                config.mounts.len(),
-                config.drive_unit.locked
-            );
-            continue;
-        }
         // Up to 400 Hz, below every mount mode: near a lightly damped mode a 0.1 % frequency
         // error of the integrator alone moves the response by several per cent (Q ≈ 20), which
         // the frequency-domain tests bound; here the question is drift and locks.
@@ -316,11 +309,10 @@ fn under_gravity_the_rigid_body_modes_are_rapiers() {
     );
 }
 
-/// Two mounts, a locked rotation of the drive unit and gravity: rapier and the linear engine
-/// differ by 5.7 % in time even with viscous bushings, at any substep count (0.3 % without
-/// gravity), so the linearisation about the static load misses something when a rotation is
-/// locked. Found when the layouts got rubber (which changed the random draws); not caused by it.
-fn known_gap(config: &Config) -> bool {
+/// Two mounts, a locked rotation of the drive unit and gravity: the layouts where the linear
+/// engine's first-order statics and its lock (which held ω_l, not the rotation-vector component)
+/// showed most. The engines differed by 5.7 % here, 0.3 % without gravity.
+fn locked_rotation_on_two_mounts_under_gravity(config: &Config) -> bool {
     config.mounts.len() == 2
         && config.gravity == Gravity::Enabled(true)
         && config
@@ -331,12 +323,11 @@ fn known_gap(config: &Config) -> bool {
 }
 
 #[test]
-#[ignore = "a known gap of the linearisation under gravity with a locked rotation (see known_gap)"]
 fn two_mounts_with_a_locked_rotation_under_gravity_agree_with_the_linear_engine() {
     let mut rng = Rng(0x5eed_1234_abcd_0001);
     let (config, input) = loop {
         if let Some((config, input)) = random_layout(&mut rng, true) {
-            if known_gap(&config) {
+            if locked_rotation_on_two_mounts_under_gravity(&config) {
                 break (config, input);
             }
         }
@@ -344,5 +335,286 @@ fn two_mounts_with_a_locked_rotation_under_gravity_agree_with_the_linear_engine(
     let config = config.viscous();
     let (e, small) =
         worst_relative_difference(&config, &chirp(&config, input, 10.0, 400.0, 16_000), 16_000);
+    println!("{:.3} %", 100.0 * e);
     assert!(small && e < 0.02, "{:.2} %", 100.0 * e);
+}
+
+/// An independent nonlinear model of a configuration, for what the engines linearise: Lagrange's
+/// equations in the generalised coordinates (per body the centre of mass's translation and the
+/// rotation vector, a locked component held at zero, so a lock's reaction is whatever holds it),
+/// each bushing by its finite-rotation force law (the stretch between its two material points and
+/// log(R_b R_aᵀ), times the relaxed stiffness), every derivative by central differences. Written
+/// from the force law, not from the product's linearisation.
+struct Lagrangian {
+    model: mountsim::model::Model,
+    coordinates: Vec<(usize, usize)>,
+}
+
+/// The rotation vector, from the half-angle's sine and cosine (an arc cosine loses small angles).
+fn log(r: &Rotation3<f64>) -> Vector3<f64> {
+    let skew = Vector3::new(
+        r[(2, 1)] - r[(1, 2)],
+        r[(0, 2)] - r[(2, 0)],
+        r[(1, 0)] - r[(0, 1)],
+    ) / 2.0;
+    let (sin, cos) = (skew.norm(), (r.matrix().trace() - 1.0) / 2.0);
+    if sin < 1e-300 {
+        return skew;
+    }
+    skew * (sin.atan2(cos) / sin)
+}
+
+impl Lagrangian {
+    fn new(config: &Config) -> Lagrangian {
+        let linear = LinearModel::new(config);
+        let coordinates = linear
+            .coordinates
+            .iter()
+            .map(|c| (c.body, c.dof.index()))
+            .collect();
+        Lagrangian {
+            model: linear.model,
+            coordinates,
+        }
+    }
+
+    fn pose(&self, q: &[f64], body: usize) -> (Vector3<f64>, Rotation3<f64>) {
+        let mut p = [0.0; 6];
+        for (&(b, i), v) in self.coordinates.iter().zip(q) {
+            if b == body {
+                p[i] = *v;
+            }
+        }
+        let x = self.model.bodies[body].center_of_mass + Vector3::new(p[0], p[1], p[2]);
+        (x, Rotation3::new(Vector3::new(p[3], p[4], p[5])))
+    }
+
+    /// Net force and torque (about the centre of mass, base axes) on every body at `q`.
+    fn wrenches(&self, q: &[f64]) -> Vec<(Vector3<f64>, Vector3<f64>)> {
+        let bodies = &self.model.bodies;
+        let mut net: Vec<_> = bodies
+            .iter()
+            .map(|b| (b.mass * self.model.gravity, Vector3::zeros()))
+            .collect();
+        for bushing in &self.model.bushings {
+            let material = |body: usize| {
+                let (x, r) = self.pose(q, body);
+                (x, x + r * (bushing.point - bodies[body].center_of_mass), r)
+            };
+            let (xb, pb, rb) = material(bushing.b);
+            let a = bushing.a.body();
+            let (xa, pa, ra) = a.map_or(
+                (bushing.point, bushing.point, Rotation3::identity()),
+                material,
+            );
+            let k = bushing.relaxed_stiffness_matrix();
+            let (stretch, twist) = (pb - pa, log(&(rb * ra.inverse())));
+            let w = k * nalgebra::Vector6::new(
+                stretch.x, stretch.y, stretch.z, twist.x, twist.y, twist.z,
+            );
+            let (force, torque) = (
+                w.fixed_rows::<3>(0).into_owned(),
+                w.fixed_rows::<3>(3).into_owned(),
+            );
+            // Stretched, it pulls side b back and side a on.
+            net[bushing.b].0 -= force;
+            net[bushing.b].1 -= torque + (pb - xb).cross(&force);
+            if let Some(a) = a {
+                net[a].0 += force;
+                net[a].1 += torque + (pa - xa).cross(&force);
+            }
+        }
+        net
+    }
+
+    /// The angular velocity of `body` per unit rate of coordinate `j` at `q`: ω = Ṙ Rᵀ.
+    fn spin(&self, q: &[f64], body: usize, j: usize) -> Vector3<f64> {
+        let h = 1e-7;
+        let mut plus = q.to_vec();
+        let mut minus = q.to_vec();
+        plus[j] += h;
+        minus[j] -= h;
+        let (_, rp) = self.pose(&plus, body);
+        let (_, rm) = self.pose(&minus, body);
+        log(&(rp * rm.inverse())) / (2.0 * h)
+    }
+
+    /// Generalised forces Q_j = Σ F·∂x/∂q_j + τ·∂θ/∂q_j.
+    fn generalised_forces(&self, q: &[f64]) -> DVector<f64> {
+        let net = self.wrenches(q);
+        DVector::from_iterator(
+            q.len(),
+            self.coordinates.iter().enumerate().map(|(j, &(body, i))| {
+                if i < 3 {
+                    net[body].0[i]
+                } else {
+                    net[body].1.dot(&self.spin(q, body, j))
+                }
+            }),
+        )
+    }
+
+    fn stiffness(&self, q: &[f64]) -> DMatrix<f64> {
+        let n = q.len();
+        let mut k = DMatrix::zeros(n, n);
+        for j in 0..n {
+            let h = 1e-8;
+            let mut plus = q.to_vec();
+            let mut minus = q.to_vec();
+            plus[j] += h;
+            minus[j] -= h;
+            let column =
+                (self.generalised_forces(&minus) - self.generalised_forces(&plus)) / (2.0 * h);
+            k.set_column(j, &column);
+        }
+        k
+    }
+
+    fn equilibrium(&self) -> Vec<f64> {
+        let n = self.coordinates.len();
+        let mut q = vec![0.0; n];
+        for _ in 0..12 {
+            let step = self
+                .stiffness(&q)
+                .lu()
+                .solve(&self.generalised_forces(&q))
+                .unwrap();
+            q.iter_mut().zip(step.iter()).for_each(|(q, s)| *q += s);
+        }
+        q
+    }
+
+    fn mass(&self, q: &[f64]) -> DMatrix<f64> {
+        let n = q.len();
+        let mut m = DMatrix::zeros(n, n);
+        for (body, b) in self.model.bodies.iter().enumerate() {
+            let (_, r) = self.pose(q, body);
+            let inertia = r * b.inertia * r.inverse().matrix();
+            let columns: Vec<(usize, Vector3<f64>, Vector3<f64>)> = self
+                .coordinates
+                .iter()
+                .enumerate()
+                .filter(|(_, &(c, _))| c == body)
+                .map(|(j, &(_, i))| {
+                    let v = if i < 3 {
+                        Vector3::ith(i, 1.0)
+                    } else {
+                        Vector3::zeros()
+                    };
+                    let w = if i < 3 {
+                        Vector3::zeros()
+                    } else {
+                        self.spin(q, body, j)
+                    };
+                    (j, v, w)
+                })
+                .collect();
+            for (j, vj, wj) in &columns {
+                for (k, vk, wk) in &columns {
+                    m[(*j, *k)] += b.mass * vj.dot(vk) + wj.dot(&(inertia * wk));
+                }
+            }
+        }
+        m
+    }
+
+    /// Undamped natural frequencies about the equilibrium, Hz, ascending.
+    fn frequencies(&self) -> Vec<f64> {
+        let q = self.equilibrium();
+        let a = self.mass(&q).lu().solve(&self.stiffness(&q)).unwrap();
+        let mut f: Vec<f64> = mountsim::linear::eigen::eigenvalues(&a)
+            .unwrap()
+            .iter()
+            .map(|l| l.re.sqrt() / std::f64::consts::TAU)
+            .collect();
+        f.sort_by(f64::total_cmp);
+        f
+    }
+}
+
+/// Under gravity, with rotations of the drive unit and of mounts locked, the linear model's
+/// undamped modes are those of the independent Lagrangian about its own equilibrium, and the
+/// rapier engine's (from its one-step map) are the linear engine's. Before the statics solved the
+/// finite-rotation law and the coordinates turned with the attitude, the linear model was 2e-4 off
+/// the Lagrangian on a two-mount layout with ry locked (first order in the load) and rapier's lock
+/// 1e-4; what is left is second order in the load (2e-7 there) and the integrator's own.
+#[test]
+fn under_gravity_with_locks_both_engines_linearise_as_the_lagrangian() {
+    use mountsim::engine::identify::{modes, step_map};
+    let mut rng = Rng(0x5eed_1234_abcd_0003);
+    let (mut lagrangian, mut engines, mut checked) =
+        ((0.0f64, String::new()), (0.0f64, String::new()), 0);
+    while checked < 6 {
+        let Some((mut config, _)) = random_layout(&mut rng, false) else {
+            continue;
+        };
+        if !config
+            .drive_unit
+            .locked
+            .iter()
+            .any(|d| matches!(d, Dof::Rx | Dof::Ry | Dof::Rz))
+        {
+            continue;
+        }
+        config.gravity = Gravity::Enabled(true);
+        checked += 1;
+        let what = format!(
+            "{} mounts, locked {:?}",
+            config.mounts.len(),
+            config.drive_unit.locked
+        );
+        let exact = Lagrangian::new(&config).frequencies();
+        let undamped = LinearModel::new(&config).modes().unwrap();
+        assert_eq!(undamped.len(), exact.len(), "{what}");
+        for (u, x) in undamped.iter().zip(&exact) {
+            let e = (u.frequency_hz / x - 1.0).abs();
+            if e > lagrangian.0 {
+                lagrangian = (
+                    e,
+                    format!(
+                        "{what}: {:.6} Hz linear, {x:.6} Hz Lagrangian",
+                        u.frequency_hz
+                    ),
+                );
+            }
+        }
+        let mut found = Vec::new();
+        for kind in [EngineKind::Linear, EngineKind::Rapier] {
+            let mut engine = build(kind, &config, Some(64)).unwrap();
+            let a = step_map(engine.as_mut(), 1e-8).unwrap();
+            found.push(modes(&a, 1.0 / config.simulation.rate_hz));
+        }
+        for (l, r) in found[0]
+            .iter()
+            .zip(&found[1])
+            .take_while(|(l, _)| l.frequency_hz < 100.0)
+        {
+            let e = (r.frequency_hz / l.frequency_hz - 1.0).abs();
+            if e > engines.0 {
+                engines = (
+                    e,
+                    format!(
+                        "{what}: {:.5} Hz linear, {:.5} Hz rapier",
+                        l.frequency_hz, r.frequency_hz
+                    ),
+                );
+            }
+        }
+    }
+    println!(
+        "linear against the Lagrangian: worst {:.1e}: {}",
+        lagrangian.0, lagrangian.1
+    );
+    println!(
+        "rapier against the linear engine, below 100 Hz: worst {:.1e}: {}",
+        engines.0, engines.1
+    );
+    assert!(
+        lagrangian.0 < 2e-6,
+        "linear against the Lagrangian: {lagrangian:?}"
+    );
+    assert!(
+        engines.0 < 3e-5,
+        "rapier against the linear engine: {engines:?}"
+    );
 }

@@ -21,7 +21,7 @@ use crate::sensor::{Location, Sensor};
 
 pub use frf::{frequency_grid, Damping, Frf, GridError, MAX_GRID_POINTS};
 pub use modes::{DampedMode, Mode};
-pub use statics::{MountLoad, StaticState};
+pub use statics::{Deflection, MountLoad, StaticState};
 
 /// A generalised coordinate: one free DOF of one body.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -100,6 +100,8 @@ pub struct LinearModel {
     /// Viscous, n × n (none from fitted DOFs).
     pub damping: DMatrix<f64>,
     elements: Vec<Element>,
+    /// Each body's static rotation vector, about which the coordinates are taken (see [`body_map`]).
+    attitude: Vec<Vector3<f64>>,
 }
 
 /// Matrices of one assembly (see [`assemble`]).
@@ -158,7 +160,7 @@ impl LinearModel {
                 }
             }
         }
-        let unloaded = vec![Rotation3::identity(); model.bodies.len()];
+        let unloaded = vec![Vector3::zeros(); model.bodies.len()];
         let assembly = assemble(&model, &coordinates, &unloaded);
         let n = coordinates.len();
         let mut linear = LinearModel {
@@ -171,6 +173,7 @@ impl LinearModel {
             stiffness: assembly.stiffness,
             damping: assembly.damping,
             elements: assembly.elements,
+            attitude: unloaded,
         };
         linear.linearise_about_static_load();
         linear
@@ -191,19 +194,9 @@ impl LinearModel {
             // Reported by the checks that follow (statics, validation).
             return;
         };
-        let preload = self.geometric_stiffness(&statics.displacement);
-        let tilt: Vec<Rotation3<f64>> = (0..self.model.bodies.len())
-            .map(|body| {
-                let mut phi = Vector3::zeros();
-                for (j, c) in self.coordinates.iter().enumerate() {
-                    if c.body == body && c.dof.index() >= 3 {
-                        phi[c.dof.index() - 3] = statics.displacement[j];
-                    }
-                }
-                Rotation3::new(phi)
-            })
-            .collect();
-        let assembly = assemble(&self.model, &self.coordinates, &tilt);
+        self.attitude = self.attitude_at(&statics.displacement);
+        let preload = self.geometric_stiffness(&statics.bushings, &self.attitude);
+        let assembly = assemble(&self.model, &self.coordinates, &self.attitude);
         self.mass = assembly.mass;
         self.stiffness = assembly.stiffness + &preload;
         self.relaxed_stiffness = assembly.relaxed + &preload;
@@ -212,8 +205,8 @@ impl LinearModel {
         self.elements = assembly.elements;
     }
 
-    /// The geometric stiffness of the preloads that the static displacement `q0` puts in the
-    /// bushings (see [`preload_stiffness`](Self::preload_stiffness)).
+    /// The geometric stiffness of the preloads the bushings carry as `held` at the equilibrium
+    /// (see [`preload_stiffness`](Self::preload_stiffness)), with the arms as they have turned.
     ///
     /// It is the linearisation of the force law the rapier engine integrates, about the loaded
     /// layout: a force f at arm r gives torque r × f with r turning, δτ = [f]×[r]× θ; a rotational
@@ -221,7 +214,11 @@ impl LinearModel {
     /// symmetric part is kept: at equilibrium with isotropic rotational bushings the whole term is
     /// symmetric (the antisymmetric parts sum to the body's net static moment, zero); an
     /// anisotropic one makes that force law non-conservative at second order.
-    fn geometric_stiffness(&self, q0: &DVector<f64>) -> DMatrix<f64> {
+    fn geometric_stiffness(
+        &self,
+        held: &[statics::Deflection],
+        attitude: &Attitude,
+    ) -> DMatrix<f64> {
         // Over every body's three rotations first, then onto the free coordinates.
         let bodies = self.model.bodies.len();
         let mut full = DMatrix::<f64>::zeros(3 * bodies, 3 * bodies);
@@ -229,15 +226,12 @@ impl LinearModel {
             let mut view = full.fixed_view_mut::<3, 3>(3 * row, 3 * col);
             view += block;
         };
-        for (bushing, element) in self.model.bushings.iter().zip(&self.elements) {
-            let deflection = &element.g * q0;
+        for ((bushing, element), d) in self.model.bushings.iter().zip(&self.elements).zip(held) {
             // Its wrench on side a; side b feels the opposite.
-            let on_a = element.k_relaxed * deflection;
-            let force = Vector3::new(on_a[0], on_a[1], on_a[2]);
+            let force = d.wrench.fixed_rows::<3>(0).into_owned();
             let a = bushing.a.body();
-            for (body, f) in [(Some(bushing.b), -force), (a, force)] {
+            for (body, f, r) in [(Some(bushing.b), -force, d.arm_b), (a, force, d.arm_a)] {
                 let Some(body) = body else { continue };
-                let r = bushing.point - self.model.bodies[body].center_of_mass;
                 add(
                     body,
                     body,
@@ -245,8 +239,7 @@ impl LinearModel {
                 );
             }
             let k_r = element.k.fixed_view::<3, 3>(3, 3).into_owned();
-            let phi = Vector3::new(deflection[3], deflection[4], deflection[5]);
-            let half = 0.5 * k_r * phi.cross_matrix();
+            let half = 0.5 * k_r * d.twist.cross_matrix();
             add(bushing.b, bushing.b, &-half);
             if let Some(a) = a {
                 add(bushing.b, a, &-half);
@@ -254,17 +247,32 @@ impl LinearModel {
                 add(a, a, &half);
             }
         }
+        let turn: Vec<_> = (0..bodies)
+            .map(|body| {
+                body_map(&self.coordinates, attitude, body)
+                    .rows(3, 3)
+                    .into_owned()
+            })
+            .collect();
         let n = self.len();
         let mut k = DMatrix::zeros(n, n);
-        let index = |c: &Coordinate| (c.dof.index() >= 3).then(|| 3 * c.body + c.dof.index() - 3);
-        for (i, ci) in self.coordinates.iter().enumerate() {
-            for (j, cj) in self.coordinates.iter().enumerate() {
-                if let (Some(p), Some(q)) = (index(ci), index(cj)) {
-                    k[(i, j)] = 0.5 * (full[(p, q)] + full[(q, p)]);
-                }
+        for (p, turn_p) in turn.iter().enumerate() {
+            for (q, turn_q) in turn.iter().enumerate() {
+                k += turn_p.transpose() * full.fixed_view::<3, 3>(3 * p, 3 * q) * turn_q;
             }
         }
-        k
+        0.5 * (&k + k.transpose())
+    }
+
+    /// Each body's rotation vector at displacement `q` (rad, base axes).
+    pub(crate) fn attitude_at(&self, q: &DVector<f64>) -> Vec<Vector3<f64>> {
+        let mut attitude = vec![Vector3::zeros(); self.model.bodies.len()];
+        for (c, v) in self.coordinates.iter().zip(q.iter()) {
+            if c.dof.index() >= 3 {
+                attitude[c.body][c.dof.index() - 3] = *v;
+            }
+        }
+        attitude
     }
 
     /// Number of generalised coordinates.
@@ -321,28 +329,10 @@ impl LinearModel {
         }
     }
 
-    /// The static transmitted wrench (6-vector, base axes) of every mount for a displacement `q`
-    /// (each fitted DOF at its relaxed stiffness).
-    pub fn mount_wrenches(&self, q: &DVector<f64>) -> Vec<Vector6<f64>> {
-        self.model
-            .mounts
-            .iter()
-            .map(|m| {
-                let e = &self.elements[m.base_bushing];
-                e.k_relaxed * (&e.g * q)
-            })
-            .collect()
-    }
-
     /// Generalised forces of the six excitation components (n × 6, columns force.x … torque.z).
     pub fn excitation_matrix(&self) -> DMatrix<f64> {
-        let mut b = DMatrix::zeros(self.len(), 6);
-        for (j, c) in self.coordinates.iter().enumerate() {
-            if c.body == DRIVE_UNIT {
-                b[(j, c.dof.index())] = 1.0;
-            }
-        }
-        b
+        let p = body_map(&self.coordinates, &self.attitude, DRIVE_UNIT);
+        DMatrix::from_fn(self.len(), 6, |j, i| p[(i, j)])
     }
 
     /// Every Maxwell branch of the fitted bushing DOFs, bushing by bushing.
@@ -553,21 +543,58 @@ fn rotate_to_mount(r: &Matrix3<f64>) -> Matrix6<f64> {
     out
 }
 
-/// Mass, stiffness (reference and relaxed) and damping matrices and the bushing elements, with
-/// each body turned by `tilt` (its lever arms and inertia turn with it; the bushings' axes stay
-/// with the base).
-fn assemble(model: &Model, coordinates: &[Coordinate], tilt: &[Rotation3<f64>]) -> Assembly {
-    let n = coordinates.len();
-    // Selection of a body's free DOFs: 6 × n with ones where coordinate j is (body, dof).
-    let select = |body: usize| {
-        let mut p = Matrix6xX::zeros(n);
-        for (j, c) in coordinates.iter().enumerate() {
-            if c.body == body {
-                p[(c.dof.index(), j)] = 1.0;
-            }
+/// Each body's static rotation vector (rad, base axes; zero unloaded).
+type Attitude = [Vector3<f64>];
+
+/// The body motion (translation of the centre of mass, rotation in base axes) per unit of each
+/// coordinate: 6 × n. A rotation coordinate is a component of the rotation vector r, so about an
+/// attitude r₀ its unit rate turns the body at J(r₀)·e (`spin`): the identity unloaded, and what
+/// makes a locked component a constraint that turns with the body (holding r_x at zero at a
+/// tilted attitude lets the body turn about base x by ½(r₀ × δr)_x, which moved a two-mount
+/// unit's rigid-body modes 0.02 % away from those of the exact Lagrangian).
+fn body_map(coordinates: &[Coordinate], attitude: &Attitude, body: usize) -> Matrix6xX<f64> {
+    let spin = spin(&attitude[body]);
+    let mut p = Matrix6xX::zeros(coordinates.len());
+    for (j, c) in coordinates.iter().enumerate() {
+        if c.body != body {
+            continue;
         }
-        p
+        match c.dof.index() {
+            i @ 0..3 => p[(i, j)] = 1.0,
+            i => p
+                .fixed_view_mut::<3, 1>(3, j)
+                .copy_from(&spin.column(i - 3)),
+        }
+    }
+    p
+}
+
+/// The left Jacobian of the rotation vector: ω = J(r)·ṙ for R = exp([r]×), base axes.
+fn spin(r: &Vector3<f64>) -> Matrix3<f64> {
+    let angle = r.norm();
+    let x = r.cross_matrix();
+    // Series below 1e-4 rad: exact to round-off there, where the closed form cancels.
+    let (a, b) = if angle < 1e-4 {
+        (
+            0.5 - angle * angle / 24.0,
+            1.0 / 6.0 - angle * angle / 120.0,
+        )
+    } else {
+        (
+            (1.0 - angle.cos()) / (angle * angle),
+            (angle - angle.sin()) / (angle * angle * angle),
+        )
     };
+    Matrix3::identity() + x * a + x * x * b
+}
+
+/// Mass, stiffness (reference and relaxed) and damping matrices and the bushing elements, with
+/// each body at its `attitude` (its lever arms and inertia turn with it; the bushings' axes stay
+/// with the base).
+fn assemble(model: &Model, coordinates: &[Coordinate], attitude: &Attitude) -> Assembly {
+    let n = coordinates.len();
+    let tilt: Vec<Rotation3<f64>> = attitude.iter().map(|r| Rotation3::new(*r)).collect();
+    let select = |body: usize| body_map(coordinates, attitude, body);
     let arm_map = |body: usize, point: &Vector3<f64>| {
         let b = &model.bodies[body];
         arm_map(&(tilt[body] * (point - b.center_of_mass))) * select(body)
@@ -626,8 +653,18 @@ impl LinearModel {
             let rows: Vec<usize> = (0..self.len())
                 .filter(|&j| self.coordinates[j].body == body)
                 .collect();
-            let block = self.mass.select_rows(&rows).select_columns(&rows);
-            if rows.is_empty() || block.cholesky().is_some() {
+            // As drawn and as loaded: the turned inertia can factor where the drawn one does not
+            // (or the reverse), and a body the drawing cannot factor is wrong whatever the load.
+            let p = body_map(
+                &self.coordinates,
+                &vec![Vector3::zeros(); self.model.bodies.len()],
+                body,
+            );
+            let drawn = (p.transpose() * self.model.bodies[body].mass_matrix() * &p)
+                .select_rows(&rows)
+                .select_columns(&rows);
+            let loaded = self.mass.select_rows(&rows).select_columns(&rows);
+            if rows.is_empty() || (drawn.cholesky().is_some() && loaded.cholesky().is_some()) {
                 return None;
             }
             let field = if body == DRIVE_UNIT {

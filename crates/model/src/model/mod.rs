@@ -5,7 +5,7 @@
 //! mass in base axes, bushing stiffness and damping rotated from the mount frame into base axes. Both
 //! engines (the exact linear reference and rapier) are built from this one description.
 
-use nalgebra::{Complex, Matrix3, Matrix6, Rotation3, Vector3, Vector6};
+use nalgebra::{Complex, Matrix3, Matrix6, Rotation3, UnitQuaternion, Vector3, Vector6};
 
 pub mod viscoelastic;
 
@@ -52,6 +52,23 @@ pub fn arm_map(r: &Vector3<f64>) -> Matrix6<f64> {
     t.fixed_view_mut::<3, 3>(0, 3)
         .copy_from(&(-r.cross_matrix()));
     t
+}
+
+/// The rotation vector of `r` (axis times angle, rad), right down to round-off: nalgebra's
+/// `scaled_axis` takes the angle from an arc cosine, which reads 1e-8 rad as zero and a
+/// micro-radian to a few per cent; 2·atan2(|v|, w) of the quaternion reads both.
+pub fn rotation_vector(r: &Rotation3<f64>) -> Vector3<f64> {
+    let q = UnitQuaternion::from_rotation_matrix(r);
+    let (v, w) = if q.w < 0.0 {
+        (-q.imag(), -q.w)
+    } else {
+        (q.imag(), q.w)
+    };
+    let s = v.norm();
+    if s < 1e-300 {
+        return v * 2.0;
+    }
+    v * (2.0 * s.atan2(w) / s)
 }
 
 /// What the first side of a bushing is fixed to.

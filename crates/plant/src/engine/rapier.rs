@@ -29,7 +29,7 @@ use rapier3d_f64::prelude::{
 use super::{Engine, EngineError, EngineKind, Sample};
 use crate::excitation::Wrench;
 use mountsim_model::config::Dof;
-use mountsim_model::linear::{LinearError, LinearModel};
+use mountsim_model::linear::LinearModel;
 use mountsim_model::model::{Anchor, DRIVE_UNIT};
 
 /// 3 × 3 in base axes, row-major, for allocation-free products with glam vectors.
@@ -248,17 +248,80 @@ struct BodyProps {
 }
 
 impl BodyProps {
-    /// Zeroes the locked components of a linear and an angular rate (velocity or acceleration).
+    /// Some rotations locked and some free: held by [`hold_rotation`](Self::hold_rotation), not
+    /// by rapier's locked axes.
+    fn turns_partly(&self) -> bool {
+        turns_partly(&self.locked)
+    }
+
+    /// Zeroes the locked components of a linear and an angular rate (velocity or acceleration);
+    /// a partly locked rotation is left to [`hold_rotation`](Self::hold_rotation).
     fn hold_locked(&self, linear: &mut Vector, angular: &mut Vector) {
+        let partly = self.turns_partly();
         for i in 0..3 {
             if self.locked[i] {
                 linear[i] = 0.0;
             }
-            if self.locked[3 + i] {
+            if self.locked[3 + i] && !partly {
                 angular[i] = 0.0;
             }
         }
     }
+
+    /// Holds a partly locked rotation as the exact model does: a locked rotation-vector component
+    /// r_l stays zero, so the angular rate (velocity or acceleration) must keep ṙ_l = (J(r)⁻¹ ω)_l
+    /// at zero, J the rotation vector's left Jacobian at the attitude `r`. The rate is projected
+    /// onto that constraint through the inverse inertia `inverse` (base axes): the lock's reaction
+    /// torque, which is the exact constrained dynamics, products of inertia and all. Rapier's own
+    /// locked axes zero a base axis of the inverse inertia instead, which gives the free axes
+    /// (J⁻¹)_ff where a constrained body has (J_ff)⁻¹ (8.6 % of a mount force on a random layout
+    /// with ry locked), and at a tilted attitude holds ω_l rather than ṙ_l: 0.01 % on the
+    /// rigid-body modes of a two-mount unit under gravity, against the Lagrangian.
+    fn hold_rotation(&self, r: Vector, angular: &mut Vector, inverse: impl Fn(Vector) -> Vector) {
+        if !self.turns_partly() {
+            return;
+        }
+        let angle2 = r.length_squared();
+        let c = if angle2 < 1e-8 {
+            1.0 / 12.0 + angle2 / 720.0
+        } else {
+            let angle = angle2.sqrt();
+            1.0 / angle2 - (1.0 + angle.cos()) / (2.0 * angle * angle.sin())
+        };
+        // Row l of J⁻¹ = I − ½[r]× + c[r]×², as a vector: e_l + ½ r × e_l + c r × (r × e_l).
+        let row = |l: usize| {
+            let e = Vector::new(
+                f64::from(u8::from(l == 0)),
+                f64::from(u8::from(l == 1)),
+                f64::from(u8::from(l == 2)),
+            );
+            e + 0.5 * r.cross(e) + c * r.cross(r.cross(e))
+        };
+        // One or two locked (`turns_partly`), found without allocating: this runs every substep.
+        let mut locked = (0..3).filter(|&l| self.locked[3 + l]);
+        match (locked.next(), locked.next()) {
+            (Some(l), None) => {
+                let (a, g) = (row(l), inverse(row(l)));
+                *angular -= g * (a.dot(*angular) / a.dot(g));
+            }
+            (Some(l), Some(m)) => {
+                let (a, b) = (row(l), row(m));
+                let (ga, gb) = (inverse(a), inverse(b));
+                let (saa, sab, sba, sbb) = (a.dot(ga), a.dot(gb), b.dot(ga), b.dot(gb));
+                let (ua, ub) = (a.dot(*angular), b.dot(*angular));
+                let det = saa * sbb - sab * sba;
+                let (la, lb) = ((sbb * ua - sab * ub) / det, (saa * ub - sba * ua) / det);
+                *angular -= ga * la + gb * lb;
+            }
+            _ => {}
+        }
+    }
+}
+
+/// Whether a body with these locked DOFs has some rotations locked and some free.
+fn turns_partly(locked: &[bool; 6]) -> bool {
+    let rotations = &locked[3..];
+    rotations.contains(&true) && rotations.contains(&false)
 }
 
 /// Adds a bushing's wrench (on side a, at its points) to both sides' accumulators.
@@ -280,24 +343,6 @@ fn accumulate(
         a.force += force;
         a.torque += torque + arm_a.cross(force);
     }
-}
-
-/// The inertia rapier must be given for a body with some rotations locked. Rapier locks an axis
-/// by zeroing it in the *inverse* inertia, which gives the free axes (J⁻¹)_ff; a constrained body
-/// really has (J_ff)⁻¹, as the exact model (which drops the locked coordinates) has it. The two
-/// differ whenever products of inertia couple free and locked axes (8.6 % of a mount force on a
-/// random layout with ry locked). Dropping those couplings makes them equal:
-/// [[J_ff, 0], [0, J_ll]]⁻¹ restricted to the free axes is (J_ff)⁻¹.
-fn effective_inertia(inertia: &Matrix3<f64>, locked: &[bool; 6]) -> Matrix3<f64> {
-    let mut j = *inertia;
-    for a in 0..3 {
-        for b in 0..3 {
-            if locked[3 + a] != locked[3 + b] {
-                j[(a, b)] = 0.0;
-            }
-        }
-    }
-    j
 }
 
 /// The branches of `bushing`'s fitted DOFs, relaxed, for substeps of `dt` s.
@@ -375,14 +420,16 @@ impl RapierEngine {
         let mut rest = Vec::with_capacity(model.bodies.len());
         for (i, body) in model.bodies.iter().enumerate() {
             let mut mask = 0u8;
+            let partly = turns_partly(&body.locked);
             for dof in Dof::ALL {
-                if body.locked[dof.index()] {
+                // A partly locked rotation is held by `hold_rotation`.
+                if body.locked[dof.index()] && !(partly && dof.index() >= 3) {
                     mask |= 1 << dof.index();
                 }
             }
             let e = equilibrium[i];
             let com = vec(&body.center_of_mass);
-            let j = effective_inertia(&body.inertia, &body.locked);
+            let j = body.inertia;
             let inertia = rapier3d_f64::math::Matrix::from_cols_array(&[
                 j[(0, 0)],
                 j[(1, 0)],
@@ -455,16 +502,12 @@ impl RapierEngine {
             .iter()
             .map(|b| BodyProps {
                 inv_mass: 1.0 / b.mass,
-                inv_inertia: to_mat3(
-                    &effective_inertia(&b.inertia, &b.locked)
-                        .try_inverse()
-                        .unwrap_or_else(Matrix3::zeros),
-                ),
+                inv_inertia: to_mat3(&b.inertia.try_inverse().unwrap_or_else(Matrix3::zeros)),
                 locked: b.locked,
             })
             .collect();
         let scratch = vec![ElementScratch::default(); elements.len()];
-        let mut engine = RapierEngine {
+        Ok(RapierEngine {
             bodies_set,
             gravity: vec(&model.gravity),
             dt,
@@ -484,46 +527,7 @@ impl RapierEngine {
             tick: 0,
             held: [0.0; 6],
             motion: super::MotionTracker::new(model.bodies.iter().map(|b| b.name.clone())),
-        };
-        engine.settle(linear)?;
-        Ok(engine)
-    }
-
-    /// Moves the bodies to the engine's own static equilibrium. The linear solution K⁻¹F_g is exact
-    /// for the small-motion model; rapier's finite-rotation kinematics differ from it at second order,
-    /// which would start a slow rigid-body swing of ~0.1 N. Newton steps with the linear stiffness
-    /// remove that residual.
-    fn settle(&mut self, linear: &LinearModel) -> Result<(), EngineError> {
-        let stiffness = linear
-            .relaxed_stiffness
-            .clone()
-            .cholesky()
-            .ok_or(EngineError::Model(LinearError::StiffnessSingular))?;
-        let n = self.coordinates.len();
-        self.set_state(&DVector::zeros(2 * n));
-        for _ in 0..4 {
-            self.apply_forces(&[0.0; 6], None);
-            let gravity = self.gravity;
-            let residual = DVector::from_iterator(
-                n,
-                self.coordinates.iter().map(|&(body, dof)| {
-                    let s = &self.bodies[body];
-                    let mass = 1.0 / self.props[body].inv_mass;
-                    let i = dof.index();
-                    if i < 3 {
-                        s.force[i] + mass * gravity[i]
-                    } else {
-                        s.torque[i - 3]
-                    }
-                }),
-            );
-            let step = stiffness.solve(&residual);
-            for (j, &(body, dof)) in self.coordinates.iter().enumerate() {
-                self.equilibrium[body][dof.index()] += step[j];
-            }
-            self.set_state(&DVector::zeros(2 * n));
-        }
-        Ok(())
+        })
     }
 
     /// Rapier locks an axis at the velocity level: the angular velocity about it stays zero, but
@@ -534,7 +538,7 @@ impl RapierEngine {
         for (props, &h) in self.props.iter().zip(&self.handles) {
             let locked = &props.locked[3..];
             // None locked: nothing to hold; all locked: the attitude cannot change at all.
-            if !locked.contains(&true) || !locked.contains(&false) {
+            if !props.turns_partly() {
                 continue;
             }
             let rb = &mut self.bodies_set[h];
@@ -609,6 +613,9 @@ impl RapierEngine {
             let mut a = state.force * props.inv_mass + gravity;
             let mut alpha = mul(&props.inv_inertia, state.torque);
             props.hold_locked(&mut a, &mut alpha);
+            props.hold_rotation(rotation_vector(state.rotation), &mut alpha, |v| {
+                mul(&props.inv_inertia, v)
+            });
             state.velocity += a * half;
             state.angular_velocity += alpha * half;
         }
@@ -666,12 +673,16 @@ impl RapierEngine {
         for ((state, props), &h) in self.bodies.iter().zip(&self.props).zip(&self.handles) {
             let rb: &mut RigidBody = &mut self.bodies_set[h];
             let mass_props = rb.mass_properties();
+            let inverse = mass_props.effective_world_inv_inertia;
             let force = state.force + self.gravity / props.inv_mass;
             let linvel = rb.linvel() + force * mass_props.effective_inv_mass * dt;
             let angvel = rb.angvel() + mass_props.effective_world_inv_inertia * state.torque * dt;
             rb.set_angvel(angvel, false);
             let (mut linvel, mut angvel) = (linvel, rb.angvel_with_gyroscopic_forces(dt));
             props.hold_locked(&mut linvel, &mut angvel);
+            props.hold_rotation(rotation_vector(*rb.rotation()), &mut angvel, |v| {
+                inverse * v
+            });
             let Pose {
                 translation,
                 rotation,
