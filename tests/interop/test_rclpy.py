@@ -233,8 +233,10 @@ def test_rclpy_inputs_drive_the_node_and_bad_ones_are_counted(distro, tmp_path):
     stale_s = 0.5
     # The node runs until the four peers are done, and is then stopped: a fixed duration (14 s) was
     # outlived by four Python starts in a row on a busy CI machine, the last peer finding no node.
+    # A horizon past the command's two seconds ahead (the default, 1 s, takes a stamp further
+    # ahead as another clock's and applies it on arrival).
     node = start_node(domain, "b0", "--duration", "600", "--record", str(bag), "--json",
-                      "--stale-timeout", str(stale_s))
+                      "--stale-timeout", str(stale_s), "--schedule-horizon", "10")
     try:
         torque = answer(peer(distro, domain, "publish", "/excitation/torque", "--rate", "500", "--seconds", "2",
                              "--component", "3", "--value", "5.0"))
