@@ -691,7 +691,9 @@ def test_load_cells_publish_measured_and_ideal_forces(tmp_path):
     readers = {t: DataReader(participant, Topic(participant, f"rt/mount/{t}", WrenchStamped_), qos=qos)
                for t in ("force", "force_ideal")}
     bag = tmp_path / "bag"
-    node = start_node(domain, str(config), "--duration", "6", "--record", str(bag))
+    # Longer than RustDDS's 10 s SPDP period: once on a busy machine a reader made before the node
+    # matched nothing of a 6 s node (its first announcement missed, its next one too late).
+    node = start_node(domain, str(config), "--duration", "14", "--record", str(bag))
     try:
         got = collect_all(readers, 2.0)
     finally:
