@@ -732,14 +732,19 @@ def test_a_command_stamped_ahead_applies_exactly_at_its_tick():
                         qos=Qos(Policy.Reliability.BestEffort, Policy.History.KeepAll))
     writer = DataWriter(participant, Topic(participant, "rt/mount/mount_1/actuator", WrenchStamped_),
                         qos=Qos(Policy.Reliability.Reliable(duration(seconds=1))))
-    node = start_node(domain, "b0", "--duration", "6", "--no-excitation")
+    # A horizon past the two seconds ahead (the default 1 s takes a stamp further ahead as another
+    # clock's and applies it on arrival).
+    node = start_node(domain, "b0", "--duration", "10", "--no-excitation", "--schedule-horizon", "10")
     try:
         first = collect(forces, 0.5)
-        now = max(stamp(m) for m in first)
-        due = now + 2000 * PERIOD_NS  # half a second ahead: far more than the transport takes
+        seen = max(stamp(m) for m in first)
+        # On the node's tick grid, two seconds past its clock now (its stamps are wall time): the
+        # samples taken may have waited in this process's queue while a busy machine held it off
+        # the CPU (stress run 4: a command due half a second past them arrived after its tick).
+        due = seen + (-(-(time.time_ns() - seen) // PERIOD_NS) + 8000) * PERIOD_NS
         writer.write(WrenchStamped_(Header_(Time_(due // 10**9, due % 10**9), "mount_1"),
                                     Wrench_(Vector3_(0.0, 0.0, 100.0), Vector3_(0.0, 0.0, 0.0))))
-        later = collect(forces, 1.5)
+        later = collect(forces, 3.5)
     finally:
         out = finish(node)
     fz = {stamp(m): m.wrench.force.z for m in first + later if m.header.frame_id == "mount_1"}
