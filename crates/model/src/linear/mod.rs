@@ -649,17 +649,14 @@ impl LinearModel {
     /// inertia is checked positive definite on its own, but a mass, an inertia and a centre of
     /// mass orders of magnitude apart can still defeat the Cholesky factorisation the modes need).
     fn mass_problem(&self) -> Option<FieldError> {
+        let drawing = vec![Vector3::zeros(); self.model.bodies.len()];
         (0..self.model.bodies.len()).find_map(|body| {
             let rows: Vec<usize> = (0..self.len())
                 .filter(|&j| self.coordinates[j].body == body)
                 .collect();
             // As drawn and as loaded: the turned inertia can factor where the drawn one does not
             // (or the reverse), and a body the drawing cannot factor is wrong whatever the load.
-            let p = body_map(
-                &self.coordinates,
-                &vec![Vector3::zeros(); self.model.bodies.len()],
-                body,
-            );
+            let p = body_map(&self.coordinates, &drawing, body);
             let drawn = (p.transpose() * self.model.bodies[body].mass_matrix() * &p)
                 .select_rows(&rows)
                 .select_columns(&rows);

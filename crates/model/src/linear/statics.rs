@@ -162,16 +162,17 @@ impl LinearModel {
             .sum()
     }
 
-    /// Newton steps from the first-order solution `linear`, each with the tangent stiffness of the
+    /// Newton steps from the first-order solution `linear` (its bushings `held_linear`), each with the tangent stiffness of the
     /// turned layout (its bushings and its preloads); None when they do not converge (a layout
     /// the load tips over: no small-motion model describes it, the runs say so, and the
     /// first-order state is kept).
     fn finite_rotation_equilibrium(
         &self,
         linear: &DVector<f64>,
+        held_linear: &[Deflection],
     ) -> Option<(DVector<f64>, Vec<Deflection>)> {
         let mut q = linear.clone();
-        let mut held = self.deflections(&q);
+        let mut held = held_linear.to_vec();
         let mut last = f64::INFINITY;
         for _ in 0..NEWTON_STEPS {
             let attitude = self.attitude_at(&q);
@@ -218,7 +219,7 @@ impl LinearModel {
         }
         let mut bushings = self.deflections(&displacement);
         if self.model.gravity != Vector3::zeros() {
-            if let Some((q, held)) = self.finite_rotation_equilibrium(&displacement) {
+            if let Some((q, held)) = self.finite_rotation_equilibrium(&displacement, &bushings) {
                 (displacement, bushings) = (q, held);
             }
         }

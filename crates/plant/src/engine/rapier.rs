@@ -290,11 +290,7 @@ impl BodyProps {
         };
         // Row l of J⁻¹ = I − ½[r]× + c[r]×², as a vector: e_l + ½ r × e_l + c r × (r × e_l).
         let row = |l: usize| {
-            let e = Vector::new(
-                f64::from(u8::from(l == 0)),
-                f64::from(u8::from(l == 1)),
-                f64::from(u8::from(l == 2)),
-            );
+            let e = [Vector::X, Vector::Y, Vector::Z][l];
             e + 0.5 * r.cross(e) + c * r.cross(r.cross(e))
         };
         // One or two locked (`turns_partly`), found without allocating: this runs every substep.
